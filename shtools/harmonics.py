@@ -103,8 +103,9 @@ def project(radius_values, theta, weights, degree):
     Exact for band-limited input when n_theta > degree and n_phi > 2 degree.
     """
     n_phi = radius_values.shape[1]
-    if degree >= n_phi // 2 or degree >= len(theta):
-        raise ValueError(f"grid too coarse for degree {degree}")
+    if n_phi < 2 * degree + 1 or len(theta) < degree + 1:
+        raise ValueError(f"grid of {len(theta)} x {n_phi} points is too coarse for degree {degree} "
+                         f"(needs at least {degree + 1} x {2 * degree + 1})")
     # integral over phi of f e^{-i m phi}: the FFT times the uniform weight
     fourier = np.fft.fft(radius_values, axis=1)[:, : degree + 1]
     legendre = kernels.legendre_table(np.cos(theta), degree)  # (nt, n, m)

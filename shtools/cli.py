@@ -1,0 +1,286 @@
+"""The ``shtools`` command: shape information, conversion, generation and pictures.
+
+Errors in the input exit with status 2 and one line naming the file, line or
+option; never a traceback.
+"""
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from . import __version__
+from .errors import ShapeError, ShapeFileError
+
+MESH_FORMATS = ("stl", "ply", "obj", "vtp")
+ALL_FORMATS = MESH_FORMATS + ("h5",)
+
+
+class UsageError(ValueError):
+    """A bad combination of command-line options."""
+
+
+def _positive_float(text):
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not (np.isfinite(value) and value > 0):
+        raise argparse.ArgumentTypeError(f"expected a positive number, got {text!r}")
+    return value
+
+
+def _non_negative_int(text):
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {text!r}")
+    return value
+
+
+def _positive_int(text):
+    value = _non_negative_int(text)
+    if value == 0:
+        raise argparse.ArgumentTypeError("expected an integer >= 1")
+    return value
+
+
+def _load(path, unit, degree=None):
+    """Shape (or template) from a file; --degree truncates SH shapes and fits analytic ones."""
+    from .io import load_shape
+    from .shape import Ellipsoid
+    from .template import load as load_template
+
+    path = Path(path)
+    if path.suffix.lower() in (".h5", ".hdf5"):
+        if unit != 1.0 or degree is not None:
+            raise UsageError("--unit and --degree do not apply to a saved template")
+        return load_template(path)
+    shape = load_shape(path, unit)
+    if degree is not None:
+        if isinstance(shape, Ellipsoid):
+            shape, _ = shape.to_sh(degree)
+        elif degree > shape.degree:
+            raise UsageError(f"--degree {degree} exceeds the degree {shape.degree} stored in {path}")
+        else:
+            shape = shape.truncated(degree)
+    return shape
+
+
+def cmd_info(args):
+    from .massprops import quadrature_properties
+    from .template import ParticleTemplate
+
+    item = _load(args.file, args.unit, args.degree)
+    if isinstance(item, ParticleTemplate):
+        shape = item.shape
+        props = quadrature_properties(shape)
+        extra = {"template": item.summary()}
+    else:
+        shape = item
+        shape.check_star_shaped()
+        props = quadrature_properties(shape)
+        extra = {}
+    record = {
+        "name": shape.name,
+        "degree": shape.degree,
+        "volume": props.volume,
+        "surface_area": props.surface_area,
+        "sphericity": props.sphericity,
+        "equivalent_diameter": props.equivalent_diameter,
+        "principal_moments": props.principal_moments.tolist(),
+        "bounding_radius": props.bounding_radius,
+        "centroid": props.centroid.tolist(),
+        "star_shaped": True,
+        **extra,
+    }
+    if args.json:
+        print(json.dumps(record))
+        return
+    degree = "analytic" if shape.degree is None else str(shape.degree)
+    rows = [
+        ("shape", shape.describe()),
+        ("degree", degree),
+        ("volume", f"{props.volume:.6e} m^3"),
+        ("surface area", f"{props.surface_area:.6e} m^2"),
+        ("sphericity", f"{props.sphericity:.6f}"),
+        ("equivalent diameter", f"{props.equivalent_diameter:.6e} m"),
+        ("principal moments", " ".join(f"{v:.6e}" for v in props.principal_moments) + " m^5 (per unit density)"),
+        ("bounding radius", f"{props.bounding_radius:.6e} m"),
+        ("centroid offset", " ".join(f"{v:.3e}" for v in props.centroid) + " m"),
+        ("star-shaped", "yes"),
+    ]
+    width = max(len(k) for k, _ in rows)
+    for key, value in rows:
+        print(f"{key:<{width}}  {value}")
+
+
+def _formats(text):
+    formats = [f.strip().lower() for f in text.split(",") if f.strip()]
+    unknown = [f for f in formats if f not in ALL_FORMATS]
+    if unknown or not formats:
+        raise UsageError(f"--formats: unknown format {unknown[0] if unknown else text!r} "
+                         f"(choose from {','.join(ALL_FORMATS)})")
+    return formats
+
+
+def cmd_convert(args):
+    from . import mesh as meshes, template as templates
+    from .render import levelset_image, node_cloud
+    from .template import ParticleTemplate
+
+    formats = _formats(args.formats)
+    out = Path(args.out)
+    if out.exists() and not out.is_dir():
+        raise UsageError(f"--out {out} exists and is not a folder")
+    item = _load(args.file, args.unit, args.degree)
+    if isinstance(item, ParticleTemplate):
+        raise UsageError(f"{args.file} is already a template; convert takes an A_nm file or a shape spec")
+    template = templates.build_template(
+        item, name=Path(args.file).stem, source=str(args.file), diameter=args.diameter,
+        mesh_level=args.mesh_level, spacing=args.spacing,
+        cells_per_diameter=args.cells_per_diameter, node_count=args.nodes)
+    out.mkdir(parents=True, exist_ok=True)
+    stem = out / template.name
+    written = []
+    if "h5" in formats:
+        templates.save(template, stem.with_suffix(".h5"))
+        written.append(stem.with_suffix(".h5"))
+    mesh = template.mesh()
+    for fmt in MESH_FORMATS:
+        if fmt in formats:
+            meshes.export(mesh, stem.with_suffix("." + fmt))
+            written.append(stem.with_suffix("." + fmt))
+    if "vtp" in formats:  # ParaView also gets the nodes and the level set
+        for data, path in ((node_cloud(template), out / f"{template.name}_nodes.vtp"),
+                           (levelset_image(template.grid), out / f"{template.name}_levelset.vti")):
+            tmp = path.with_name(f".{path.stem}.tmp{path.suffix}")
+            data.save(tmp)
+            tmp.replace(path)
+            written.append(path)
+    summary = template.summary()
+    from .io import atomic_write_text
+
+    atomic_write_text(stem.with_suffix(".json"), json.dumps(summary, indent=2) + "\n")
+    written.append(stem.with_suffix(".json"))
+    print(f"{template.name}: volume {template.volume:.4e} m^3, sphericity {template.sphericity:.4f}, "
+          f"grid {'x'.join(map(str, template.grid.shape))} at {template.grid.spacing:.3e} m, "
+          f"{len(template.nodes)} nodes")
+    for path in written:
+        print(f"  wrote {path}")
+
+
+def cmd_generate(args):
+    from . import families
+    from .io import write_anm
+    from .massprops import quadrature_properties
+    from .shape import Ellipsoid
+
+    if (args.sphericity is None) == (args.ellipsoid is None):
+        raise UsageError("give exactly one of --sphericity S or --ellipsoid A B C")
+    if args.ellipsoid is not None:
+        if args.seed is not None:
+            raise UsageError("--seed applies to --sphericity only")
+        a, b, c = args.ellipsoid
+        shape, residual = Ellipsoid(a, b, c).to_sh(args.degree)
+        comment = (f"shtools generate --ellipsoid {a!r} {b!r} {c!r} --degree {args.degree}\n"
+                   f"least-squares fit residual: rms {residual['rms']:.3e} m, max {residual['max']:.3e} m "
+                   f"(relative rms {residual['relative_rms']:.3e})\nunits: metres")
+    else:
+        seed = 0 if args.seed is None else args.seed
+        shape, info = families.generate(args.sphericity, args.degree, seed, diameter=args.diameter)
+        comment = (f"shtools generate --sphericity {args.sphericity!r} --degree {args.degree} --seed {seed} "
+                   f"--diameter {args.diameter!r}\nunits: metres")
+    props = quadrature_properties(shape)
+    comment += f"\nsphericity {props.sphericity:.6f}, volume {props.volume:.6e} m^3"
+    write_anm(args.out, shape, comment)
+    print(f"{args.out}: degree {shape.degree}, sphericity {props.sphericity:.6f}, "
+          f"equivalent diameter {props.equivalent_diameter:.6e} m")
+
+
+def cmd_render(args):
+    from . import template as templates
+    from .render import render_template
+    from .template import ParticleTemplate
+
+    item = _load(args.file, args.unit, args.degree)
+    if not isinstance(item, ParticleTemplate):
+        item = templates.build_template(item, name=Path(args.file).stem, source=str(args.file),
+                                        diameter=args.diameter, node_count=args.nodes,
+                                        cells_per_diameter=args.cells_per_diameter)
+    render_template(item, args.out)
+    print(f"wrote {args.out}")
+
+
+def build_parser():
+    parser = argparse.ArgumentParser(prog="shtools", description=__doc__.splitlines()[0])
+    parser.add_argument("--version", action="version", version=f"shtools {__version__}")
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    def shape_options(p):
+        p.add_argument("file", help="A_nm file, analytic spec (.toml/.json) or template (.h5)")
+        p.add_argument("--degree", type=_non_negative_int, help="truncate (or fit) the expansion at degree N")
+        p.add_argument("--unit", type=_positive_float, default=1.0,
+                       help="metres per file unit, e.g. 1e-5 for 0.01 mm voxels (default 1)")
+
+    info = sub.add_parser("info", help="geometry and mass properties of a shape")
+    shape_options(info)
+    info.add_argument("--json", action="store_true", help="print one JSON object (SI units)")
+    info.set_defaults(run=cmd_info)
+
+    convert = sub.add_parser("convert", help="build the particle template and meshes")
+    shape_options(convert)
+    convert.add_argument("--out", required=True, help="output folder")
+    convert.add_argument("--diameter", type=_positive_float, help="scale to this equivalent diameter (m)")
+    convert.add_argument("--mesh-level", type=_non_negative_int, default=5, help="icosphere subdivisions (default 5)")
+    spacing = convert.add_mutually_exclusive_group()
+    spacing.add_argument("--spacing", type=_positive_float, help="level-set grid spacing d0 (m)")
+    spacing.add_argument("--cells-per-diameter", type=_positive_float, default=30.0,
+                         help="grid cells across the equivalent diameter (default 30)")
+    convert.add_argument("--nodes", type=_positive_int, default=1000, help="surface nodes (default 1000)")
+    convert.add_argument("--formats", default=",".join(ALL_FORMATS),
+                         help=f"comma-separated subset of {','.join(ALL_FORMATS)} (default all)")
+    convert.set_defaults(run=cmd_convert)
+
+    generate = sub.add_parser("generate", help="write an A_nm file of a generated shape")
+    generate.add_argument("--sphericity", type=_positive_float, help="target sphericity (0 < S <= 1)")
+    generate.add_argument("--ellipsoid", type=_positive_float, nargs=3, metavar=("A", "B", "C"),
+                          help="semi-axes (m) of an ellipsoid to fit")
+    generate.add_argument("--degree", type=_non_negative_int, required=True, help="maximum degree N")
+    generate.add_argument("--seed", type=_non_negative_int, help="random seed (default 0)")
+    generate.add_argument("--diameter", type=_positive_float, default=0.004,
+                          help="equivalent diameter (m) of a generated shape (default 0.004)")
+    generate.add_argument("--out", required=True, help="output A_nm file")
+    generate.set_defaults(run=cmd_generate)
+
+    render = sub.add_parser("render", help="PNG of a shape, its surface nodes and a level-set slice")
+    shape_options(render)
+    render.add_argument("--out", required=True, help="output PNG")
+    render.add_argument("--diameter", type=_positive_float, help="scale to this equivalent diameter (m)")
+    render.add_argument("--nodes", type=_positive_int, default=1000, help="surface nodes (default 1000)")
+    render.add_argument("--cells-per-diameter", type=_positive_float, default=30.0)
+    render.set_defaults(run=cmd_render)
+    return parser
+
+
+def main(argv=None):
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        args.run(args)
+    except (ShapeError, ShapeFileError, UsageError) as error:
+        print(f"shtools {args.command}: error: {error}", file=sys.stderr)
+        return 2
+    except OSError as error:
+        where = f"{error.filename}: " if error.filename else ""
+        print(f"shtools {args.command}: error: {where}{error.strerror or error}", file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
