@@ -25,7 +25,8 @@ def validate_coefficients(coeffs):
         raise ValueError("coefficients contain non-finite values")
     if np.any(np.triu(coeffs, 1) != 0):
         raise ValueError("coefficients[n, m] with m > n must be zero")
-    scale = max(abs(coeffs[0, 0]), 1e-300)
+    # relative to the largest coefficient, so a pure perturbation (A_00 = 0) is judged fairly
+    scale = float(np.max(np.abs(coeffs))) if coeffs.size else 0.0
     if np.any(np.abs(coeffs[:, 0].imag) > 1e-9 * scale):
         raise ValueError("A_n0 must be real for a real surface r(theta, phi)")
     return coeffs

@@ -13,11 +13,16 @@ def sphericity(volume, surface_area):
     return np.pi ** (1.0 / 3.0) * (6.0 * volume) ** (2.0 / 3.0) / surface_area
 
 
-def scale_to_diameter(shape, diameter, volume):
+def scale_to_diameter(shape, diameter, volume=None):
     """``shape`` scaled so that its volume-equivalent diameter is ``diameter`` (m).
 
-    volume : the current volume of ``shape`` (m^3), from its mass properties.
+    volume : the current volume of ``shape`` (m^3) if already known; computed
+        by quadrature when left out.
     """
     if not diameter > 0:
         raise ValueError(f"equivalent diameter must be positive, got {diameter}")
+    if volume is None:
+        from .massprops import quadrature_properties
+
+        volume = quadrature_properties(shape).volume
     return shape.scaled(diameter / float(equivalent_diameter(volume)))
