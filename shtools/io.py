@@ -15,6 +15,7 @@ Analytic specs (TOML or JSON)::
 
 import json
 import math
+import re
 import os
 import tempfile
 from pathlib import Path
@@ -40,6 +41,9 @@ def atomic_write_text(path, text):
     """Write ``text`` to ``path`` through a temporary file in the same folder."""
     path = Path(path)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    umask = os.umask(0)
+    os.umask(umask)
+    os.fchmod(fd, 0o666 & ~umask)  # mkstemp makes 0600; give the file the usual permissions
     try:
         with os.fdopen(fd, "w") as handle:
             handle.write(text)
@@ -151,6 +155,7 @@ def write_anm(path, shape, comment=None):
 
 
 _SPEC_KEYS = {"shape", "semi_axes", "radius", "diameter", "unit", "name"}
+_KIND_KEYS = {"sphere": ("radius", "diameter"), "ellipsoid": ("semi_axes",)}
 
 
 def read_spec(path):
@@ -168,6 +173,9 @@ def read_spec(path):
     except (UnicodeDecodeError, json.JSONDecodeError, tomllib.TOMLDecodeError) as error:
         line = getattr(error, "lineno", None)
         message = getattr(error, "msg", None) or str(error)
+        if line is None:  # tomllib before Python 3.14 gives the line only in its text
+            found = re.search(r"\(at line (\d+)", str(error))
+            line = int(found.group(1)) if found else None
         raise ShapeFileError(path, f"not valid {path.suffix.lstrip('.').upper() or 'TOML'}: {message}", line) from None
     if not isinstance(spec, dict):
         raise ShapeFileError(path, "spec must be a table of keys")
@@ -176,6 +184,11 @@ def read_spec(path):
         raise ShapeFileError(path, f"unknown key '{unknown[0]}' (allowed: {', '.join(sorted(_SPEC_KEYS))})")
     kind = spec.get("shape")
     name = spec.get("name", path.stem)
+    if not isinstance(name, str):
+        raise ShapeFileError(path, f"key 'name' must be a string, got {name!r}")
+    for key in sorted(set(spec) - {"shape", "unit", "name"}):
+        if kind in _KIND_KEYS and key not in _KIND_KEYS[kind]:
+            raise ShapeFileError(path, f"key '{key}' does not apply to shape {kind!r}")
     unit = _positive(path, spec, "unit", default=1.0)
     if kind == "sphere":
         if "radius" in spec and "diameter" in spec:

@@ -83,6 +83,8 @@ class SHShape(Shape):
 
     def __post_init__(self):
         coeffs = harmonics.validate_coefficients(self.coeffs).copy()
+        # Im(A_n0) is zero for a real surface; validation allowed round-off, drop it
+        coeffs[:, 0] = coeffs[:, 0].real
         if coeffs[0, 0].real <= 0:
             raise ShapeError(f"{self.name}: A_00 must be positive (it sets the mean radius)")
         coeffs.setflags(write=False)
@@ -103,8 +105,8 @@ class SHShape(Shape):
 
     def truncated(self, degree):
         """The expansion up to ``degree`` (the paper's shape parameter N)."""
-        if degree < 0:
-            raise ShapeError("degree must be >= 0")
+        if not 0 <= degree <= self.degree:
+            raise ShapeError(f"cannot truncate {self.describe()} at degree {degree} (0 to {self.degree})")
         return SHShape(self.coeffs[: degree + 1, : degree + 1], self.name)
 
     def describe(self):
