@@ -22,6 +22,13 @@ class UsageError(ValueError):
     """A bad combination of command-line options."""
 
 
+class _OneLineParser(argparse.ArgumentParser):
+    """argparse that reports a bad option in one line (no usage block), status 2."""
+
+    def error(self, message):
+        self.exit(2, f"{self.prog}: error: {message}\n")
+
+
 def _positive_float(text):
     try:
         value = float(text)
@@ -32,21 +39,47 @@ def _positive_float(text):
     return value
 
 
-def _non_negative_int(text):
+def _integer_at_least(lowest, highest=None):
+    def parse(text):
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
+        if value < lowest or (highest is not None and value > highest):
+            bounds = f">= {lowest}" if highest is None else f"between {lowest} and {highest}"
+            raise argparse.ArgumentTypeError(f"expected an integer {bounds}, got {text!r}")
+        return value
+
+    return parse
+
+
+def _degree(text):
+    from .io import MAX_DEGREE
+
+    return _integer_at_least(0, MAX_DEGREE)(text)
+
+
+_non_negative_int = _integer_at_least(0)
+_positive_int = _integer_at_least(1)
+
+
+def _check_output_file(path):
+    """Fail before any work if ``path`` cannot be written as a file."""
+    path = Path(path)
+    if path.is_dir():
+        raise UsageError(f"--out {path} is a folder; give a file name")
+    if not path.parent.is_dir():
+        raise UsageError(f"--out {path}: folder {path.parent} does not exist")
+
+
+def _levels(text):
     try:
-        value = int(text)
+        levels = [int(v) for v in text.split(",") if v.strip()]
     except ValueError:
-        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {text!r}")
-    return value
-
-
-def _positive_int(text):
-    value = _non_negative_int(text)
-    if value == 0:
-        raise argparse.ArgumentTypeError("expected an integer >= 1")
-    return value
+        raise argparse.ArgumentTypeError(f"expected comma-separated integers, got {text!r}") from None
+    if not levels or any(not 0 <= v <= 8 for v in levels):
+        raise argparse.ArgumentTypeError(f"levels must be between 0 and 8, got {text!r}")
+    return levels
 
 
 def _load(path, unit, degree=None):
@@ -98,6 +131,10 @@ def cmd_info(args):
         "star_shaped": True,
         **extra,
     }
+    if args.mesh_levels:
+        from .massprops import mesh_convergence
+
+        record["mesh_convergence"] = mesh_convergence(shape, args.mesh_levels, reference=props)
     if args.json:
         print(json.dumps(record))
         return
@@ -117,6 +154,12 @@ def cmd_info(args):
     width = max(len(k) for k, _ in rows)
     for key, value in rows:
         print(f"{key:<{width}}  {value}")
+    if args.mesh_levels:
+        print("\nmesh against quadrature (relative error: volume, area, principal moments)")
+        print(f"{'level':>5} {'vertices':>9} {'volume':>11} {'area':>11} {'inertia':>11}")
+        for row in record["mesh_convergence"]:
+            print(f"{row['level']:>5} {row['vertices']:>9} {row['volume_error']:>11.3e} "
+                  f"{row['area_error']:>11.3e} {row['inertia_error']:>11.3e}")
 
 
 def _formats(text):
@@ -137,6 +180,8 @@ def cmd_convert(args):
     out = Path(args.out)
     if out.exists() and not out.is_dir():
         raise UsageError(f"--out {out} exists and is not a folder")
+    if not out.exists() and not out.parent.is_dir():
+        raise UsageError(f"--out {out}: folder {out.parent} does not exist")
     item = _load(args.file, args.unit, args.degree)
     if isinstance(item, ParticleTemplate):
         raise UsageError(f"{args.file} is already a template; convert takes an A_nm file or a shape spec")
@@ -182,6 +227,7 @@ def cmd_generate(args):
 
     if (args.sphericity is None) == (args.ellipsoid is None):
         raise UsageError("give exactly one of --sphericity S or --ellipsoid A B C")
+    _check_output_file(args.out)
     if args.ellipsoid is not None:
         if args.seed is not None:
             raise UsageError("--seed applies to --sphericity only")
@@ -207,6 +253,7 @@ def cmd_render(args):
     from .render import render_template
     from .template import ParticleTemplate
 
+    _check_output_file(args.out)
     item = _load(args.file, args.unit, args.degree)
     if not isinstance(item, ParticleTemplate):
         item = templates.build_template(item, name=Path(args.file).stem, source=str(args.file),
@@ -217,26 +264,30 @@ def cmd_render(args):
 
 
 def build_parser():
-    parser = argparse.ArgumentParser(prog="shtools", description=__doc__.splitlines()[0])
+    parser = _OneLineParser(prog="shtools", description=__doc__.splitlines()[0])
     parser.add_argument("--version", action="version", version=f"shtools {__version__}")
-    sub = parser.add_subparsers(dest="command", required=True)
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=_OneLineParser)
 
     def shape_options(p):
         p.add_argument("file", help="A_nm file, analytic spec (.toml/.json) or template (.h5)")
-        p.add_argument("--degree", type=_non_negative_int, help="truncate (or fit) the expansion at degree N")
+        p.add_argument("--degree", type=_degree, help="truncate (or fit) the expansion at degree N")
         p.add_argument("--unit", type=_positive_float, default=1.0,
                        help="metres per file unit, e.g. 1e-5 for 0.01 mm voxels (default 1)")
 
     info = sub.add_parser("info", help="geometry and mass properties of a shape")
     shape_options(info)
     info.add_argument("--json", action="store_true", help="print one JSON object (SI units)")
+    info.add_argument("--mesh-levels", type=_levels, default=None, metavar="L1,L2,...",
+                      help="also report how radial meshes of these icosphere levels converge "
+                           "to the quadrature values (e.g. 2,3,4,5,6)")
     info.set_defaults(run=cmd_info)
 
     convert = sub.add_parser("convert", help="build the particle template and meshes")
     shape_options(convert)
     convert.add_argument("--out", required=True, help="output folder")
     convert.add_argument("--diameter", type=_positive_float, help="scale to this equivalent diameter (m)")
-    convert.add_argument("--mesh-level", type=_non_negative_int, default=5, help="icosphere subdivisions (default 5)")
+    convert.add_argument("--mesh-level", type=_integer_at_least(0, 8), default=5,
+                         help="icosphere subdivisions, 0 to 8 (default 5)")
     spacing = convert.add_mutually_exclusive_group()
     spacing.add_argument("--spacing", type=_positive_float, help="level-set grid spacing d0 (m)")
     spacing.add_argument("--cells-per-diameter", type=_positive_float, default=30.0,
@@ -250,7 +301,7 @@ def build_parser():
     generate.add_argument("--sphericity", type=_positive_float, help="target sphericity (0 < S <= 1)")
     generate.add_argument("--ellipsoid", type=_positive_float, nargs=3, metavar=("A", "B", "C"),
                           help="semi-axes (m) of an ellipsoid to fit")
-    generate.add_argument("--degree", type=_non_negative_int, required=True, help="maximum degree N")
+    generate.add_argument("--degree", type=_degree, required=True, help="maximum degree N")
     generate.add_argument("--seed", type=_non_negative_int, help="random seed (default 0)")
     generate.add_argument("--diameter", type=_positive_float, default=0.004,
                           help="equivalent diameter (m) of a generated shape (default 0.004)")
@@ -272,8 +323,13 @@ def main(argv=None):
     args = parser.parse_args(argv)
     try:
         args.run(args)
-    except (ShapeError, ShapeFileError, UsageError) as error:
+    except (ShapeFileError, UsageError) as error:
         print(f"shtools {args.command}: error: {error}", file=sys.stderr)
+        return 2
+    except (ShapeError, ValueError) as error:
+        # problems found in the shape or the requested build: name the input file
+        where = f"{args.file}: " if getattr(args, "file", None) and str(args.file) not in str(error) else ""
+        print(f"shtools {args.command}: error: {where}{error}", file=sys.stderr)
         return 2
     except OSError as error:
         where = f"{error.filename}: " if error.filename else ""
