@@ -1,0 +1,122 @@
+"""Broad phase: a cell list that builds a Verlet pair list with a skin.
+
+A pair (i, j), i < j, is listed when |x_i - x_j| < reach_i + reach_j with
+reach = bounding radius + skin / 2; the list stays valid until some particle
+has moved more than skin / 2 (rotation does not matter: bounding spheres are
+centred on the centroid). Build cost is O(N).
+"""
+
+import numpy as np
+
+from ._jit import kernel
+
+
+@kernel
+def build_pairs(position, reach):
+    """Sorted pair list (P, 2) int64 of all i < j with |x_i - x_j| < reach_i + reach_j.
+
+    position (N, 3) m; reach (N,) m. Cells are 2 max(reach) wide, so only the
+    27 neighbouring cells can hold a partner.
+    """
+    n = position.shape[0]
+    if n < 2:
+        return np.zeros((0, 2), dtype=np.int64)
+    size = 2.0 * reach.max()
+    low = np.empty(3)
+    dims = np.empty(3, dtype=np.int64)
+    for a in range(3):
+        low[a] = position[:, a].min() - 1e-12
+        dims[a] = int((position[:, a].max() - low[a]) / size) + 1
+    ncell = dims[0] * dims[1] * dims[2]
+    cell = np.empty(n, dtype=np.int64)
+    coords = np.empty((n, 3), dtype=np.int64)
+    for p in range(n):
+        for a in range(3):
+            coords[p, a] = min(int((position[p, a] - low[a]) / size), dims[a] - 1)
+        cell[p] = (coords[p, 0] * dims[1] + coords[p, 1]) * dims[2] + coords[p, 2]
+    start = np.zeros(ncell + 1, dtype=np.int64)
+    for p in range(n):
+        start[cell[p] + 1] += 1
+    for c in range(ncell):
+        start[c + 1] += start[c]
+    members = np.empty(n, dtype=np.int64)
+    fill = start[:-1].copy()
+    for p in range(n):  # ascending p: each cell's members are sorted
+        members[fill[cell[p]]] = p
+        fill[cell[p]] += 1
+    # two passes: count partners per particle, then write them
+    counts = np.zeros(n, dtype=np.int64)
+    for sweep in range(2):
+        if sweep == 1:
+            offsets = np.zeros(n + 1, dtype=np.int64)
+            for p in range(n):
+                offsets[p + 1] = offsets[p] + counts[p]
+            pairs = np.empty((offsets[n], 2), dtype=np.int64)
+            cursor = offsets[:-1].copy()
+        for i in range(n):
+            cx, cy, cz = coords[i, 0], coords[i, 1], coords[i, 2]
+            for dx in range(max(cx - 1, 0), min(cx + 2, dims[0])):
+                for dy in range(max(cy - 1, 0), min(cy + 2, dims[1])):
+                    for dz in range(max(cz - 1, 0), min(cz + 2, dims[2])):
+                        c = (dx * dims[1] + dy) * dims[2] + dz
+                        for k in range(start[c], start[c + 1]):
+                            j = members[k]
+                            if j <= i:
+                                continue
+                            d0 = position[i, 0] - position[j, 0]
+                            d1 = position[i, 1] - position[j, 1]
+                            d2 = position[i, 2] - position[j, 2]
+                            limit = reach[i] + reach[j]
+                            if d0 * d0 + d1 * d1 + d2 * d2 < limit * limit:
+                                if sweep == 0:
+                                    counts[i] += 1
+                                else:
+                                    pairs[cursor[i], 0] = i
+                                    pairs[cursor[i], 1] = j
+                                    cursor[i] += 1
+    # partners of each i come cell by cell; sort them so the list is canonical
+    for i in range(n):
+        segment = pairs[offsets[i]:offsets[i + 1], 1]
+        segment[:] = np.sort(segment)
+    return pairs
+
+
+@kernel
+def pair_incidence(pairs, n):
+    """CSR of the pairs each particle belongs to, in pair order.
+
+    Returns (offsets (n+1,), pair_index (2P,), side (2P,)) with side 0 where the
+    particle is the pair's first member and 1 where it is the second. Summing a
+    particle's contributions in this fixed order makes the force reduction
+    race-free and independent of the thread count.
+    """
+    count = np.zeros(n + 1, dtype=np.int64)
+    for k in range(pairs.shape[0]):
+        count[pairs[k, 0] + 1] += 1
+        count[pairs[k, 1] + 1] += 1
+    for p in range(n):
+        count[p + 1] += count[p]
+    index = np.empty(2 * pairs.shape[0], dtype=np.int64)
+    side = np.empty(2 * pairs.shape[0], dtype=np.int64)
+    fill = count[:-1].copy()
+    for k in range(pairs.shape[0]):
+        for s in range(2):
+            p = pairs[k, s]
+            index[fill[p]] = k
+            side[fill[p]] = s
+            fill[p] += 1
+    return count, index, side
+
+
+@kernel
+def max_displacement_squared(position, reference):
+    """Largest squared distance any particle moved since ``reference`` (m^2)."""
+    best = 0.0
+    for p in range(position.shape[0]):
+        d0 = position[p, 0] - reference[p, 0]
+        d1 = position[p, 1] - reference[p, 1]
+        d2 = position[p, 2] - reference[p, 2]
+        d = d0 * d0 + d1 * d1 + d2 * d2
+        if d > best:
+            best = d
+    return best

@@ -1,0 +1,138 @@
+"""From detected contacts to forces: history matching and the Table 1 law.
+
+A contact slot stores (delta, F_n, normal (3), anchor (3), holder) in GEOMETRY
+columns and its tangential spring (3) apart. The anchor is the contact point
+in a frame fixed to one body (the grid holder for particle pairs, the
+particle for walls); a new contact inherits the spring of the old slot of the
+same pair (or particle-wall) whose anchor is nearest, if within the matching
+distance. This keeps separate patches of a concave pair apart from step to
+step without searching the whole contact list.
+"""
+
+import numpy as np
+
+from . import laws, quaternion
+from ._jit import kernel
+
+GEOMETRY = 9  # delta, F_n, n0, n1, n2, a0, a1, a2, holder
+# material parameter vector
+E_STAR, POISSON, FRICTION, ROLLING, DAMP_N, DAMP_T = 0, 1, 2, 3, 4, 5
+
+
+@kernel
+def cross(a0, a1, a2, b0, b1, b2):
+    return a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0
+
+
+@kernel
+def respond(count, c_delta, c_normal, c_point,
+            x_n, v_n, w_n, radius_n,
+            x_g, v_g, w_g, radius_g, g_is_wall,
+            q_anchor, x_anchor,
+            old_count, slot_geometry, slot_spring, old_anchor, old_spring, used, match_distance,
+            r_star, m_star, spin_inertia, material, dt,
+            out_force, out_torque_n, out_torque_g):
+    """Forces of ``count`` new contacts on the node holder n (and the opposite on g).
+
+    x, v, w: position, velocity, world angular velocity (3,) of n and g; for a
+    wall (g_is_wall) x_g is unused and the wall velocity at a point p is
+    w_g x p (a drum turning about the z axis through the origin).
+    slot_geometry (MAX, GEOMETRY) / slot_spring (MAX, 3) hold the old slots on
+    entry (old_count rows) and the new ones on exit (count rows).
+    out_force, out_torque_n, out_torque_g (3,) are accumulated into.
+    Returns the largest overlap of the new contacts.
+    """
+    # copy the old slots aside: the new ones overwrite them
+    for s in range(old_count):
+        used[s] = False
+        for e in range(3):
+            old_anchor[s, e] = slot_geometry[s, 5 + e]
+            old_spring[s, e] = slot_spring[s, e]
+    deepest = 0.0
+    match2 = match_distance * match_distance
+    for c in range(count):
+        delta = c_delta[c]
+        if delta > deepest:
+            deepest = delta
+        n0, n1, n2 = c_normal[c, 0], c_normal[c, 1], c_normal[c, 2]
+        p0, p1, p2 = c_point[c, 0], c_point[c, 1], c_point[c, 2]
+        a0, a1, a2 = quaternion.rotate_inverse(q_anchor, p0 - x_anchor[0], p1 - x_anchor[1], p2 - x_anchor[2])
+        best = -1
+        best_d = match2
+        for s in range(old_count):
+            if used[s]:
+                continue
+            e0 = a0 - old_anchor[s, 0]
+            e1 = a1 - old_anchor[s, 1]
+            e2 = a2 - old_anchor[s, 2]
+            d = e0 * e0 + e1 * e1 + e2 * e2
+            if d < best_d:
+                best_d = d
+                best = s
+        if best >= 0:
+            used[best] = True
+            s0, s1, s2 = old_spring[best, 0], old_spring[best, 1], old_spring[best, 2]
+        else:
+            s0 = s1 = s2 = 0.0
+        # relative velocity of n with respect to g at the contact point
+        rn0, rn1, rn2 = p0 - x_n[0], p1 - x_n[1], p2 - x_n[2]
+        u0, u1, u2 = cross(w_n[0], w_n[1], w_n[2], rn0, rn1, rn2)
+        if g_is_wall:
+            rg0, rg1, rg2 = p0, p1, p2
+            g0, g1, g2 = cross(w_g[0], w_g[1], w_g[2], p0, p1, p2)
+        else:
+            rg0, rg1, rg2 = p0 - x_g[0], p1 - x_g[1], p2 - x_g[2]
+            g0, g1, g2 = cross(w_g[0], w_g[1], w_g[2], rg0, rg1, rg2)
+            g0 += v_g[0]
+            g1 += v_g[1]
+            g2 += v_g[2]
+        vr0 = v_n[0] + u0 - g0
+        vr1 = v_n[1] + u1 - g1
+        vr2 = v_n[2] + u2 - g2
+        vn = vr0 * n0 + vr1 * n1 + vr2 * n2
+        elastic, fn = laws.normal_force(delta, vn, material[E_STAR], r_star, m_star, material[DAMP_N])
+        f0, f1, f2, s0, s1, s2, sliding = laws.tangential_force(
+            elastic, delta, s0, s1, s2, vr0, vr1, vr2, n0, n1, n2, dt, material[POISSON], m_star,
+            material[FRICTION], material[DAMP_T])
+        f0 += fn * n0
+        f1 += fn * n1
+        f2 += fn * n2
+        out_force[0] += f0
+        out_force[1] += f1
+        out_force[2] += f2
+        t0, t1, t2 = cross(rn0, rn1, rn2, f0, f1, f2)
+        out_torque_n[0] += t0
+        out_torque_n[1] += t1
+        out_torque_n[2] += t2
+        if not g_is_wall:
+            t0, t1, t2 = cross(rg0, rg1, rg2, -f0, -f1, -f2)
+            out_torque_g[0] += t0
+            out_torque_g[1] += t1
+            out_torque_g[2] += t2
+        # rolling friction against the relative spin
+        o0 = w_n[0] - w_g[0]
+        o1 = w_n[1] - w_g[1]
+        o2 = w_n[2] - w_g[2]
+        spin = np.sqrt(o0 * o0 + o1 * o1 + o2 * o2)
+        if spin > 0.0 and material[ROLLING] > 0.0:
+            mn = laws.rolling_torque_magnitude(material[ROLLING], radius_n, fn, spin, spin_inertia, dt) / spin
+            out_torque_n[0] -= mn * o0
+            out_torque_n[1] -= mn * o1
+            out_torque_n[2] -= mn * o2
+            if not g_is_wall:
+                mg = laws.rolling_torque_magnitude(material[ROLLING], radius_g, fn, spin, spin_inertia, dt) / spin
+                out_torque_g[0] += mg * o0
+                out_torque_g[1] += mg * o1
+                out_torque_g[2] += mg * o2
+        slot_geometry[c, 0] = delta
+        slot_geometry[c, 1] = fn
+        slot_geometry[c, 2] = n0
+        slot_geometry[c, 3] = n1
+        slot_geometry[c, 4] = n2
+        slot_geometry[c, 5] = a0
+        slot_geometry[c, 6] = a1
+        slot_geometry[c, 7] = a2
+        slot_spring[c, 0] = s0
+        slot_spring[c, 1] = s1
+        slot_spring[c, 2] = s2
+    return deepest

@@ -1,0 +1,51 @@
+"""Trilinear level-set sampling, Eqs. (5)-(9), on a template grid stored flat."""
+
+import numpy as np
+
+from ._jit import kernel
+
+
+@kernel
+def sample(values, offset, nx, ny, nz, ox, oy, oz, spacing, x, y, z):
+    """phi and grad(phi) at body-frame point (x, y, z) of one template grid.
+
+    values[offset + (i * ny + j) * nz + k] is phi at origin + spacing (i, j, k).
+    Returns (inside_grid, phi, gx, gy, gz); outside the grid inside_grid is False.
+    """
+    fx = (x - ox) / spacing  # Eq. (5)
+    fy = (y - oy) / spacing
+    fz = (z - oz) / spacing
+    if fx < 0.0 or fy < 0.0 or fz < 0.0 or fx > nx - 1 or fy > ny - 1 or fz > nz - 1:
+        return False, 0.0, 0.0, 0.0, 0.0
+    i = min(int(fx), nx - 2)
+    j = min(int(fy), ny - 2)
+    k = min(int(fz), nz - 2)
+    fx -= i
+    fy -= j
+    fz -= k
+    base = offset + (i * ny + j) * nz + k
+    c000 = values[base]
+    c001 = values[base + 1]
+    c010 = values[base + nz]
+    c011 = values[base + nz + 1]
+    c100 = values[base + ny * nz]
+    c101 = values[base + ny * nz + 1]
+    c110 = values[base + ny * nz + nz]
+    c111 = values[base + ny * nz + nz + 1]
+    # Eq. (6) factored: interpolate along z, then y, then x
+    c00 = c000 + (c001 - c000) * fz
+    c01 = c010 + (c011 - c010) * fz
+    c10 = c100 + (c101 - c100) * fz
+    c11 = c110 + (c111 - c110) * fz
+    c0 = c00 + (c01 - c00) * fy
+    c1 = c10 + (c11 - c10) * fy
+    phi = c0 + (c1 - c0) * fx
+    # Eqs. (7)-(9), divided by the spacing to give a physical gradient
+    gx = (c1 - c0) / spacing
+    gy = ((1.0 - fx) * (c01 - c00) + fx * (c11 - c10)) / spacing
+    d00 = c001 - c000
+    d01 = c011 - c010
+    d10 = c101 - c100
+    d11 = c111 - c110
+    gz = ((1.0 - fx) * ((1.0 - fy) * d00 + fy * d01) + fx * ((1.0 - fy) * d10 + fy * d11)) / spacing
+    return True, phi, gx, gy, gz

@@ -1,0 +1,99 @@
+"""Unit quaternions (w, x, y, z), body -> world, and the free-rotor step.
+
+The rotation of an asymmetric rigid body uses the symmetric splitting of
+Dullweber, Leimkuhler & McLachlan (J. Chem. Phys. 107, 5840, 1997): the free
+rotor's kinetic energy L1^2/2I1 + L2^2/2I2 + L3^2/2I3 is split into its three
+terms, each of which is a rotation about one principal axis that can be done
+exactly; the composition x(h/2) y(h/2) z(h) y(h/2) x(h/2) is symplectic and
+time-reversible, keeps |L| exactly, and keeps the energy bounded.
+"""
+
+import numpy as np
+
+from ._jit import kernel
+
+
+@kernel
+def multiply(a, b):
+    """Hamilton product a (x) b of two quaternions (4,)."""
+    return np.array([
+        a[0] * b[0] - a[1] * b[1] - a[2] * b[2] - a[3] * b[3],
+        a[0] * b[1] + a[1] * b[0] + a[2] * b[3] - a[3] * b[2],
+        a[0] * b[2] - a[1] * b[3] + a[2] * b[0] + a[3] * b[1],
+        a[0] * b[3] + a[1] * b[2] - a[2] * b[1] + a[3] * b[0],
+    ])
+
+
+@kernel
+def rotate(q, v0, v1, v2):
+    """Rotate the body-frame vector (v0, v1, v2) to the world frame; returns a tuple."""
+    w, x, y, z = q[0], q[1], q[2], q[3]
+    # t = 2 u x v; v' = v + w t + u x t
+    t0 = 2.0 * (y * v2 - z * v1)
+    t1 = 2.0 * (z * v0 - x * v2)
+    t2 = 2.0 * (x * v1 - y * v0)
+    return (v0 + w * t0 + (y * t2 - z * t1),
+            v1 + w * t1 + (z * t0 - x * t2),
+            v2 + w * t2 + (x * t1 - y * t0))
+
+
+@kernel
+def rotate_inverse(q, v0, v1, v2):
+    """Rotate the world-frame vector (v0, v1, v2) into the body frame; returns a tuple."""
+    w, x, y, z = q[0], -q[1], -q[2], -q[3]
+    t0 = 2.0 * (y * v2 - z * v1)
+    t1 = 2.0 * (z * v0 - x * v2)
+    t2 = 2.0 * (x * v1 - y * v0)
+    return (v0 + w * t0 + (y * t2 - z * t1),
+            v1 + w * t1 + (z * t0 - x * t2),
+            v2 + w * t2 + (x * t1 - y * t0))
+
+
+@kernel
+def _rotate_about_body_axis(q, L, axis, angle):
+    """The body turns by ``angle`` about its own principal axis ``axis``.
+
+    q (4,) and the body angular momentum L (3,) are updated in place: the
+    orientation gains the rotation, and L (fixed in space) is seen turned by
+    -angle in the body frame.
+    """
+    c = np.cos(0.5 * angle)
+    s = np.sin(0.5 * angle)
+    w, x, y, z = q[0], q[1], q[2], q[3]
+    if axis == 0:
+        q[0], q[1], q[2], q[3] = w * c - x * s, x * c + w * s, y * c + z * s, z * c - y * s
+        ca, sa = np.cos(angle), np.sin(angle)
+        l1, l2 = L[1], L[2]
+        L[1] = ca * l1 + sa * l2
+        L[2] = -sa * l1 + ca * l2
+    elif axis == 1:
+        q[0], q[1], q[2], q[3] = w * c - y * s, x * c - z * s, y * c + w * s, z * c + x * s
+        ca, sa = np.cos(angle), np.sin(angle)
+        l0, l2 = L[0], L[2]
+        L[0] = ca * l0 - sa * l2
+        L[2] = sa * l0 + ca * l2
+    else:
+        q[0], q[1], q[2], q[3] = w * c - z * s, x * c + y * s, y * c - x * s, z * c + w * s
+        ca, sa = np.cos(angle), np.sin(angle)
+        l0, l1 = L[0], L[1]
+        L[0] = ca * l0 + sa * l1
+        L[1] = -sa * l0 + ca * l1
+
+
+@kernel
+def free_rotation(q, L, inertia, h):
+    """Advance orientation q (4,) and body angular momentum L (3,) of a free rotor by h (s).
+
+    inertia (3,): principal moments. Symmetric DLM splitting (module docstring);
+    q is renormalised afterwards.
+    """
+    _rotate_about_body_axis(q, L, 0, 0.5 * h * L[0] / inertia[0])
+    _rotate_about_body_axis(q, L, 1, 0.5 * h * L[1] / inertia[1])
+    _rotate_about_body_axis(q, L, 2, h * L[2] / inertia[2])
+    _rotate_about_body_axis(q, L, 1, 0.5 * h * L[1] / inertia[1])
+    _rotate_about_body_axis(q, L, 0, 0.5 * h * L[0] / inertia[0])
+    norm = np.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
+    q[0] /= norm
+    q[1] /= norm
+    q[2] /= norm
+    q[3] /= norm

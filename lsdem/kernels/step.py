@@ -1,0 +1,291 @@
+"""The time loop: many velocity-Verlet steps per call, all inside numba.
+
+Loop order of one step (HOOMD-style, documented so checkpoints can resume it):
+ 1. half kick: v += dt/2 F/m, L_body += dt/2 R^T T (forces of the last step);
+ 2. drift: x += dt v; rotate q and L_body by the free-rotor splitting
+    (quaternion.free_rotation); world angular velocity from the new state;
+ 3. drum angle += omega dt;
+ 4. if some particle moved more than skin/2 since the last build, rebuild the
+    Verlet pair list and carry the contact slots over;
+ 5. forces: particle pairs in parallel, each pair writing only its own slots
+    and results; then per particle in parallel: gravity, the sum of its pair
+    results in pair order (race-free, thread-count independent), and walls;
+ 6. half kick with the new forces.
+Nothing in the loop depends on the thread count, so the same input gives the
+same bits on any number of threads.
+"""
+
+import numba
+import numpy as np
+from numba import prange
+
+from . import cells, forces, narrowphase, quaternion, walls as wallkernels
+from ._jit import kernel, parallel_kernel
+
+MAX_PATCHES = narrowphase.MAX_PATCHES
+
+
+@kernel
+def remap_slots(old_pairs, old_count, old_geometry, old_spring, new_pairs):
+    """Contact slots of a rebuilt pair list, carried over from the old one (both sorted)."""
+    count = np.zeros(new_pairs.shape[0], dtype=np.int64)
+    geometry = np.zeros((new_pairs.shape[0], MAX_PATCHES, forces.GEOMETRY))
+    spring = np.zeros((new_pairs.shape[0], MAX_PATCHES, 3))
+    a = 0
+    for b in range(new_pairs.shape[0]):
+        i, j = new_pairs[b, 0], new_pairs[b, 1]
+        while a < old_pairs.shape[0] and (old_pairs[a, 0] < i or (old_pairs[a, 0] == i and old_pairs[a, 1] < j)):
+            a += 1
+        if a < old_pairs.shape[0] and old_pairs[a, 0] == i and old_pairs[a, 1] == j:
+            count[b] = old_count[a]
+            geometry[b] = old_geometry[a]
+            spring[b] = old_spring[a]
+    return count, geometry, spring
+
+
+@kernel
+def _pair_contact(k, tid, pairs, x, v, q, omega, template, mass, inertia, radius, bound,
+                  t_sphere, t_radius, t_grid_offset, t_dims, t_origin, t_spacing, grid_values,
+                  t_node_offset, nodes, t_link, material, dt,
+                  p_count, p_geometry, p_spring,
+                  s_index, s_depth, s_normal, s_point, s_parent, s_deepest,
+                  c_delta, c_normal, c_point, old_anchor, old_spring, used, accumulate,
+                  pair_force, pair_torque):
+    i = pairs[k, 0]
+    j = pairs[k, 1]
+    for e in range(3):
+        pair_force[k, e] = 0.0
+        pair_torque[k, 0, e] = 0.0
+        pair_torque[k, 1, e] = 0.0
+    d0 = x[i, 0] - x[j, 0]
+    d1 = x[i, 1] - x[j, 1]
+    d2 = x[i, 2] - x[j, 2]
+    reach = bound[i] + bound[j]
+    if d0 * d0 + d1 * d1 + d2 * d2 >= reach * reach:
+        p_count[k] = 0
+        return 0.0, 0
+    ti = template[i]
+    tj = template[j]
+    sphere_i = t_sphere[ti]
+    sphere_j = t_sphere[tj]
+    # node holder n, grid holder g (see narrowphase's docstring)
+    if sphere_j or (not sphere_i and bound[i] <= bound[j]):
+        n, g = i, j
+    else:
+        n, g = j, i
+    tn = template[n]
+    tg = template[g]
+    overflow = 0
+    if sphere_i and sphere_j:
+        count = narrowphase.sphere_sphere(x[n], radius[n], x[g], radius[g], c_delta[tid], c_normal[tid], c_point[tid])
+    else:
+        count, overflow = narrowphase.levelset_pair(
+            nodes, t_node_offset[tn], t_node_offset[tn + 1], t_link[tn], x[n], q[n],
+            t_sphere[tg], t_radius[tg], grid_values, t_grid_offset[tg],
+            t_dims[tg, 0], t_dims[tg, 1], t_dims[tg, 2], t_origin[tg], t_spacing[tg],
+            bound[g], x[g], q[g], s_index[tid], s_depth[tid], s_normal[tid], s_point[tid], s_parent[tid],
+            s_deepest[tid], c_delta[tid], c_normal[tid], c_point[tid])
+    acc = accumulate[tid]
+    for r in range(3):
+        for e in range(3):
+            acc[r, e] = 0.0
+    r_star = forces_effective(radius[n], radius[g])
+    m_star = forces_effective(mass[n], mass[g])
+    spin = forces_effective(inertia[n].min(), inertia[g].min())
+    match = 0.5 * min(radius[n], radius[g])
+    deepest = forces.respond(count, c_delta[tid], c_normal[tid], c_point[tid],
+                             x[n], v[n], omega[n], radius[n], x[g], v[g], omega[g], radius[g], False,
+                             q[g], x[g], p_count[k], p_geometry[k], p_spring[k],
+                             old_anchor[tid], old_spring[tid], used[tid], match,
+                             r_star, m_star, spin, material, dt, acc[0], acc[1], acc[2])
+    p_count[k] = count
+    holder = 0.0 if n == i else 1.0
+    for c in range(count):
+        p_geometry[k, c, 8] = holder
+    sign = 1.0 if n == i else -1.0
+    for e in range(3):
+        pair_force[k, e] = sign * acc[0, e]
+        pair_torque[k, 0, e] = acc[1, e] if n == i else acc[2, e]
+        pair_torque[k, 1, e] = acc[2, e] if n == i else acc[1, e]
+    return deepest, overflow
+
+
+@kernel
+def forces_effective(a, b):
+    return a * b / (a + b)
+
+
+@kernel
+def _particle_forces(p, tid, gravity, omega_drum, x, v, q, omega, F, T, template, mass, inertia, radius, bound,
+                     t_sphere, t_node_offset, nodes, t_link, material, walls, dt,
+                     inc_offset, inc_index, inc_side, pair_force, pair_torque,
+                     w_count, w_geometry, w_spring,
+                     s_index, s_depth, s_normal, s_point, s_parent, s_deepest,
+                     c_delta, c_normal, c_point, old_anchor, old_spring, used, accumulate, wall_omega):
+    f0 = mass[p] * gravity[0]
+    f1 = mass[p] * gravity[1]
+    f2 = mass[p] * gravity[2]
+    t0 = 0.0
+    t1 = 0.0
+    t2 = 0.0
+    for e in range(inc_offset[p], inc_offset[p + 1]):
+        k = inc_index[e]
+        if inc_side[e] == 0:
+            f0 += pair_force[k, 0]
+            f1 += pair_force[k, 1]
+            f2 += pair_force[k, 2]
+            t0 += pair_torque[k, 0, 0]
+            t1 += pair_torque[k, 0, 1]
+            t2 += pair_torque[k, 0, 2]
+        else:
+            f0 -= pair_force[k, 0]
+            f1 -= pair_force[k, 1]
+            f2 -= pair_force[k, 2]
+            t0 += pair_torque[k, 1, 0]
+            t1 += pair_torque[k, 1, 1]
+            t2 += pair_torque[k, 1, 2]
+    tp = template[p]
+    acc = accumulate[tid]
+    overflow = 0
+    spin = inertia[p].min()
+    w_axis = wall_omega[tid]
+    for w in range(walls.shape[0]):
+        count, extra = wallkernels.wall_contacts(
+            walls[w], t_sphere[tp], radius[p], bound[p], x[p], q[p], nodes, t_node_offset[tp],
+            t_node_offset[tp + 1], t_link[tp], s_index[tid], s_depth[tid], s_normal[tid], s_point[tid],
+            s_parent[tid], s_deepest[tid], c_delta[tid], c_normal[tid], c_point[tid])
+        overflow += extra
+        if count == 0 and w_count[p, w] == 0:
+            continue
+        for r in range(3):
+            for e in range(3):
+                acc[r, e] = 0.0
+        w_axis[0] = 0.0
+        w_axis[1] = 0.0
+        w_axis[2] = omega_drum if wallkernels.wall_turns(walls[w]) else 0.0
+        forces.respond(count, c_delta[tid], c_normal[tid], c_point[tid],
+                       x[p], v[p], omega[p], radius[p], x[p], v[p], w_axis, np.inf, True,
+                       q[p], x[p], w_count[p, w], w_geometry[p, w], w_spring[p, w],
+                       old_anchor[tid], old_spring[tid], used[tid], 0.5 * radius[p],
+                       radius[p], mass[p], spin, material, dt, acc[0], acc[1], acc[2])
+        w_count[p, w] = count
+        f0 += acc[0, 0]
+        f1 += acc[0, 1]
+        f2 += acc[0, 2]
+        t0 += acc[1, 0]
+        t1 += acc[1, 1]
+        t2 += acc[1, 2]
+    F[p, 0] = f0
+    F[p, 1] = f1
+    F[p, 2] = f2
+    T[p, 0] = t0
+    T[p, 1] = t1
+    T[p, 2] = t2
+    return overflow
+
+
+@parallel_kernel
+def evaluate_forces(dt, gravity, omega_drum, x, v, q, omega, F, T, template, mass, inertia, radius, bound,
+                    t_sphere, t_radius, t_grid_offset, t_dims, t_origin, t_spacing, grid_values,
+                    t_node_offset, nodes, t_link, material, walls,
+                    pairs, p_count, p_geometry, p_spring, inc_offset, inc_index, inc_side,
+                    w_count, w_geometry, w_spring, scratch, pair_force, pair_torque):
+    """Stage 5 of the loop: all contact forces and torques for the current positions.
+
+    Returns the number of penetrating nodes that did not fit the scratch space
+    (should stay 0; a warning sign of huge overlaps).
+    """
+    (s_index, s_depth, s_normal, s_point, s_parent, s_deepest, c_delta, c_normal, c_point,
+     old_anchor, old_spring, used, accumulate, wall_omega) = scratch
+    overflow = 0
+    for k in prange(pairs.shape[0]):
+        tid = numba.get_thread_id()
+        deepest, extra = _pair_contact(
+            k, tid, pairs, x, v, q, omega, template, mass, inertia, radius, bound,
+            t_sphere, t_radius, t_grid_offset, t_dims, t_origin, t_spacing, grid_values,
+            t_node_offset, nodes, t_link, material, dt, p_count, p_geometry, p_spring,
+            s_index, s_depth, s_normal, s_point, s_parent, s_deepest,
+            c_delta, c_normal, c_point, old_anchor, old_spring, used, accumulate, pair_force, pair_torque)
+        overflow += extra
+    for p in prange(x.shape[0]):
+        tid = numba.get_thread_id()
+        extra = _particle_forces(
+            p, tid, gravity, omega_drum, x, v, q, omega, F, T, template, mass, inertia, radius, bound,
+            t_sphere, t_node_offset, nodes, t_link, material, walls, dt,
+            inc_offset, inc_index, inc_side, pair_force, pair_torque, w_count, w_geometry, w_spring,
+            s_index, s_depth, s_normal, s_point, s_parent, s_deepest,
+            c_delta, c_normal, c_point, old_anchor, old_spring, used, accumulate, wall_omega)
+        overflow += extra
+    return overflow
+
+
+@parallel_kernel
+def update_angular_velocity(q, L, inertia, omega):
+    """World angular velocity (N, 3) from body angular momentum and orientation."""
+    for p in prange(q.shape[0]):
+        a, b, c = quaternion.rotate(q[p], L[p, 0] / inertia[p, 0], L[p, 1] / inertia[p, 1], L[p, 2] / inertia[p, 2])
+        omega[p, 0] = a
+        omega[p, 1] = b
+        omega[p, 2] = c
+
+
+@parallel_kernel
+def _kick(dt, x, v, q, L, F, T, mass):
+    half = 0.5 * dt
+    for p in prange(x.shape[0]):
+        for e in range(3):
+            v[p, e] += half * F[p, e] / mass[p]
+        b0, b1, b2 = quaternion.rotate_inverse(q[p], T[p, 0], T[p, 1], T[p, 2])
+        L[p, 0] += half * b0
+        L[p, 1] += half * b1
+        L[p, 2] += half * b2
+
+
+@parallel_kernel
+def _drift(dt, x, v, q, L, inertia):
+    for p in prange(x.shape[0]):
+        for e in range(3):
+            x[p, e] += dt * v[p, e]
+        quaternion.free_rotation(q[p], L[p], inertia[p], dt)
+
+
+@kernel
+def advance(n_steps, dt, skin, gravity, omega_drum, drum_angle,
+            x, v, q, L, F, T, omega, template, mass, inertia, radius, bound,
+            t_sphere, t_radius, t_grid_offset, t_dims, t_origin, t_spacing, grid_values,
+            t_node_offset, nodes, t_link, material, walls,
+            pairs, p_count, p_geometry, p_spring, inc_offset, inc_index, inc_side, reference,
+            w_count, w_geometry, w_spring, scratch, pair_force, pair_torque):
+    """Advance the state by ``n_steps`` steps of ``dt`` (loop order in the module docstring).
+
+    Arrays are updated in place where their size cannot change; the pair list
+    and everything sized by it may be rebuilt, so they are returned:
+    (drum_angle, pairs, p_count, p_geometry, p_spring, inc_offset, inc_index,
+    inc_side, pair_force, pair_torque, rebuilds, overflow).
+    """
+    rebuilds = 0
+    overflow = 0
+    limit = (0.5 * skin) ** 2
+    for step in range(n_steps):
+        _kick(dt, x, v, q, L, F, T, mass)
+        _drift(dt, x, v, q, L, inertia)
+        update_angular_velocity(q, L, inertia, omega)
+        drum_angle += omega_drum * dt
+        if cells.max_displacement_squared(x, reference) > limit:
+            new_pairs = cells.build_pairs(x, bound + 0.5 * skin)
+            p_count, p_geometry, p_spring = remap_slots(pairs, p_count, p_geometry, p_spring, new_pairs)
+            pairs = new_pairs
+            inc_offset, inc_index, inc_side = cells.pair_incidence(pairs, x.shape[0])
+            pair_force = np.zeros((pairs.shape[0], 3))
+            pair_torque = np.zeros((pairs.shape[0], 2, 3))
+            reference[:, :] = x
+            rebuilds += 1
+        overflow += evaluate_forces(
+            dt, gravity, omega_drum, x, v, q, omega, F, T, template, mass, inertia, radius, bound,
+            t_sphere, t_radius, t_grid_offset, t_dims, t_origin, t_spacing, grid_values,
+            t_node_offset, nodes, t_link, material, walls,
+            pairs, p_count, p_geometry, p_spring, inc_offset, inc_index, inc_side,
+            w_count, w_geometry, w_spring, scratch, pair_force, pair_torque)
+        _kick(dt, x, v, q, L, F, T, mass)
+    return (drum_angle, pairs, p_count, p_geometry, p_spring, inc_offset, inc_index, inc_side,
+            pair_force, pair_torque, rebuilds, overflow)

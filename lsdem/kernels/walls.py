@@ -1,0 +1,95 @@
+"""Walls: the drum (a cylinder and two end plates turning about z) and static planes.
+
+A wall is a row of ``walls`` (W, 8): kind, point (3), normal (3), radius.
+kind 0: the drum cylinder of inner ``radius`` about the z axis; kind 1: a
+plane that turns with the drum (an end plate); kind 2: a static plane.
+Normals point into the domain; phi_wall(p) > 0 inside the domain. A wall has
+infinite radius and mass in the contact law.
+"""
+
+import numpy as np
+
+from . import narrowphase, quaternion
+from ._jit import kernel
+
+CYLINDER = 0
+TURNING_PLANE = 1
+STATIC_PLANE = 2
+
+
+@kernel
+def wall_phi(wall, p0, p1, p2):
+    """Signed distance of a point from a wall (> 0 inside the domain) and the wall normal there."""
+    kind = int(wall[0])
+    if kind == CYLINDER:
+        r = np.sqrt(p0 * p0 + p1 * p1)
+        if r == 0.0:
+            return wall[7], 1.0, 0.0, 0.0
+        return wall[7] - r, -p0 / r, -p1 / r, 0.0
+    n0, n1, n2 = wall[4], wall[5], wall[6]
+    return (p0 - wall[1]) * n0 + (p1 - wall[2]) * n1 + (p2 - wall[3]) * n2, n0, n1, n2
+
+
+@kernel
+def wall_turns(wall):
+    return int(wall[0]) != STATIC_PLANE
+
+
+@kernel
+def wall_contacts(wall, is_sphere, radius, bound, x, q, nodes, node_start, node_stop, link,
+                  scratch_index, scratch_depth, scratch_normal, scratch_point, scratch_parent, deepest,
+                  out_delta, out_normal, out_point):
+    """Contacts of one particle with one wall; same outputs as ``narrowphase.levelset_pair``.
+
+    The normal points out of the wall into the particle. Returns (count, overflow).
+    """
+    centre, c0, c1, c2 = wall_phi(wall, x[0], x[1], x[2])
+    if centre >= bound:
+        return 0, 0
+    if is_sphere:
+        delta = radius - centre
+        if delta <= 0.0:
+            return 0, 0
+        out_delta[0] = delta
+        out_normal[0, 0] = c0
+        out_normal[0, 1] = c1
+        out_normal[0, 2] = c2
+        reach = radius - 0.5 * delta
+        out_point[0, 0] = x[0] - reach * c0
+        out_point[0, 1] = x[1] - reach * c1
+        out_point[0, 2] = x[2] - reach * c2
+        return 1, 0
+    capacity = scratch_index.shape[0]
+    m = 0
+    overflow = 0
+    for k in range(node_start, node_stop):
+        a0, a1, a2 = quaternion.rotate(q, nodes[k, 0], nodes[k, 1], nodes[k, 2])
+        p0 = x[0] + a0
+        p1 = x[1] + a1
+        p2 = x[2] + a2
+        phi, g0, g1, g2 = wall_phi(wall, p0, p1, p2)
+        if phi >= 0.0:
+            continue
+        if m == capacity:
+            overflow += 1
+            continue
+        scratch_index[m] = k
+        scratch_depth[m] = phi
+        scratch_normal[m, 0] = g0
+        scratch_normal[m, 1] = g1
+        scratch_normal[m, 2] = g2
+        scratch_point[m, 0] = p0
+        scratch_point[m, 1] = p1
+        scratch_point[m, 2] = p2
+        m += 1
+    if m == 0:
+        return 0, overflow
+    count = narrowphase.group_patches(m, scratch_index, scratch_depth, nodes, link, scratch_parent, deepest)
+    for c in range(count):
+        a = deepest[c]
+        delta = -scratch_depth[a]
+        out_delta[c] = delta
+        for e in range(3):
+            out_normal[c, e] = scratch_normal[a, e]
+            out_point[c, e] = scratch_point[a, e] + 0.5 * delta * scratch_normal[a, e]
+    return count, overflow

@@ -1,0 +1,198 @@
+"""Simulation: particles, walls and contacts advanced by the numba time loop.
+
+The Python side validates, owns the arrays and I/O; ``kernels.step.advance``
+does many steps per call. A run is a list of scheduled operations (frames,
+thermo rows, checkpoints) around ``advance`` calls of as many steps as fit
+before the next scheduled one (see ``lsdem.run``).
+"""
+
+from dataclasses import dataclass, field
+
+import numba
+import numpy as np
+
+from .kernels import cells, narrowphase, step
+from .kernels.forces import GEOMETRY
+from .state import DRUM_CYLINDER, Particles, State
+from .templates import TemplateTable
+
+PENETRATION_CAPACITY = 512  # penetrating nodes one contact search can hold
+
+
+@dataclass(frozen=True)
+class MaterialLaw:
+    """Table 1 parameters (SI): E* = E / (2 (1 - nu^2))."""
+
+    youngs_modulus: float
+    poisson_ratio: float
+    friction: float
+    rolling_friction: float
+    damping_normal: float
+    damping_tangential: float
+
+    @property
+    def effective_modulus(self):
+        return self.youngs_modulus / (2.0 * (1.0 - self.poisson_ratio ** 2))
+
+    def vector(self):
+        return np.array([self.effective_modulus, self.poisson_ratio, self.friction, self.rolling_friction,
+                         self.damping_normal, self.damping_tangential])
+
+
+@dataclass
+class Walls:
+    """Wall rows for the kernels (see ``kernels.walls``): (W, 8)."""
+
+    rows: np.ndarray = field(default_factory=lambda: np.zeros((0, 8)))
+    ids: list = field(default_factory=list)  # output id per row (-1 for the drum)
+
+    @classmethod
+    def drum(cls, radius, length):
+        rows = np.array([
+            [0, 0, 0, 0, 0, 0, 0, radius],
+            [1, 0, 0, -0.5 * length, 0, 0, 1, 0],
+            [1, 0, 0, 0.5 * length, 0, 0, -1, 0],
+        ], dtype=float)
+        return cls(rows, [DRUM_CYLINDER] * 3)
+
+    def with_plane(self, point, normal, wall_id):
+        normal = np.asarray(normal, float)
+        normal = normal / np.linalg.norm(normal)
+        row = np.concatenate([[2.0], np.asarray(point, float), normal, [0.0]])
+        return Walls(np.vstack([self.rows, row]), self.ids + [wall_id])
+
+
+def _scratch(threads, capacity):
+    return (
+        np.zeros((threads, capacity), dtype=np.int64),
+        np.zeros((threads, capacity)),
+        np.zeros((threads, capacity, 3)),
+        np.zeros((threads, capacity, 3)),
+        np.zeros((threads, capacity), dtype=np.int64),
+        np.zeros((threads, narrowphase.MAX_PATCHES), dtype=np.int64),
+        np.zeros((threads, narrowphase.MAX_PATCHES)),
+        np.zeros((threads, narrowphase.MAX_PATCHES, 3)),
+        np.zeros((threads, narrowphase.MAX_PATCHES, 3)),
+        np.zeros((threads, narrowphase.MAX_PATCHES, 3)),
+        np.zeros((threads, narrowphase.MAX_PATCHES, 3)),
+        np.zeros((threads, narrowphase.MAX_PATCHES), dtype=np.bool_),
+        np.zeros((threads, 3, 3)),
+        np.zeros((threads, 3)),
+    )
+
+
+class Simulation:
+    """Particles of given templates with a contact law, optional drum and planes.
+
+    templates : list of shtools ParticleTemplate; particles : Particles;
+    state : State (modified in place); material : MaterialLaw; walls : Walls;
+    gravity (3,) m/s^2; dt (s); skin (m) of the Verlet list (default 0.2 of the
+    smallest equivalent radius).
+    """
+
+    def __init__(self, templates, particles, state, material, walls=None, gravity=(0.0, 0.0, 0.0), dt=1e-5,
+                 skin=None, omega_drum=0.0, drum_angle=0.0):
+        self.templates = list(templates)
+        self.table = TemplateTable.from_templates(self.templates)
+        self.particles = particles
+        self.state = state
+        self.material = material
+        self.walls = walls if walls is not None else Walls()
+        self.gravity = np.asarray(gravity, dtype=float)
+        self.dt = float(dt)
+        self.skin = float(skin) if skin is not None else 0.2 * float(particles.radius.min())
+        self.omega_drum = float(omega_drum)
+        self.drum_angle = float(drum_angle)
+        n = particles.count
+        self.omega = np.zeros((n, 3))
+        step.update_angular_velocity(state.quaternion, state.angular_momentum, particles.inertia, self.omega)
+        self._scratch = _scratch(numba.config.NUMBA_NUM_THREADS, PENETRATION_CAPACITY)
+        w = len(self.walls.rows)
+        self.wall_count = np.zeros((n, w), dtype=np.int64)
+        self.wall_geometry = np.zeros((n, w, narrowphase.MAX_PATCHES, GEOMETRY))
+        self.wall_spring = np.zeros((n, w, narrowphase.MAX_PATCHES, 3))
+        self.rebuilds = 0
+        self.overflow = 0
+        self._build_pairs()
+        self.evaluate_forces()
+
+    # -- pair list -------------------------------------------------------------------------
+    def _build_pairs(self):
+        x = self.state.position
+        self.pairs = cells.build_pairs(x, self.particles.bounding_radius + 0.5 * self.skin)
+        old = getattr(self, "pair_count", None)
+        if old is None:
+            self.pair_count = np.zeros(len(self.pairs), dtype=np.int64)
+            self.pair_geometry = np.zeros((len(self.pairs), narrowphase.MAX_PATCHES, GEOMETRY))
+            self.pair_spring = np.zeros((len(self.pairs), narrowphase.MAX_PATCHES, 3))
+        self.incidence = cells.pair_incidence(self.pairs, self.particles.count)
+        self.pair_force = np.zeros((len(self.pairs), 3))
+        self.pair_torque = np.zeros((len(self.pairs), 2, 3))
+        self.reference = x.copy()
+
+    def _common(self):
+        p, s = self.particles, self.state
+        return (s.position, s.velocity, s.quaternion, s.angular_momentum, s.force, s.torque, self.omega,
+                p.template, p.mass, p.inertia, p.radius, p.bounding_radius,
+                *self.table.kernel_arguments(), self.material.vector(), self.walls.rows)
+
+    def evaluate_forces(self):
+        """Forces and torques at the current state (used before the first step)."""
+        s, p = self.state, self.particles
+        step.update_angular_velocity(s.quaternion, s.angular_momentum, p.inertia, self.omega)
+        self.overflow += step.evaluate_forces(
+            self.dt, self.gravity, self.omega_drum, s.position, s.velocity, s.quaternion, self.omega,
+            s.force, s.torque, p.template, p.mass, p.inertia, p.radius, p.bounding_radius,
+            *self.table.kernel_arguments(), self.material.vector(), self.walls.rows,
+            self.pairs, self.pair_count, self.pair_geometry, self.pair_spring, *self.incidence,
+            self.wall_count, self.wall_geometry, self.wall_spring, self._scratch, self.pair_force, self.pair_torque)
+
+    def advance(self, n_steps):
+        """Run ``n_steps`` time steps inside numba."""
+        result = step.advance(
+            int(n_steps), self.dt, self.skin, self.gravity, self.omega_drum, self.drum_angle, *self._common(),
+            self.pairs, self.pair_count, self.pair_geometry, self.pair_spring, *self.incidence, self.reference,
+            self.wall_count, self.wall_geometry, self.wall_spring, self._scratch, self.pair_force, self.pair_torque)
+        (self.drum_angle, self.pairs, self.pair_count, self.pair_geometry, self.pair_spring, off, idx, side,
+         self.pair_force, self.pair_torque, rebuilds, overflow) = result
+        self.incidence = (off, idx, side)
+        self.rebuilds += rebuilds
+        self.overflow += overflow
+
+    # -- observables -------------------------------------------------------------------------
+    def angular_velocity(self):
+        return self.state.angular_velocity(self.particles.inertia)
+
+    def kinetic_energy(self):
+        """(translational, rotational) kinetic energy, J."""
+        s, p = self.state, self.particles
+        translational = 0.5 * float(np.sum(p.mass * np.sum(s.velocity ** 2, axis=1)))
+        rotational = 0.5 * float(np.sum(s.angular_momentum ** 2 / p.inertia))
+        return translational, rotational
+
+    def contacts(self):
+        """Current contacts as flat arrays: i, j (< 0: a wall), normal_force (N), normal (., 3),
+        overlap (m). The normal is the direction of the normal force on i."""
+        rows_i, rows_j, fn, normal, overlap = [], [], [], [], []
+        k, c = np.nonzero(np.arange(self.pair_geometry.shape[1])[None, :] < self.pair_count[:, None])
+        if len(k):
+            geometry = self.pair_geometry[k, c]
+            sign = np.where(geometry[:, 8] == 0.0, 1.0, -1.0)
+            rows_i.append(self.pairs[k, 0])
+            rows_j.append(self.pairs[k, 1])
+            fn.append(geometry[:, 1])
+            normal.append(geometry[:, 2:5] * sign[:, None])
+            overlap.append(geometry[:, 0])
+        p, w, c = np.nonzero(np.arange(self.wall_geometry.shape[2])[None, None, :] < self.wall_count[:, :, None])
+        if len(p):
+            geometry = self.wall_geometry[p, w, c]
+            rows_i.append(p)
+            rows_j.append(np.asarray(self.walls.ids, dtype=np.int64)[w])
+            fn.append(geometry[:, 1])
+            normal.append(geometry[:, 2:5])
+            overlap.append(geometry[:, 0])
+        if not rows_i:
+            return {"i": np.zeros(0, np.int64), "j": np.zeros(0, np.int64), "normal_force": np.zeros(0),
+                    "normal": np.zeros((0, 3)), "overlap": np.zeros(0)}
+        return {"i": np.concatenate(rows_i), "j": np.concatenate(rows_j), "normal_force": np.concatenate(fn),
+                "normal": np.concatenate(normal), "overlap": np.concatenate(overlap)}
