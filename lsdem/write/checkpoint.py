@@ -1,0 +1,256 @@
+"""RUN/checkpoints/step_XXXXXXXXXX.h5: everything a run needs to continue bit for bit.
+
+A checkpoint holds the ``State`` arrays, the rows in use of the
+``ContactHistory`` (with its capacity, restored on load), the ``Clock``
+scalars including the RNG state, and an ``extra`` dict (JSON values and/or
+numpy arrays at its top level). Arrays are stored as they are (dtype and
+shape), everything else as JSON: exact for Python and numpy ints and floats,
+while tuples and nested arrays come back as lists. A sha256 over all of it is stored and
+checked on load.
+
+Files are written under a temporary name in the same folder, fsynced and
+renamed, so a checkpoint either exists whole or not at all; the oldest beyond
+``keep`` are then deleted, and so are checkpoints of later steps than the one
+written (they belong to a timeline the resumed run abandoned).
+"""
+
+import hashlib
+import json
+import os
+import re
+import tempfile
+from dataclasses import fields
+from pathlib import Path
+
+import numpy as np
+
+from ..state import Clock, ContactHistory, State
+
+FORMAT = "lsdem-checkpoint"
+VERSION = 1
+FOLDER = "checkpoints"
+NAME = "step_{:010d}.h5"
+_PATTERN = re.compile(r"^step_(\d{10,})\.h5$")
+# Every field of the dataclasses is stored, so a field added to them later is checkpointed too.
+STATE_FIELDS = tuple(f.name for f in fields(State))
+HISTORY_FIELDS = tuple(f.name for f in fields(ContactHistory) if f.name != "count")
+CLOCK_FIELDS = tuple(f.name for f in fields(Clock))
+
+
+class CheckpointError(ValueError):
+    """An unreadable, corrupt or foreign checkpoint file; the message names it."""
+
+    def __init__(self, path, message):
+        self.path = str(path)
+        super().__init__(f"{self.path}: {message}")
+
+
+def _json_default(value):
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, np.ndarray):  # e.g. the key of an MT19937 state; comes back as a list
+        return value.tolist()
+    raise TypeError(f"{type(value).__name__} is not JSON serialisable")
+
+
+def _dumps(value):
+    return json.dumps(value, sort_keys=True, default=_json_default, allow_nan=True)
+
+
+def _digest(arrays, clock_text, extra_text):
+    digest = hashlib.sha256()
+    for key in sorted(arrays):
+        value = np.ascontiguousarray(arrays[key])
+        digest.update(key.encode() + b"\0" + str(value.dtype).encode() + str(value.shape).encode())
+        digest.update(value.tobytes())
+    digest.update(b"clock\0" + clock_text.encode())
+    digest.update(b"extra\0" + extra_text.encode())
+    return digest.hexdigest()
+
+
+def checkpoint_dir(run_dir):
+    return Path(run_dir) / FOLDER
+
+
+def list_checkpoints(run_dir):
+    """(step, path) of the checkpoint files in the run folder, oldest first (temp files ignored)."""
+    folder = checkpoint_dir(run_dir)
+    if not folder.is_dir():
+        return []
+    found = []
+    for item in folder.iterdir():
+        match = _PATTERN.match(item.name)
+        if match and item.is_file():
+            found.append((int(match.group(1)), item))
+    return sorted(found)
+
+
+def _split_extra(extra):
+    arrays, plain = {}, {}
+    for key, value in (extra or {}).items():
+        if not isinstance(key, str) or "/" in key:
+            raise ValueError(f"checkpoint extra keys must be strings without '/', got {key!r}")
+        if isinstance(value, np.ndarray):
+            arrays[key] = value
+        else:
+            plain[key] = value
+    return arrays, plain
+
+
+def save_checkpoint(run_dir, clock, state, history, extra=None, keep=3):
+    """Write ``checkpoints/step_%010d.h5`` for ``clock.step`` atomically; returns its path.
+
+    Keeps the newest ``keep`` checkpoints and deletes any of a later step than this one.
+    """
+    import h5py
+
+    if keep < 1:
+        raise ValueError(f"keep must be at least 1, got {keep}")
+    folder = checkpoint_dir(run_dir)
+    folder.mkdir(parents=True, exist_ok=True)
+    step = int(clock.step)
+    if step < 0:
+        raise ValueError(f"clock.step must be >= 0, got {step}")
+    count = int(history.count)
+    if not 0 <= count <= len(history.i):
+        raise ValueError(f"history.count {count} outside its capacity {len(history.i)}")
+    arrays = {f"state/{k}": np.asarray(getattr(state, k)) for k in STATE_FIELDS}
+    arrays.update({f"history/{k}": np.asarray(getattr(history, k))[:count] for k in HISTORY_FIELDS})
+    extra_arrays, extra_plain = _split_extra(extra)
+    arrays.update({f"extra/{k}": v for k, v in extra_arrays.items()})
+    clock_record = {k: getattr(clock, k) for k in CLOCK_FIELDS}
+    clock_record["step"] = step
+    clock_text, extra_text = _dumps(clock_record), _dumps(extra_plain)
+
+    path = folder / NAME.format(step)
+    fd, tmp = tempfile.mkstemp(dir=folder, prefix=f".{path.name}.", suffix=".tmp")
+    os.close(fd)
+    try:
+        with h5py.File(tmp, "w") as h5:
+            h5.attrs["format"] = FORMAT
+            h5.attrs["version"] = VERSION
+            h5.attrs["clock"] = clock_text
+            h5.attrs["extra"] = extra_text
+            h5.attrs["history_capacity"] = len(history.i)
+            h5.attrs["history_count"] = count
+            h5.attrs["sha256"] = _digest(arrays, clock_text, extra_text)
+            for key, value in arrays.items():
+                h5.create_dataset(key, data=value)
+        with open(tmp, "rb") as handle:
+            os.fsync(handle.fileno())
+        os.chmod(tmp, 0o644)
+        os.replace(tmp, path)
+        _fsync_dir(folder)
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+    _prune(run_dir, step, keep)
+    return path
+
+
+def _fsync_dir(folder):
+    try:
+        fd = os.open(folder, os.O_RDONLY)
+    except OSError:
+        return
+    try:
+        os.fsync(fd)
+    except OSError:
+        pass
+    finally:
+        os.close(fd)
+
+
+def _prune(run_dir, step, keep):
+    existing = list_checkpoints(run_dir)
+    for other, item in existing:
+        if other > step:
+            item.unlink()
+    older = [item for other, item in existing if other <= step]
+    for item in older[:-keep]:
+        item.unlink()
+    for item in checkpoint_dir(run_dir).iterdir():  # temp files of an interrupted save
+        if item.name.startswith(".step_") and item.name.endswith(".tmp"):
+            item.unlink()
+
+
+def load_checkpoint(path):
+    """(clock, state, history, extra) from a checkpoint, after checking its sha256."""
+    import h5py
+
+    path = Path(path)
+    if not path.exists():
+        raise FileNotFoundError(f"{path}: no such checkpoint")
+    try:
+        h5 = h5py.File(path, "r")
+    except OSError as error:
+        raise CheckpointError(path, f"not a readable HDF5 checkpoint ({error})") from None
+    try:
+        with h5:
+            if h5.attrs.get("format") != FORMAT:
+                raise CheckpointError(path, "not a checkpoint (missing format attribute)")
+            version = int(h5.attrs.get("version", -1))
+            if version != VERSION:
+                raise CheckpointError(path, f"checkpoint version {version}, this build reads {VERSION}")
+            clock_text = str(h5.attrs["clock"])
+            extra_text = str(h5.attrs["extra"])
+            capacity = int(h5.attrs["history_capacity"])
+            count = int(h5.attrs["history_count"])
+            stored = str(h5.attrs["sha256"])
+            arrays = {}
+
+            def collect(name, item):
+                if isinstance(item, h5py.Dataset):
+                    arrays[name] = np.asarray(item[()])
+
+            h5.visititems(collect)
+    except CheckpointError:
+        raise
+    except (KeyError, OSError, ValueError, RuntimeError) as error:
+        raise CheckpointError(path, f"corrupt checkpoint ({error})") from None
+    if _digest(arrays, clock_text, extra_text) != stored:
+        raise CheckpointError(path, "sha256 mismatch: the checkpoint is corrupted")
+    missing = [k for k in [f"state/{f}" for f in STATE_FIELDS] + [f"history/{f}" for f in HISTORY_FIELDS]
+               if k not in arrays]  # (an older file lacking a newer field cannot resume bit for bit)
+    if missing:
+        raise CheckpointError(path, f"incomplete checkpoint: missing /{missing[0]}")
+    record = json.loads(clock_text)
+    clock = Clock(**{k: record[k] for k in CLOCK_FIELDS if k in record})  # older files: defaults
+    state = State(**{k: arrays[f"state/{k}"] for k in STATE_FIELDS})
+    rows = {}
+    for key in HISTORY_FIELDS:
+        used = arrays[f"history/{key}"]
+        if len(used) != count:
+            raise CheckpointError(path, f"history/{key} holds {len(used)} rows, count is {count}")
+        full = np.zeros((max(capacity, count),) + used.shape[1:], dtype=used.dtype)
+        full[:count] = used
+        rows[key] = full
+    history = ContactHistory(**rows, count=count)
+    extra = json.loads(extra_text)
+    extra.update({k[len("extra/"):]: v for k, v in arrays.items() if k.startswith("extra/")})
+    return clock, state, history, extra
+
+
+def latest_checkpoint(run_dir):
+    """Path of the newest checkpoint that loads and verifies, or None.
+
+    Temp files are ignored; an unreadable or corrupt newest file is skipped
+    in favour of the one before it.
+    """
+    for _, path in reversed(list_checkpoints(run_dir)):
+        try:
+            load_checkpoint(path)
+        except (CheckpointError, OSError):
+            continue
+        return path
+    return None
+
+
+def load_latest(run_dir):
+    """(path, clock, state, history, extra) of the newest good checkpoint, or None (reads it once)."""
+    for _, path in reversed(list_checkpoints(run_dir)):
+        try:
+            return (path, *load_checkpoint(path))
+        except (CheckpointError, OSError):
+            continue
+    return None
