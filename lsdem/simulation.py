@@ -69,8 +69,12 @@ def _scratch(threads, capacity):
         np.zeros((threads, capacity, 3)),
         np.zeros((threads, capacity, 3)),
         np.zeros((threads, capacity), dtype=np.int64),
+        np.zeros((threads, capacity), dtype=np.int64),
+        np.zeros((threads, capacity), dtype=np.int64),
         np.zeros((threads, narrowphase.MAX_PATCHES), dtype=np.int64),
         np.zeros((threads, narrowphase.MAX_PATCHES)),
+        np.zeros((threads, narrowphase.MAX_PATCHES, 3)),
+        np.zeros((threads, narrowphase.MAX_PATCHES, 3)),
         np.zeros((threads, narrowphase.MAX_PATCHES, 3)),
         np.zeros((threads, narrowphase.MAX_PATCHES, 3)),
         np.zeros((threads, narrowphase.MAX_PATCHES, 3)),
@@ -91,7 +95,7 @@ class Simulation:
     """
 
     def __init__(self, templates, particles, state, material, walls=None, gravity=(0.0, 0.0, 0.0), dt=1e-5,
-                 skin=None, omega_drum=0.0, drum_angle=0.0):
+                 skin=None, omega_drum=0.0, drum_angle=0.0, initialize=True):
         self.templates = list(templates)
         self.table = TemplateTable.from_templates(self.templates)
         self.particles = particles
@@ -114,7 +118,8 @@ class Simulation:
         self.rebuilds = 0
         self.overflow = 0
         self._build_pairs()
-        self.evaluate_forces()
+        if initialize:  # a resumed run restores forces and contacts instead
+            self.evaluate_forces()
 
     # -- pair list -------------------------------------------------------------------------
     def _build_pairs(self):
@@ -158,6 +163,19 @@ class Simulation:
         self.incidence = (off, idx, side)
         self.rebuilds += rebuilds
         self.overflow += overflow
+
+    # -- exact restart --------------------------------------------------------------------
+    CONTACT_ARRAYS = ("pairs", "pair_count", "pair_geometry", "pair_spring", "pair_force", "pair_torque",
+                      "reference", "wall_count", "wall_geometry", "wall_spring")
+
+    def contact_arrays(self):
+        """Everything besides State that the next step depends on (for checkpoints)."""
+        return {name: getattr(self, name) for name in self.CONTACT_ARRAYS}
+
+    def restore_contacts(self, arrays):
+        for name in self.CONTACT_ARRAYS:
+            setattr(self, name, np.ascontiguousarray(arrays[name]))
+        self.incidence = cells.pair_incidence(self.pairs, self.particles.count)
 
     # -- observables -------------------------------------------------------------------------
     def angular_velocity(self):

@@ -25,13 +25,14 @@ class TemplateTable:
     grid_values: np.ndarray     # (G,) phi in m, C order within each grid
     node_offset: np.ndarray     # (T+1,) int64 into nodes
     nodes: np.ndarray           # (K, 3) body-frame surface nodes, m
+    node_areas: np.ndarray      # (K,) area share of each node, m^2
     link: np.ndarray            # (T,) patch grouping distance, m
 
     @classmethod
     def from_templates(cls, templates):
         """Flatten a list of shtools ParticleTemplate objects."""
         grid_offset, dims, origins, spacing, values = [], [], [], [], []
-        node_offset, nodes, links = [0], [], []
+        node_offset, nodes, areas, links = [0], [], [], []
         total = 0
         for template in templates:
             grid = template.grid
@@ -42,6 +43,7 @@ class TemplateTable:
             values.append(grid.values.ravel(order="C"))
             total += grid.values.size
             nodes.append(template.nodes)
+            areas.append(template.node_areas)
             node_offset.append(node_offset[-1] + len(template.nodes))
             # nodes are spread evenly: typical spacing h from the area per node;
             # 1.5 h joins neighbours but not patches a node row apart
@@ -60,9 +62,10 @@ class TemplateTable:
             grid_values=np.ascontiguousarray(np.concatenate(values)),
             node_offset=np.array(node_offset, dtype=np.int64),
             nodes=np.ascontiguousarray(np.concatenate(nodes)),
+            node_areas=np.ascontiguousarray(np.concatenate(areas)),
             link=np.array(links),
         )
 
     def kernel_arguments(self):
         return (self.is_sphere, self.radius, self.grid_offset, self.grid_dims, self.grid_origin,
-                self.grid_spacing, self.grid_values, self.node_offset, self.nodes, self.link)
+                self.grid_spacing, self.grid_values, self.node_offset, self.nodes, self.node_areas, self.link)

@@ -23,10 +23,18 @@ def build_pairs(position, reach):
         return np.zeros((0, 2), dtype=np.int64)
     size = 2.0 * reach.max()
     low = np.empty(3)
-    dims = np.empty(3, dtype=np.int64)
+    extent = np.empty(3)
     for a in range(3):
         low[a] = position[:, a].min() - 1e-12
-        dims[a] = int((position[:, a].max() - low[a]) / size) + 1
+        extent[a] = position[:, a].max() - low[a]
+    # never more than ~8 cells per particle: one particle far away (an escaped
+    # one, say) must not make the grid as large as its bounding box
+    volume = (extent[0] + size) * (extent[1] + size) * (extent[2] + size)
+    if volume / size ** 3 > 8.0 * n + 64.0:
+        size = (volume / (8.0 * n + 64.0)) ** (1.0 / 3.0)
+    dims = np.empty(3, dtype=np.int64)
+    for a in range(3):
+        dims[a] = int(extent[a] / size) + 1
     ncell = dims[0] * dims[1] * dims[2]
     cell = np.empty(n, dtype=np.int64)
     coords = np.empty((n, 3), dtype=np.int64)

@@ -25,7 +25,7 @@ def cross(a0, a1, a2, b0, b1, b2):
 
 
 @kernel
-def respond(count, c_delta, c_normal, c_point,
+def respond(count, c_delta, c_normal, c_point, c_force, c_torque,
             x_n, v_n, w_n, radius_n,
             x_g, v_g, w_g, radius_g, g_is_wall,
             q_anchor, x_anchor,
@@ -33,6 +33,11 @@ def respond(count, c_delta, c_normal, c_point,
             r_star, m_star, spin_inertia, material, dt,
             out_force, out_torque_n, out_torque_g):
     """Forces of ``count`` new contacts on the node holder n (and the opposite on g).
+
+    c_delta, c_normal, c_point, c_force, c_torque: the equivalent overlap,
+    normal, contact point, elastic force on n and its torque about x_n of each
+    contact (narrowphase). The Table 1 damping and the clip at zero scale the
+    elastic force and torque by one factor; friction and rolling act at the point.
 
     x, v, w: position, velocity, world angular velocity (3,) of n and g; for a
     wall (g_is_wall) x_g is unused and the wall velocity at a point p is
@@ -91,24 +96,27 @@ def respond(count, c_delta, c_normal, c_point,
         vr2 = v_n[2] + u2 - g2
         vn = vr0 * n0 + vr1 * n1 + vr2 * n2
         elastic, fn = laws.normal_force(delta, vn, material[E_STAR], r_star, m_star, material[DAMP_N])
+        # elastic equals |c_force| by the definition of the equivalent overlap
+        scale = fn / elastic if elastic > 0.0 else 0.0
+        e0, e1, e2 = scale * c_force[c, 0], scale * c_force[c, 1], scale * c_force[c, 2]
+        q0, q1, q2 = scale * c_torque[c, 0], scale * c_torque[c, 1], scale * c_torque[c, 2]
         f0, f1, f2, s0, s1, s2, sliding = laws.tangential_force(
             elastic, delta, s0, s1, s2, vr0, vr1, vr2, n0, n1, n2, dt, material[POISSON], m_star,
             material[FRICTION], material[DAMP_T])
-        f0 += fn * n0
-        f1 += fn * n1
-        f2 += fn * n2
-        out_force[0] += f0
-        out_force[1] += f1
-        out_force[2] += f2
+        out_force[0] += e0 + f0
+        out_force[1] += e1 + f1
+        out_force[2] += e2 + f2
         t0, t1, t2 = cross(rn0, rn1, rn2, f0, f1, f2)
-        out_torque_n[0] += t0
-        out_torque_n[1] += t1
-        out_torque_n[2] += t2
+        out_torque_n[0] += q0 + t0
+        out_torque_n[1] += q1 + t1
+        out_torque_n[2] += q2 + t2
         if not g_is_wall:
+            # the normal part's torque about x_g: -(T_n + (x_n - x_g) x F_e)
+            u0, u1, u2 = cross(x_n[0] - x_g[0], x_n[1] - x_g[1], x_n[2] - x_g[2], e0, e1, e2)
             t0, t1, t2 = cross(rg0, rg1, rg2, -f0, -f1, -f2)
-            out_torque_g[0] += t0
-            out_torque_g[1] += t1
-            out_torque_g[2] += t2
+            out_torque_g[0] += t0 - q0 - u0
+            out_torque_g[1] += t1 - q1 - u1
+            out_torque_g[2] += t2 - q2 - u2
         # rolling friction against the relative spin
         o0 = w_n[0] - w_g[0]
         o1 = w_n[1] - w_g[1]

@@ -5,11 +5,25 @@ mapped into the body frame of the *grid holder* and phi, grad(phi) are
 interpolated there (Eqs. 5-9). Penetrating nodes (phi < 0) are grouped into
 patches: two penetrating nodes belong to the same patch when they are within
 ``link`` of each other on the node holder (union-find over the few
-penetrating nodes). Each patch is one contact, described by its deepest node:
-overlap delta = -phi, normal = grad(phi) / |grad(phi)| (out of the grid
-holder), contact point half-way through the overlap. The force then depends
-on the deepest point, not on how many nodes touch, so it does not grow with
-the node count.
+penetrating nodes). Each patch is one contact.
+
+The elastic force of a patch is distributed over its nodes: node k, with
+depth d_k = -phi_k and area share a_k, carries
+
+    f_k = C sqrt(d_k) a_k grad(phi_k),   C = E* / (pi sqrt(R*)).
+
+For two spheres the depth over the overlap cap is d(r) = delta - r^2 / (2 R*),
+and the integral of C sqrt(d) over the cap is exactly Table 1's
+4/3 E* sqrt(R*) delta^1.5, so the patch reproduces the Hertz law for any
+orientation and, because the area shares sum to the surface area, without
+growing with the node count. The force is the gradient of the potential
+sum_k a_k (2/3) C d_k^1.5 (the trilinear gradient is the exact derivative of
+the trilinear phi), so undamped contacts conserve energy, and its torque is
+the sum over the nodes, so a node sitting off the line of centres adds no
+spurious spin. A single deepest node, by contrast, jumps from node to node.
+Damping and friction (Table 1) then act at the patch's centroid with the
+equivalent overlap delta = (|F_e| / (4/3 E* sqrt(R*)))^(2/3) and the normal
+F_e / |F_e|.
 
 Which body holds the grid: a sphere's level set is exact (|x - c| - R), so a
 sphere is the grid holder whenever one body is a sphere; otherwise the body
@@ -35,15 +49,16 @@ def _find(parent, a):
 
 
 @kernel
-def group_patches(m, node_index, depth, body_nodes, link, parent, out_deepest):
-    """Group m penetrating nodes into patches; return the number of patches (<= MAX_PATCHES).
+def group_patches(m, node_index, depth, body_nodes, link, parent, label, patch_deepest, deepest):
+    """Group m penetrating nodes into patches; return the number kept (<= MAX_PATCHES).
 
     node_index (>= m,) global node indices; depth (>= m,) phi values (< 0);
     body_nodes (K, 3) node positions in the node holder's body frame; link (m)
-    the grouping distance; parent (>= m,) scratch. out_deepest (MAX_PATCHES,)
-    receives, per patch, the position in 0..m-1 of its deepest node. Patches
-    are ordered by their first node, so the order is deterministic; beyond
-    MAX_PATCHES the shallowest patches are dropped.
+    the grouping distance; parent, label, patch_deepest (>= m,) int scratch.
+    On return label[a] in 0..count-1 is the patch of node a (-1: dropped) and
+    deepest[p] the position of patch p's deepest node. Patches are numbered in
+    the order of their first node, so the result is deterministic; beyond
+    MAX_PATCHES only the deepest patches are kept.
     """
     link2 = link * link
     for a in range(m):
@@ -58,45 +73,107 @@ def group_patches(m, node_index, depth, body_nodes, link, parent, out_deepest):
             if d0 * d0 + d1 * d1 + d2 * d2 < link2:
                 ra = _find(parent, a)
                 rb = _find(parent, b)
-                if ra != rb:
+                if ra != rb:  # the smaller index stays the root, so roots come first
                     if ra < rb:
                         parent[rb] = ra
                     else:
                         parent[ra] = rb
-    count = 0
-    # roots in order of first appearance; deepest member per root
+    patches = 0
     for a in range(m):
-        if _find(parent, a) != a:
-            continue
-        deepest = a
-        for b in range(a + 1, m):
-            if _find(parent, b) == a and depth[b] < depth[deepest]:
-                deepest = b
-        if count < MAX_PATCHES:
-            out_deepest[count] = deepest
-            count += 1
+        root = _find(parent, a)
+        if root == a:
+            label[a] = patches
+            patch_deepest[patches] = a
+            patches += 1
         else:
-            # keep the deepest MAX_PATCHES patches
-            shallowest = 0
-            for c in range(1, MAX_PATCHES):
-                if depth[out_deepest[c]] > depth[out_deepest[shallowest]]:
-                    shallowest = c
-            if depth[deepest] < depth[out_deepest[shallowest]]:
-                out_deepest[shallowest] = deepest
-    return count
+            label[a] = label[root]
+            if depth[a] < depth[patch_deepest[label[a]]]:
+                patch_deepest[label[a]] = a
+    if patches <= MAX_PATCHES:
+        for p in range(patches):
+            deepest[p] = patch_deepest[p]
+        return patches
+    # keep the MAX_PATCHES deepest patches, in their original order
+    for p in range(patches):
+        parent[p] = 0  # rank: how many patches are deeper
+        for q in range(patches):
+            dq = depth[patch_deepest[q]]
+            dp = depth[patch_deepest[p]]
+            if dq < dp or (dq == dp and q < p):
+                parent[p] += 1
+    kept = 0
+    for p in range(patches):
+        if parent[p] < MAX_PATCHES:
+            deepest[kept] = patch_deepest[p]
+            parent[p] = kept
+            kept += 1
+        else:
+            parent[p] = -1
+    for a in range(m):
+        label[a] = parent[label[a]]
+    return kept
 
 
 @kernel
-def levelset_pair(nodes, node_start, node_stop, link, x_n, q_n,
+def patch_contacts(m, count, label, node_index, depth, gradients, points, node_areas, x_n, e_star, r_star,
+                   out_delta, out_normal, out_point, out_force, out_torque):
+    """One contact per patch from its penetrating nodes (the distributed law of the module docstring)."""
+    stiffness = e_star / (np.pi * np.sqrt(r_star))
+    hertz = 4.0 / 3.0 * e_star * np.sqrt(r_star)
+    for c in range(count):
+        weight = f0 = f1 = f2 = t0 = t1 = t2 = p0 = p1 = p2 = 0.0
+        for a in range(m):
+            if label[a] != c:
+                continue
+            w = np.sqrt(-depth[a]) * node_areas[node_index[a]]
+            k0 = stiffness * w * gradients[a, 0]
+            k1 = stiffness * w * gradients[a, 1]
+            k2 = stiffness * w * gradients[a, 2]
+            r0 = points[a, 0] - x_n[0]
+            r1 = points[a, 1] - x_n[1]
+            r2 = points[a, 2] - x_n[2]
+            f0 += k0
+            f1 += k1
+            f2 += k2
+            t0 += r1 * k2 - r2 * k1
+            t1 += r2 * k0 - r0 * k2
+            t2 += r0 * k1 - r1 * k0
+            weight += w
+            p0 += w * points[a, 0]
+            p1 += w * points[a, 1]
+            p2 += w * points[a, 2]
+        magnitude = np.sqrt(f0 * f0 + f1 * f1 + f2 * f2)
+        delta = (magnitude / hertz) ** (2.0 / 3.0)
+        n0, n1, n2 = f0 / magnitude, f1 / magnitude, f2 / magnitude
+        out_delta[c] = delta
+        out_normal[c, 0] = n0
+        out_normal[c, 1] = n1
+        out_normal[c, 2] = n2
+        out_point[c, 0] = p0 / weight + 0.5 * delta * n0
+        out_point[c, 1] = p1 / weight + 0.5 * delta * n1
+        out_point[c, 2] = p2 / weight + 0.5 * delta * n2
+        out_force[c, 0] = f0
+        out_force[c, 1] = f1
+        out_force[c, 2] = f2
+        out_torque[c, 0] = t0
+        out_torque[c, 1] = t1
+        out_torque[c, 2] = t2
+
+
+@kernel
+def levelset_pair(nodes, node_areas, node_start, node_stop, link, x_n, q_n, e_star, r_star,
                   grid_is_sphere, sphere_radius, grid_values, grid_offset, nx, ny, nz, origin, spacing,
                   bound_g, x_g, q_g, scratch_index, scratch_depth, scratch_normal, scratch_point,
-                  scratch_parent, deepest, out_delta, out_normal, out_point):
+                  scratch_parent, scratch_label, scratch_patch, deepest, out_delta, out_normal, out_point,
+                  out_force, out_torque):
     """Contacts between a node holder (nodes, pose x_n, q_n) and a grid holder (pose x_g, q_g).
 
     The grid holder is an exact sphere (grid_is_sphere, sphere_radius) or a
-    template grid. Outputs per contact c < returned count: out_delta[c] (m),
-    out_normal[c] (3,) world unit normal out of the grid holder, out_point[c]
-    (3,) world contact point. Scratch arrays have room for len(scratch_index)
+    template grid. Outputs per contact c < returned count: out_delta[c] the
+    equivalent overlap (m), out_normal[c] (3,) world unit normal out of the
+    grid holder, out_point[c] (3,) world contact point, out_force[c] (3,) the
+    elastic force on the node holder (N) and out_torque[c] (3,) its torque
+    about x_n (N m). Scratch arrays have room for len(scratch_index)
     penetrating nodes; extra ones are ignored (and counted in the return).
     Returns (count, overflow).
     """
@@ -127,13 +204,7 @@ def levelset_pair(nodes, node_start, node_stop, link, x_n, q_n,
                                                   origin[0], origin[1], origin[2], spacing, b0, b1, b2)
             if not ok or phi >= 0.0:
                 continue
-            g0, g1, g2 = quaternion.rotate(q_g, h0, h1, h2)
-            norm = np.sqrt(g0 * g0 + g1 * g1 + g2 * g2)
-            if norm == 0.0:
-                continue
-            g0 /= norm
-            g1 /= norm
-            g2 /= norm
+            g0, g1, g2 = quaternion.rotate(q_g, h0, h1, h2)  # |grad phi| ~ 1, kept unnormalised
         if m == capacity:
             overflow += 1
             continue
@@ -148,19 +219,29 @@ def levelset_pair(nodes, node_start, node_stop, link, x_n, q_n,
         m += 1
     if m == 0:
         return 0, overflow
-    count = group_patches(m, scratch_index, scratch_depth, nodes, link, scratch_parent, deepest)
-    for c in range(count):
-        a = deepest[c]
-        delta = -scratch_depth[a]
-        out_delta[c] = delta
-        for e in range(3):
-            out_normal[c, e] = scratch_normal[a, e]
-            out_point[c, e] = scratch_point[a, e] + 0.5 * delta * scratch_normal[a, e]
+    count = group_patches(m, scratch_index, scratch_depth, nodes, link, scratch_parent, scratch_label,
+                          scratch_patch, deepest)
+    patch_contacts(m, count, scratch_label, scratch_index, scratch_depth, scratch_normal, scratch_point,
+                   node_areas, x_n, e_star, r_star, out_delta, out_normal, out_point, out_force, out_torque)
     return count, overflow
 
 
 @kernel
-def sphere_sphere(x_n, r_n, x_g, r_g, out_delta, out_normal, out_point):
+def hertz_point_contact(delta, e_star, r_star, c, x_n, out_normal, out_point, out_force, out_torque):
+    """Elastic force and torque of an analytic contact c (Table 1 normal law at one point)."""
+    f = 4.0 / 3.0 * e_star * np.sqrt(r_star) * delta ** 1.5
+    for e in range(3):
+        out_force[c, e] = f * out_normal[c, e]
+    r0 = out_point[c, 0] - x_n[0]
+    r1 = out_point[c, 1] - x_n[1]
+    r2 = out_point[c, 2] - x_n[2]
+    out_torque[c, 0] = r1 * out_force[c, 2] - r2 * out_force[c, 1]
+    out_torque[c, 1] = r2 * out_force[c, 0] - r0 * out_force[c, 2]
+    out_torque[c, 2] = r0 * out_force[c, 1] - r1 * out_force[c, 0]
+
+
+@kernel
+def sphere_sphere(x_n, r_n, x_g, r_g, e_star, r_star, out_delta, out_normal, out_point, out_force, out_torque):
     """Analytic contact of two exact spheres; the normal points from g to n. Returns 0 or 1."""
     d0 = x_n[0] - x_g[0]
     d1 = x_n[1] - x_g[1]
@@ -176,4 +257,5 @@ def sphere_sphere(x_n, r_n, x_g, r_g, out_delta, out_normal, out_point):
     reach = r_g - 0.5 * delta
     for e in range(3):
         out_point[0, e] = x_g[e] + reach * out_normal[0, e]
+    hertz_point_contact(delta, e_star, r_star, 0, x_n, out_normal, out_point, out_force, out_torque)
     return 1

@@ -46,10 +46,10 @@ def remap_slots(old_pairs, old_count, old_geometry, old_spring, new_pairs):
 @kernel
 def _pair_contact(k, tid, pairs, x, v, q, omega, template, mass, inertia, radius, bound,
                   t_sphere, t_radius, t_grid_offset, t_dims, t_origin, t_spacing, grid_values,
-                  t_node_offset, nodes, t_link, material, dt,
+                  t_node_offset, nodes, node_areas, t_link, material, dt,
                   p_count, p_geometry, p_spring,
-                  s_index, s_depth, s_normal, s_point, s_parent, s_deepest,
-                  c_delta, c_normal, c_point, old_anchor, old_spring, used, accumulate,
+                  s_index, s_depth, s_normal, s_point, s_parent, s_label, s_patch, s_deepest,
+                  c_delta, c_normal, c_point, c_force, c_torque, old_anchor, old_spring, used, accumulate,
                   pair_force, pair_torque):
     i = pairs[k, 0]
     j = pairs[k, 1]
@@ -76,24 +76,27 @@ def _pair_contact(k, tid, pairs, x, v, q, omega, template, mass, inertia, radius
     tn = template[n]
     tg = template[g]
     overflow = 0
+    r_star = forces_effective(radius[n], radius[g])
+    e_star = material[forces.E_STAR]
     if sphere_i and sphere_j:
-        count = narrowphase.sphere_sphere(x[n], radius[n], x[g], radius[g], c_delta[tid], c_normal[tid], c_point[tid])
+        count = narrowphase.sphere_sphere(x[n], radius[n], x[g], radius[g], e_star, r_star, c_delta[tid],
+                                          c_normal[tid], c_point[tid], c_force[tid], c_torque[tid])
     else:
         count, overflow = narrowphase.levelset_pair(
-            nodes, t_node_offset[tn], t_node_offset[tn + 1], t_link[tn], x[n], q[n],
+            nodes, node_areas, t_node_offset[tn], t_node_offset[tn + 1], t_link[tn], x[n], q[n], e_star, r_star,
             t_sphere[tg], t_radius[tg], grid_values, t_grid_offset[tg],
             t_dims[tg, 0], t_dims[tg, 1], t_dims[tg, 2], t_origin[tg], t_spacing[tg],
             bound[g], x[g], q[g], s_index[tid], s_depth[tid], s_normal[tid], s_point[tid], s_parent[tid],
-            s_deepest[tid], c_delta[tid], c_normal[tid], c_point[tid])
+            s_label[tid], s_patch[tid], s_deepest[tid], c_delta[tid], c_normal[tid], c_point[tid],
+            c_force[tid], c_torque[tid])
     acc = accumulate[tid]
     for r in range(3):
         for e in range(3):
             acc[r, e] = 0.0
-    r_star = forces_effective(radius[n], radius[g])
     m_star = forces_effective(mass[n], mass[g])
     spin = forces_effective(inertia[n].min(), inertia[g].min())
     match = 0.5 * min(radius[n], radius[g])
-    deepest = forces.respond(count, c_delta[tid], c_normal[tid], c_point[tid],
+    deepest = forces.respond(count, c_delta[tid], c_normal[tid], c_point[tid], c_force[tid], c_torque[tid],
                              x[n], v[n], omega[n], radius[n], x[g], v[g], omega[g], radius[g], False,
                              q[g], x[g], p_count[k], p_geometry[k], p_spring[k],
                              old_anchor[tid], old_spring[tid], used[tid], match,
@@ -117,11 +120,11 @@ def forces_effective(a, b):
 
 @kernel
 def _particle_forces(p, tid, gravity, omega_drum, x, v, q, omega, F, T, template, mass, inertia, radius, bound,
-                     t_sphere, t_node_offset, nodes, t_link, material, walls, dt,
+                     t_sphere, t_node_offset, nodes, node_areas, t_link, material, walls, dt,
                      inc_offset, inc_index, inc_side, pair_force, pair_torque,
                      w_count, w_geometry, w_spring,
-                     s_index, s_depth, s_normal, s_point, s_parent, s_deepest,
-                     c_delta, c_normal, c_point, old_anchor, old_spring, used, accumulate, wall_omega):
+                     s_index, s_depth, s_normal, s_point, s_parent, s_label, s_patch, s_deepest,
+                     c_delta, c_normal, c_point, c_force, c_torque, old_anchor, old_spring, used, accumulate, wall_omega):
     f0 = mass[p] * gravity[0]
     f1 = mass[p] * gravity[1]
     f2 = mass[p] * gravity[2]
@@ -151,9 +154,10 @@ def _particle_forces(p, tid, gravity, omega_drum, x, v, q, omega, F, T, template
     w_axis = wall_omega[tid]
     for w in range(walls.shape[0]):
         count, extra = wallkernels.wall_contacts(
-            walls[w], t_sphere[tp], radius[p], bound[p], x[p], q[p], nodes, t_node_offset[tp],
-            t_node_offset[tp + 1], t_link[tp], s_index[tid], s_depth[tid], s_normal[tid], s_point[tid],
-            s_parent[tid], s_deepest[tid], c_delta[tid], c_normal[tid], c_point[tid])
+            walls[w], t_sphere[tp], radius[p], bound[p], x[p], q[p], nodes, node_areas, t_node_offset[tp],
+            t_node_offset[tp + 1], t_link[tp], material[forces.E_STAR], s_index[tid], s_depth[tid], s_normal[tid], s_point[tid],
+            s_parent[tid], s_label[tid], s_patch[tid], s_deepest[tid], c_delta[tid], c_normal[tid], c_point[tid],
+            c_force[tid], c_torque[tid])
         overflow += extra
         if count == 0 and w_count[p, w] == 0:
             continue
@@ -163,7 +167,7 @@ def _particle_forces(p, tid, gravity, omega_drum, x, v, q, omega, F, T, template
         w_axis[0] = 0.0
         w_axis[1] = 0.0
         w_axis[2] = omega_drum if wallkernels.wall_turns(walls[w]) else 0.0
-        forces.respond(count, c_delta[tid], c_normal[tid], c_point[tid],
+        forces.respond(count, c_delta[tid], c_normal[tid], c_point[tid], c_force[tid], c_torque[tid],
                        x[p], v[p], omega[p], radius[p], x[p], v[p], w_axis, np.inf, True,
                        q[p], x[p], w_count[p, w], w_geometry[p, w], w_spring[p, w],
                        old_anchor[tid], old_spring[tid], used[tid], 0.5 * radius[p],
@@ -187,7 +191,7 @@ def _particle_forces(p, tid, gravity, omega_drum, x, v, q, omega, F, T, template
 @parallel_kernel
 def evaluate_forces(dt, gravity, omega_drum, x, v, q, omega, F, T, template, mass, inertia, radius, bound,
                     t_sphere, t_radius, t_grid_offset, t_dims, t_origin, t_spacing, grid_values,
-                    t_node_offset, nodes, t_link, material, walls,
+                    t_node_offset, nodes, node_areas, t_link, material, walls,
                     pairs, p_count, p_geometry, p_spring, inc_offset, inc_index, inc_side,
                     w_count, w_geometry, w_spring, scratch, pair_force, pair_torque):
     """Stage 5 of the loop: all contact forces and torques for the current positions.
@@ -195,26 +199,26 @@ def evaluate_forces(dt, gravity, omega_drum, x, v, q, omega, F, T, template, mas
     Returns the number of penetrating nodes that did not fit the scratch space
     (should stay 0; a warning sign of huge overlaps).
     """
-    (s_index, s_depth, s_normal, s_point, s_parent, s_deepest, c_delta, c_normal, c_point,
-     old_anchor, old_spring, used, accumulate, wall_omega) = scratch
+    (s_index, s_depth, s_normal, s_point, s_parent, s_label, s_patch, s_deepest, c_delta, c_normal, c_point,
+     c_force, c_torque, old_anchor, old_spring, used, accumulate, wall_omega) = scratch
     overflow = 0
     for k in prange(pairs.shape[0]):
         tid = numba.get_thread_id()
         deepest, extra = _pair_contact(
             k, tid, pairs, x, v, q, omega, template, mass, inertia, radius, bound,
             t_sphere, t_radius, t_grid_offset, t_dims, t_origin, t_spacing, grid_values,
-            t_node_offset, nodes, t_link, material, dt, p_count, p_geometry, p_spring,
-            s_index, s_depth, s_normal, s_point, s_parent, s_deepest,
-            c_delta, c_normal, c_point, old_anchor, old_spring, used, accumulate, pair_force, pair_torque)
+            t_node_offset, nodes, node_areas, t_link, material, dt, p_count, p_geometry, p_spring,
+            s_index, s_depth, s_normal, s_point, s_parent, s_label, s_patch, s_deepest,
+            c_delta, c_normal, c_point, c_force, c_torque, old_anchor, old_spring, used, accumulate, pair_force, pair_torque)
         overflow += extra
     for p in prange(x.shape[0]):
         tid = numba.get_thread_id()
         extra = _particle_forces(
             p, tid, gravity, omega_drum, x, v, q, omega, F, T, template, mass, inertia, radius, bound,
-            t_sphere, t_node_offset, nodes, t_link, material, walls, dt,
+            t_sphere, t_node_offset, nodes, node_areas, t_link, material, walls, dt,
             inc_offset, inc_index, inc_side, pair_force, pair_torque, w_count, w_geometry, w_spring,
-            s_index, s_depth, s_normal, s_point, s_parent, s_deepest,
-            c_delta, c_normal, c_point, old_anchor, old_spring, used, accumulate, wall_omega)
+            s_index, s_depth, s_normal, s_point, s_parent, s_label, s_patch, s_deepest,
+            c_delta, c_normal, c_point, c_force, c_torque, old_anchor, old_spring, used, accumulate, wall_omega)
         overflow += extra
     return overflow
 
@@ -253,7 +257,7 @@ def _drift(dt, x, v, q, L, inertia):
 def advance(n_steps, dt, skin, gravity, omega_drum, drum_angle,
             x, v, q, L, F, T, omega, template, mass, inertia, radius, bound,
             t_sphere, t_radius, t_grid_offset, t_dims, t_origin, t_spacing, grid_values,
-            t_node_offset, nodes, t_link, material, walls,
+            t_node_offset, nodes, node_areas, t_link, material, walls,
             pairs, p_count, p_geometry, p_spring, inc_offset, inc_index, inc_side, reference,
             w_count, w_geometry, w_spring, scratch, pair_force, pair_torque):
     """Advance the state by ``n_steps`` steps of ``dt`` (loop order in the module docstring).
@@ -283,7 +287,7 @@ def advance(n_steps, dt, skin, gravity, omega_drum, drum_angle,
         overflow += evaluate_forces(
             dt, gravity, omega_drum, x, v, q, omega, F, T, template, mass, inertia, radius, bound,
             t_sphere, t_radius, t_grid_offset, t_dims, t_origin, t_spacing, grid_values,
-            t_node_offset, nodes, t_link, material, walls,
+            t_node_offset, nodes, node_areas, t_link, material, walls,
             pairs, p_count, p_geometry, p_spring, inc_offset, inc_index, inc_side,
             w_count, w_geometry, w_spring, scratch, pair_force, pair_torque)
         _kick(dt, x, v, q, L, F, T, mass)

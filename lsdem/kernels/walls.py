@@ -36,10 +36,11 @@ def wall_turns(wall):
 
 
 @kernel
-def wall_contacts(wall, is_sphere, radius, bound, x, q, nodes, node_start, node_stop, link,
-                  scratch_index, scratch_depth, scratch_normal, scratch_point, scratch_parent, deepest,
-                  out_delta, out_normal, out_point):
-    """Contacts of one particle with one wall; same outputs as ``narrowphase.levelset_pair``.
+def wall_contacts(wall, is_sphere, radius, bound, x, q, nodes, node_areas, node_start, node_stop, link, e_star,
+                  scratch_index, scratch_depth, scratch_normal, scratch_point, scratch_parent, scratch_label,
+                  scratch_patch, deepest, out_delta, out_normal, out_point, out_force, out_torque):
+    """Contacts of one particle with one wall; same outputs as ``narrowphase.levelset_pair``
+    (a wall has infinite radius: R* = the particle's radius).
 
     The normal points out of the wall into the particle. Returns (count, overflow).
     """
@@ -58,6 +59,7 @@ def wall_contacts(wall, is_sphere, radius, bound, x, q, nodes, node_start, node_
         out_point[0, 0] = x[0] - reach * c0
         out_point[0, 1] = x[1] - reach * c1
         out_point[0, 2] = x[2] - reach * c2
+        narrowphase.hertz_point_contact(delta, e_star, radius, 0, x, out_normal, out_point, out_force, out_torque)
         return 1, 0
     capacity = scratch_index.shape[0]
     m = 0
@@ -84,12 +86,9 @@ def wall_contacts(wall, is_sphere, radius, bound, x, q, nodes, node_start, node_
         m += 1
     if m == 0:
         return 0, overflow
-    count = narrowphase.group_patches(m, scratch_index, scratch_depth, nodes, link, scratch_parent, deepest)
-    for c in range(count):
-        a = deepest[c]
-        delta = -scratch_depth[a]
-        out_delta[c] = delta
-        for e in range(3):
-            out_normal[c, e] = scratch_normal[a, e]
-            out_point[c, e] = scratch_point[a, e] + 0.5 * delta * scratch_normal[a, e]
+    count = narrowphase.group_patches(m, scratch_index, scratch_depth, nodes, link, scratch_parent,
+                                      scratch_label, scratch_patch, deepest)
+    narrowphase.patch_contacts(m, count, scratch_label, scratch_index, scratch_depth, scratch_normal,
+                               scratch_point, node_areas, x, e_star, radius, out_delta, out_normal, out_point,
+                               out_force, out_torque)
     return count, overflow

@@ -277,6 +277,18 @@ class TrajectoryWriter:
         self._h5["frames"].attrs["complete"] = self.frames
         self._h5.flush()
 
+    def set_species(self, species, rotation_start_time=None):
+        """Overwrite /particles/species (assigned when the drum starts turning) and record
+        the simulated time (s) at which the rotation began as the root attribute
+        ``rotation_start_time``; analysis measures mixing time from it."""
+        species = np.asarray(species, dtype=np.int64)
+        if species.shape != (self.count,):
+            raise ValueError(f"species must have shape ({self.count},)")
+        self._h5["particles/species"][...] = species
+        if rotation_start_time is not None:
+            self._h5.attrs["rotation_start_time"] = float(rotation_start_time)
+        self._h5.flush()
+
     def close(self):
         if self._h5 is not None and self._h5.id.valid:
             self._h5.close()
