@@ -1,0 +1,88 @@
+"""Particle-steps per second of the lsdem time loop on a settled, turning drum bed.
+
+Usage: python bench/solver.py [--particles 300] [--nodes 500,1000] [--threads 1,2] [--settle 0.15]
+
+For each body (exact spheres on the analytic fast path; the S_r = 0.80, N = 10
+SH particle of cases/shapes on the level-set path at each node count) the
+bed is filled, settled for --settle seconds, the drum (sized for a ~35 %
+fill) starts at 30 rpm, and the throughput of --steps steps is measured per
+thread count. Prints one table row per configuration with the machine.
+The same figure for LIGGGHTS and YADE on the same machine is the job of the
+reference harness (issue 5) and is not measured here yet.
+"""
+
+import argparse
+import os
+import platform
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+
+def bed(template, count, rng, density=2500.0):
+    from lsdem import drum, fill
+    from lsdem.simulation import MaterialLaw, Simulation, Walls
+    from lsdem.state import Particles, State
+
+    length = 10 * template.equivalent_diameter
+    volume = count * template.volume / 0.35 / 0.6
+    radius = float(np.sqrt(volume / (np.pi * length)))
+    x = fill.lattice_fill(count, template.bounding_radius, radius, length, rng)
+    q = fill.random_orientations(count, rng)
+    mass = density * template.volume
+    inertia = density * template.principal_moments
+    particles = Particles(np.zeros(count, np.int64), np.zeros(count, np.int64), np.full(count, mass),
+                          np.tile(inertia, (count, 1)), np.full(count, template.equivalent_radius),
+                          np.full(count, template.bounding_radius))
+    state = State(x, np.zeros((count, 3)), q, np.zeros((count, 3)), np.zeros((count, 3)), np.zeros((count, 3)))
+    dt, _, _ = drum.auto_time_step(template.equivalent_radius, density, 1e7, 0.3,
+                                   drum.expected_impact_speed(radius, np.pi))
+    sim = Simulation([template], particles, state, MaterialLaw(1e7, 0.3, 0.3, 0.002, 0.3, 0.3),
+                     Walls.drum(radius, length), gravity=(0.0, -9.81, 0.0), dt=dt)
+    return sim, radius
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--particles", type=int, default=300)
+    parser.add_argument("--nodes", default="500,1000")
+    parser.add_argument("--threads", default="1,2")
+    parser.add_argument("--settle", type=float, default=0.15)
+    parser.add_argument("--steps", type=int, default=1000)
+    args = parser.parse_args()
+    import numba
+
+    from lsdem.drum import omega_from_rpm
+    from shtools import template as templates
+    from shtools.io import read_anm
+    from shtools.shape import sphere
+
+    print(f"machine: {platform.machine()} {os.cpu_count()} cores, numba {numba.__version__} "
+          f"({numba.config.THREADING_LAYER}), {args.particles} particles, settle {args.settle} s")
+    bodies = [("sphere (fast path)", templates.build_template(sphere(2e-3)))]
+    shape = read_anm(ROOT / "cases" / "shapes" / "sphericity" / "S0.80_N10.anm")
+    for nodes in (int(v) for v in args.nodes.split(",")):
+        bodies.append((f"SH S0.80 N10, {nodes} nodes", templates.build_template(shape, node_count=nodes)))
+    print(f"{'body':<28} {'grid':>12} {'threads':>7} {'particle-steps/s':>17} {'contacts':>8}")
+    for name, template in bodies:
+        sim, radius = bed(template, args.particles, np.random.default_rng(1))
+        sim.advance(int(args.settle / sim.dt))
+        sim.omega_drum = omega_from_rpm(30.0)
+        sim.advance(200)
+        for threads in (int(v) for v in args.threads.split(",")):
+            numba.set_num_threads(min(threads, numba.config.NUMBA_NUM_THREADS))
+            sim.advance(50)
+            start = time.perf_counter()
+            sim.advance(args.steps)
+            rate = args.steps * args.particles / (time.perf_counter() - start)
+            grid = "analytic" if template.is_sphere else "x".join(map(str, template.grid.shape))
+            print(f"{name:<28} {grid:>12} {threads:>7} {rate:17.4g} {len(sim.contacts()['i']):>8}", flush=True)
+
+
+if __name__ == "__main__":
+    main()
