@@ -30,8 +30,9 @@ def bed(template, count, rng, density=2500.0):
     from lsdem.state import Particles, State
 
     length = 10 * template.equivalent_diameter
-    volume = count * template.volume / 0.35 / 0.6
-    radius = float(np.sqrt(volume / (np.pi * length)))
+    # room for the lattice fill (one site per (2.1 bounding radii)^3), then some
+    site = (2.1 * template.bounding_radius) ** 3
+    radius = float(np.sqrt(1.6 * count * site / (np.pi * length))) + template.bounding_radius
     x = fill.lattice_fill(count, template.bounding_radius, radius, length, rng)
     q = fill.random_orientations(count, rng)
     mass = density * template.volume

@@ -13,12 +13,9 @@ import json
 import sys
 from pathlib import Path
 
+from shtools.cli import OneLineParser
+
 from . import __version__
-
-
-class _OneLineParser(argparse.ArgumentParser):
-    def error(self, message):
-        self.exit(2, f"{self.prog}: error: {message}\n")
 
 
 def _threads(text):
@@ -98,9 +95,9 @@ def cmd_info(args):
 
 
 def build_parser():
-    parser = _OneLineParser(prog="lsdem", description="level-set DEM for rotating drums")
+    parser = OneLineParser(prog="lsdem", description="level-set DEM for rotating drums")
     parser.add_argument("--version", action="version", version=f"lsdem {__version__}")
-    sub = parser.add_subparsers(dest="command", required=True, parser_class=_OneLineParser)
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=OneLineParser)
     run = sub.add_parser("run", help="run a case (or resume a run)")
     run.add_argument("case", nargs="?", help="case file (TOML)")
     run.add_argument("--out", help="run folder to create")

@@ -22,7 +22,7 @@ class UsageError(ValueError):
     """A bad combination of command-line options."""
 
 
-class _OneLineParser(argparse.ArgumentParser):
+class OneLineParser(argparse.ArgumentParser):
     """argparse that reports a bad option in one line (no usage block), status 2."""
 
     def error(self, message):
@@ -264,9 +264,9 @@ def cmd_render(args):
 
 
 def build_parser():
-    parser = _OneLineParser(prog="shtools", description=__doc__.splitlines()[0])
+    parser = OneLineParser(prog="shtools", description=__doc__.splitlines()[0])
     parser.add_argument("--version", action="version", version=f"shtools {__version__}")
-    sub = parser.add_subparsers(dest="command", required=True, parser_class=_OneLineParser)
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=OneLineParser)
 
     def shape_options(p):
         p.add_argument("file", help="A_nm file, analytic spec (.toml/.json) or template (.h5)")

@@ -161,6 +161,19 @@ def patch_contacts(m, count, label, node_index, depth, gradients, points, node_a
 
 
 @kernel
+def record_hit(m, k, phi, g0, g1, g2, p0, p1, p2, scratch_index, scratch_depth, scratch_normal, scratch_point):
+    """Store penetrating node k (depth phi < 0, gradient g, world position p) in scratch row m."""
+    scratch_index[m] = k
+    scratch_depth[m] = phi
+    scratch_normal[m, 0] = g0
+    scratch_normal[m, 1] = g1
+    scratch_normal[m, 2] = g2
+    scratch_point[m, 0] = p0
+    scratch_point[m, 1] = p1
+    scratch_point[m, 2] = p2
+
+
+@kernel
 def levelset_pair(nodes, node_areas, node_start, node_stop, link, x_n, q_n, e_star, r_star,
                   grid_is_sphere, sphere_radius, grid_values, grid_offset, nx, ny, nz, origin, spacing,
                   bound_g, x_g, q_g, scratch_index, scratch_depth, scratch_normal, scratch_point,
@@ -208,14 +221,7 @@ def levelset_pair(nodes, node_areas, node_start, node_stop, link, x_n, q_n, e_st
         if m == capacity:
             overflow += 1
             continue
-        scratch_index[m] = k
-        scratch_depth[m] = phi
-        scratch_normal[m, 0] = g0
-        scratch_normal[m, 1] = g1
-        scratch_normal[m, 2] = g2
-        scratch_point[m, 0] = p0
-        scratch_point[m, 1] = p1
-        scratch_point[m, 2] = p2
+        record_hit(m, k, phi, g0, g1, g2, p0, p1, p2, scratch_index, scratch_depth, scratch_normal, scratch_point)
         m += 1
     if m == 0:
         return 0, overflow

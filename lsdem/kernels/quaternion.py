@@ -25,9 +25,7 @@ def multiply(a, b):
 
 
 @kernel
-def rotate(q, v0, v1, v2):
-    """Rotate the body-frame vector (v0, v1, v2) to the world frame; returns a tuple."""
-    w, x, y, z = q[0], q[1], q[2], q[3]
+def _rotate(w, x, y, z, v0, v1, v2):
     # t = 2 u x v; v' = v + w t + u x t
     t0 = 2.0 * (y * v2 - z * v1)
     t1 = 2.0 * (z * v0 - x * v2)
@@ -38,15 +36,15 @@ def rotate(q, v0, v1, v2):
 
 
 @kernel
+def rotate(q, v0, v1, v2):
+    """Rotate the body-frame vector (v0, v1, v2) to the world frame; returns a tuple."""
+    return _rotate(q[0], q[1], q[2], q[3], v0, v1, v2)
+
+
+@kernel
 def rotate_inverse(q, v0, v1, v2):
-    """Rotate the world-frame vector (v0, v1, v2) into the body frame; returns a tuple."""
-    w, x, y, z = q[0], -q[1], -q[2], -q[3]
-    t0 = 2.0 * (y * v2 - z * v1)
-    t1 = 2.0 * (z * v0 - x * v2)
-    t2 = 2.0 * (x * v1 - y * v0)
-    return (v0 + w * t0 + (y * t2 - z * t1),
-            v1 + w * t1 + (z * t0 - x * t2),
-            v2 + w * t2 + (x * t1 - y * t0))
+    """Rotate the world-frame vector (v0, v1, v2) into the body frame (by the conjugate)."""
+    return _rotate(q[0], -q[1], -q[2], -q[3], v0, v1, v2)
 
 
 @kernel

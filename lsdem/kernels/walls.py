@@ -75,14 +75,8 @@ def wall_contacts(wall, is_sphere, radius, bound, x, q, nodes, node_areas, node_
         if m == capacity:
             overflow += 1
             continue
-        scratch_index[m] = k
-        scratch_depth[m] = phi
-        scratch_normal[m, 0] = g0
-        scratch_normal[m, 1] = g1
-        scratch_normal[m, 2] = g2
-        scratch_point[m, 0] = p0
-        scratch_point[m, 1] = p1
-        scratch_point[m, 2] = p2
+        narrowphase.record_hit(m, k, phi, g0, g1, g2, p0, p1, p2, scratch_index, scratch_depth, scratch_normal,
+                               scratch_point)
         m += 1
     if m == 0:
         return 0, overflow
