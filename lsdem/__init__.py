@@ -1,20 +1,24 @@
 """lsdem: native numba level-set DEM for rotating drums.
 
-Importing the package pins numba's threading layer to OpenMP with passive
-waiting (unless the user chose otherwise through the environment): with
-Debian's libtbb, numba's default TBB layer leaked ~7 kB and slowed every
-later parallel call, so a run got slower by the step (measured: 13 us to
-565 us per call within 12,000 calls). Busy-waiting OpenMP threads are as bad
-on a loaded 2-core machine.
+Importing the package (and its kernels) pins numba's threading layer to
+OpenMP (unless the user chose a layer through NUMBA_THREADING_LAYER): with Debian's libtbb, numba's
+default TBB layer leaked ~7 kB and slowed every later parallel call, so a run
+got slower by the step (13 us to 565 us per call within 12,000 calls).
+
+OpenMP threads spin briefly between the parallel regions of a step and then
+sleep (GOMP_SPINCOUNT = 30000, unless OMP_WAIT_POLICY or GOMP_SPINCOUNT are
+set): measured for 400 spheres on 2 cores, 469 us per step against 1009 us
+with passive waiting (slower than one thread) and 376 us with pure spinning,
+which starves other work on a loaded 2-core machine.
 """
 
 import os
 
-os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+if "OMP_WAIT_POLICY" not in os.environ and "GOMP_SPINCOUNT" not in os.environ:
+    os.environ["GOMP_SPINCOUNT"] = "30000"
 
-import numba  # noqa: E402
-
-if "NUMBA_THREADING_LAYER" not in os.environ:
-    numba.config.THREADING_LAYER = "omp"
+# read by numba when it is first imported; lsdem.kernels._jit also sets it on an
+# already imported numba (the package itself must not import numba: lsdem.case does not)
+os.environ.setdefault("NUMBA_THREADING_LAYER", "omp")
 
 __version__ = "0.1.0"

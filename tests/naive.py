@@ -180,3 +180,338 @@ def ellipsoid_area_dblquad(a, b, c):
     # one octant by symmetry, times 8
     value, _ = dblquad(integrand, 0.0, math.pi / 2, 0.0, math.pi / 2, epsabs=0.0, epsrel=1e-12)
     return 8.0 * value
+
+
+# --------------------------------------------------------------------------
+# LS-DEM twins: quaternions, pair search, node-to-grid contacts, Table 1 law
+# --------------------------------------------------------------------------
+
+def quaternion_matrix(q):
+    """Rotation matrix (3, 3) of the unit quaternion q = (w, x, y, z), body -> world
+    (the textbook formula, e.g. Shoemake 1985)."""
+    w, x, y, z = (float(c) for c in q)
+    return np.array([
+        [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+        [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+        [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
+    ])
+
+
+def pairs_within(position, reach):
+    """Every pair i < j with |x_i - x_j| < reach_i + reach_j, in lexicographic order, (P, 2)."""
+    position = np.asarray(position, dtype=float)
+    out = []
+    for i in range(len(position)):
+        for j in range(i + 1, len(position)):
+            d = position[i] - position[j]
+            limit = reach[i] + reach[j]
+            if float(d @ d) < limit * limit:
+                out.append((i, j))
+    return np.array(out, dtype=np.int64).reshape(-1, 2)
+
+
+def incidence_lists(pairs, n):
+    """For each particle, the list of (pair index, side) it belongs to, in pair order."""
+    lists = [[] for _ in range(n)]
+    for k, (i, j) in enumerate(np.asarray(pairs)):
+        lists[i].append((k, 0))
+        lists[j].append((k, 1))
+    return lists
+
+
+def trilinear(values, origin, spacing, point):
+    """phi and grad phi at one point by Eqs. (5)-(9) written out over the eight corners.
+
+    values (nx, ny, nz) at origin + spacing (i, j, k). Outside the grid returns
+    (None, None). The cell is the one whose lower corner is floor of the local
+    coordinate (the last cell for a point on the upper face).
+    """
+    local = (np.asarray(point, dtype=float) - np.asarray(origin, dtype=float)) / spacing
+    shape = values.shape
+    if np.any(local < 0) or np.any(local > np.array(shape) - 1):
+        return None, None
+    cell = [min(int(math.floor(local[a])), shape[a] - 2) for a in range(3)]
+    x, y, z = (local[a] - cell[a] for a in range(3))
+    phi = 0.0
+    grad = np.zeros(3)
+    for a in (0, 1):
+        for b in (0, 1):
+            for c in (0, 1):
+                v = values[cell[0] + a, cell[1] + b, cell[2] + c]
+                wa = (1 - a) * (1 - x) + a * x
+                wb = (1 - b) * (1 - y) + b * y
+                wc = (1 - c) * (1 - z) + c * z
+                phi += v * wa * wb * wc
+                grad[0] += v * (2 * a - 1) * wb * wc
+                grad[1] += v * wa * (2 * b - 1) * wc
+                grad[2] += v * wa * wb * (2 * c - 1)
+    return phi, grad / spacing
+
+
+def grid_phi(values, origin, spacing, x_g, q_g):
+    """phi(world point) -> (phi, world grad phi) of a template grid (values (nx, ny, nz)) held
+    by a body at x_g, q_g: the point is mapped into the body frame, sampled by ``trilinear``
+    and the gradient turned back to the world frame (not normalised). (None, None) outside."""
+    rg = quaternion_matrix(q_g)
+    x_g = np.asarray(x_g, float)
+
+    def phi(world):
+        value, grad = trilinear(values, origin, spacing, rg.T @ (world - x_g))
+        return (None, None) if value is None else (value, rg @ grad)
+
+    return phi
+
+
+def sphere_phi(x_g, radius):
+    """The exact level set of a sphere, |p - c| - R, and its gradient (p - c) / |p - c|."""
+    x_g = np.asarray(x_g, float)
+
+    def phi(world):
+        d = world - x_g
+        r = math.sqrt(float(d @ d))
+        return r - radius, d / r
+
+    return phi
+
+
+def plane_phi(point, normal):
+    """A plane wall: phi = (p - point) . n, gradient n (n points into the domain)."""
+    point, normal = np.asarray(point, float), np.asarray(normal, float)
+    return lambda world: (float((world - point) @ normal), normal.copy())
+
+
+def cylinder_phi(radius):
+    """The inside of the drum cylinder about z: phi = R - sqrt(x^2 + y^2), gradient -(x, y, 0) / r."""
+    def phi(world):
+        r = math.hypot(world[0], world[1])
+        return radius - r, np.array([-world[0] / r, -world[1] / r, 0.0])
+
+    return phi
+
+
+def penetrating_nodes(nodes, x_n, q_n, phi):
+    """Section 2.3 literally: every node of the node holder (body frame ``nodes``, pose x_n, q_n)
+    placed in the world and tested against the other body's level set ``phi`` (one of the
+    ``*_phi`` functions above); phi < 0 penetrates.
+
+    Returns a list of (node index, phi, world grad phi (3,), world node position (3,)); the
+    gradient is the level set's own (|grad phi| ~ 1 on a grid, not normalised)."""
+    rn = quaternion_matrix(q_n)
+    x_n = np.asarray(x_n, float)
+    out = []
+    for k, node in enumerate(np.asarray(nodes, dtype=float)):
+        world = x_n + rn @ node
+        value, grad = phi(world)
+        if value is None or not value < 0:
+            continue
+        out.append((k, value, grad, world))
+    return out
+
+
+def connected_patches(points, link):
+    """Connected components of points (M, 3) joined when closer than ``link``; lists of
+    indices into points, each sorted, ordered by their smallest member."""
+    points = np.asarray(points, dtype=float)
+    unseen = set(range(len(points)))
+    patches = []
+    while unseen:
+        seed = min(unseen)
+        unseen.remove(seed)
+        patch, frontier = [seed], [seed]
+        while frontier:
+            a = frontier.pop()
+            for b in sorted(unseen):
+                if np.linalg.norm(points[a] - points[b]) < link:
+                    unseen.remove(b)
+                    patch.append(b)
+                    frontier.append(b)
+        patches.append(sorted(patch))
+    return sorted(patches)
+
+
+MAX_PATCHES = 4  # contacts kept per pair, the deepest patches (lsdem.kernels.narrowphase.MAX_PATCHES)
+
+
+def distributed_contacts(hits, body_nodes, node_areas, link, x_n, e_star, r_star, max_patches=MAX_PATCHES):
+    """The distributed Hertz law of one node holder against one level set, in plain Python.
+
+    hits: the list from ``penetrating_nodes``; body_nodes (K, 3) and node_areas (K,) of the node
+    holder. Penetrating nodes are grouped into patches (``connected_patches`` of their body-frame
+    positions, ``link``); beyond ``max_patches`` only the patches with the deepest nodes are kept,
+    in their order. Per patch, node k (depth d_k = -phi_k, area a_k, gradient g_k, position p_k):
+
+        f_k = C sqrt(d_k) a_k g_k,  C = E* / (pi sqrt(R*));  F = sum f_k,  T = sum (p_k - x_n) x f_k,
+        delta = (|F| / (4/3 E* sqrt(R*)))^(2/3),  n = F / |F|,
+        point = sum w_k p_k / sum w_k + delta / 2 n,  w_k = sqrt(d_k) a_k.
+
+    Returns a list of dicts (delta, normal, point, force, torque, nodes: the node indices).
+    """
+    if not hits:
+        return []
+    index = np.array([h[0] for h in hits], dtype=np.int64)
+    depth = -np.array([h[1] for h in hits])
+    grad = np.array([h[2] for h in hits])
+    point = np.array([h[3] for h in hits])
+    patches = connected_patches(np.asarray(body_nodes)[index], link)
+    if len(patches) > max_patches:
+        rank = sorted(range(len(patches)), key=lambda p: (-max(depth[patches[p]]), p))
+        patches = [patches[p] for p in sorted(rank[:max_patches])]
+    stiffness = e_star / (math.pi * math.sqrt(r_star))
+    hertz = 4.0 / 3.0 * e_star * math.sqrt(r_star)
+    x_n = np.asarray(x_n, float)
+    out = []
+    for patch in patches:
+        w = np.sqrt(depth[patch]) * np.asarray(node_areas)[index[patch]]
+        f_k = stiffness * w[:, None] * grad[patch]
+        force = f_k.sum(axis=0)
+        torque = np.cross(point[patch] - x_n, f_k).sum(axis=0)
+        size = float(np.linalg.norm(force))
+        delta = (size / hertz) ** (2.0 / 3.0)
+        normal = force / size
+        centre = (w[:, None] * point[patch]).sum(axis=0) / w.sum()
+        out.append(dict(delta=delta, normal=normal, point=centre + 0.5 * delta * normal, force=force,
+                        torque=torque, nodes=index[patch]))
+    return out
+
+
+def distributed_potential(hits, node_areas, e_star, r_star):
+    """Elastic energy of the distributed law: sum over penetrating nodes of a_k (2/3) C d_k^1.5,
+    whose gradient with respect to the node holder's position is minus the force above."""
+    stiffness = e_star / (math.pi * math.sqrt(r_star))
+    return sum(2.0 / 3.0 * stiffness * node_areas[k] * (-phi) ** 1.5 for k, phi, _, _ in hits)
+
+
+def distributed_sphere_force(r_n, r_g, delta, e_star, r_star):
+    """The distributed law integrated over the exact geometry: the force between a node-holding
+    sphere of radius r_n and a grid-holding sphere r_g (r_g = inf: a plane) at overlap delta,
+    |F| = int C sqrt(d) (grad phi . e) dA over the node holder's surface inside the other body,
+    d = -phi = r_g - |p - c_g|, e the line of centres (scipy quad to 1e-12).
+
+    For a plane d = delta - r_n (1 - cos t) and the integral is 4/3 E* sqrt(R*) delta^1.5
+    exactly; for two spheres the law is Hertz only to first order in delta / R."""
+    from scipy.integrate import quad
+
+    stiffness = e_star / (math.pi * math.sqrt(r_star))
+    if math.isinf(r_g):
+        def integrand(t):
+            d = delta - r_n * (1.0 - math.cos(t))
+            return stiffness * math.sqrt(max(d, 0.0)) * 2.0 * math.pi * r_n ** 2 * math.sin(t)
+
+        edge = math.acos(1.0 - delta / r_n)
+    else:
+        gap = r_n + r_g - delta  # centre distance; the node holder's centre at +gap on the axis
+
+        def integrand(t):  # t: polar angle on the node holder, from the axis towards the other centre
+            z = gap - r_n * math.cos(t)
+            rho = r_n * math.sin(t)
+            r = math.hypot(z, rho)
+            d = r_g - r
+            return stiffness * math.sqrt(max(d, 0.0)) * (z / r) * 2.0 * math.pi * r_n ** 2 * math.sin(t)
+
+        edge = math.acos((gap ** 2 + r_n ** 2 - r_g ** 2) / (2.0 * gap * r_n))
+    return quad(integrand, 0.0, edge, limit=200, epsabs=0.0, epsrel=1e-12)[0]
+
+
+def table1_normal(delta, v_n, e_star, r_star, m_star, c_n):
+    """Table 1 normal force as DESIGN.md reads it: (elastic, total), the total clipped at 0.
+    v_n > 0 when separating."""
+    if delta <= 0:
+        return 0.0, 0.0
+    elastic = 4.0 / 3.0 * e_star * math.sqrt(r_star) * delta ** 1.5
+    damping = -c_n * math.sqrt(8.0 * m_star * e_star * math.sqrt(r_star * delta)) * v_n
+    return elastic, max(elastic + damping, 0.0)
+
+
+def table1_tangential(f_n_elastic, delta, spring, v_rel, normal, dt, nu, m_star, mu_s, c_t):
+    """Table 1 tangential force and the updated spring (DESIGN.md §4), plain Python.
+
+    The old spring is turned onto the plane normal to ``normal`` keeping its
+    length, then grows by v_t dt. Returns (force (3,), spring (3,), sliding).
+    """
+    n = np.asarray(normal, float)
+    s = np.asarray(spring, float)
+    v = np.asarray(v_rel, float)
+    length = np.linalg.norm(s)
+    s = s - (s @ n) * n
+    if np.linalg.norm(s) > 0:
+        s = s * (length / np.linalg.norm(s))
+    v_t = v - (v @ n) * n
+    s = s + v_t * dt
+    if f_n_elastic <= 0 or mu_s <= 0 or delta <= 0:
+        return np.zeros(3), np.zeros(3), False
+    dt_max = mu_s * (2.0 - nu) / (2.0 * (1.0 - nu)) * delta
+    size = np.linalg.norm(s)
+    if size == 0:
+        return np.zeros(3), s, False
+    t_bar = s / size
+    coulomb = mu_s * f_n_elastic
+    if size >= dt_max:
+        return -coulomb * t_bar, dt_max * t_bar, True
+    ratio = 1.0 - min(size, dt_max) / dt_max
+    elastic = mu_s * f_n_elastic * (1.0 - ratio ** 1.5)
+    damping = c_t * math.sqrt(6.0 * mu_s * m_star * f_n_elastic * math.sqrt(ratio) / dt_max)
+    force = -elastic * t_bar - damping * v_t
+    if np.linalg.norm(force) > coulomb:
+        return force * (coulomb / np.linalg.norm(force)), s, True
+    return force, s, False
+
+
+def hertz_impact(e_star, r_star, m_star, c_n, v0, clip=True, elastic=None):
+    """Collision of the Table 1 normal law from first touch at approach speed v0:
+    m* d'' = -F(d, d'), F = 4/3 E* sqrt(R*) d^1.5 + C_n sqrt(8 m* E* sqrt(R* d)) d'
+    (clipped at 0), integrated by scipy's DOP853 to 1e-12 until the overlap is
+    zero again. Returns (restitution, contact duration, largest overlap).
+
+    ``elastic``: another elastic force F_e(d) (a function of the true overlap d); the
+    damping then uses the equivalent overlap (F_e / (4/3 E* sqrt(R*)))^(2/3), as the
+    distributed law does."""
+    from scipy.integrate import solve_ivp
+
+    hertz = 4.0 / 3.0 * e_star * math.sqrt(r_star)
+
+    def rhs(t, y):
+        d, rate = y
+        if d <= 0:
+            return [rate, 0.0]
+        if elastic is None:
+            f_e, d_e = hertz * d ** 1.5, d
+        else:
+            f_e = elastic(d)
+            d_e = (f_e / hertz) ** (2.0 / 3.0)
+        force = f_e + c_n * math.sqrt(8.0 * m_star * e_star * math.sqrt(r_star * d_e)) * rate
+        if clip:
+            force = max(force, 0.0)
+        return [rate, -force / m_star]
+
+    def separated(t, y):
+        return y[0]
+
+    separated.terminal = True
+    separated.direction = -1
+    # a Hertz collision lasts ~3.2 (m*^2 / (E*^2 R* v0))^(1/5); integrate far beyond that
+    scale = (m_star ** 2 / (e_star ** 2 * r_star * v0)) ** 0.2
+    sol = solve_ivp(rhs, (0.0, 100 * scale), [0.0, v0], method="DOP853", events=separated,
+                    rtol=1e-12, atol=1e-18 * max(1.0, v0), dense_output=True, first_step=1e-6 * scale)
+    t_end = sol.t_events[0][-1]
+    rate_end = sol.y_events[0][-1][1]
+    grid = np.linspace(0.0, t_end, 2001)
+    return -rate_end / v0, t_end, float(np.max(sol.sol(grid)[0]))
+
+
+def free_top_flip_period(inertia, l_body):
+    """Period of the body-frame angular momentum of a torque-free asymmetric top
+    (Landau & Lifshitz §37): T = 4 K(k) / lambda. inertia (3,) ascending, l_body (3,).
+    The middle component changes sign twice per period."""
+    from scipy.special import ellipk
+
+    i1, i2, i3 = (float(v) for v in inertia)
+    l = np.asarray(l_body, float)
+    m2 = float(l @ l)
+    e2 = float(np.sum(l * l / np.asarray(inertia, float)))  # 2E
+    if m2 > e2 * i2:
+        lam = math.sqrt((i3 - i2) * (m2 - e2 * i1) / (i1 * i2 * i3))
+        k2 = (i2 - i1) * (e2 * i3 - m2) / ((i3 - i2) * (m2 - e2 * i1))
+    else:
+        lam = math.sqrt((i2 - i1) * (e2 * i3 - m2) / (i1 * i2 * i3))
+        k2 = (i3 - i2) * (m2 - e2 * i1) / ((i2 - i1) * (e2 * i3 - m2))
+    return 4.0 * float(ellipk(k2)) / lam

@@ -6,7 +6,12 @@ division checks in the inner loops (a zero division gives inf/nan, which the
 divergence checks catch).
 """
 
+import numba
 from numba import njit
+
+# OpenMP unless the user chose a layer (see lsdem/__init__.py for why not TBB)
+if numba.config.THREADING_LAYER == "default":
+    numba.config.THREADING_LAYER = "omp"
 
 FLAGS = dict(cache=True, nogil=True, error_model="numpy")
 PARALLEL_FLAGS = dict(FLAGS, parallel=True)

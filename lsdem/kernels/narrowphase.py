@@ -12,11 +12,13 @@ depth d_k = -phi_k and area share a_k, carries
 
     f_k = C sqrt(d_k) a_k grad(phi_k),   C = E* / (pi sqrt(R*)).
 
-For two spheres the depth over the overlap cap is d(r) = delta - r^2 / (2 R*),
-and the integral of C sqrt(d) over the cap is exactly Table 1's
-4/3 E* sqrt(R*) delta^1.5, so the patch reproduces the Hertz law for any
-orientation and, because the area shares sum to the surface area, without
-growing with the node count. The force is the gradient of the potential
+For two spheres the depth over the overlap cap is d(r) = delta - r^2 / (2 R*)
+to first order, and the integral of C sqrt(d) over the cap is Table 1's
+4/3 E* sqrt(R*) delta^1.5 (exactly for a sphere on a plane; for two spheres
+to first order in delta/R: measured Hertz x (1 - 0.30 delta/R), 2 % low at
+the largest overlap of a 1 m/s impact of 4 mm spheres), so the patch follows
+the Hertz law for any orientation and, because the area shares sum to the
+surface area, without growing with the node count. The force is the gradient of the potential
 sum_k a_k (2/3) C d_k^1.5 (the trilinear gradient is the exact derivative of
 the trilinear phi), so undamped contacts conserve energy, and its torque is
 the sum over the nodes, so a node sitting off the line of centres adds no

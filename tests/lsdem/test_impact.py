@@ -1,0 +1,453 @@
+"""Impacts against the Table 1 law integrated as an ODE (tests/naive.hertz_impact).
+
+Two spheres, R = 2 mm, rho = 2500, E = 1e7, nu = 0.3, head-on at 1 m/s without
+gravity, dt = 1e-6 s; the exact-sphere fast path (``sphere(R)``) and the
+level-set path (``Ellipsoid(R, R, R)``: node-to-grid contacts). The
+restitution is the ratio of the relative normal velocities along the initial
+line of centres; the contact duration is the time some contact exists.
+
+ODE reference (clipped normal force): e = 0.42311, t_c = 4.6613e-4 s for the
+pair (R* = R/2, m* = m/2) and t_c = 5.3544e-4 s for a wall (R* = R, m* = m).
+
+The level-set path uses the distributed contact law (lsdem.kernels.narrowphase): the
+elastic force of a patch is the sum of C sqrt(d_k) a_k grad(phi_k) over its penetrating
+nodes, which integrates to Table 1's Hertz force. The issue asks for level-set spheres
+within 1 % of the ODE in restitution and duration and for 500 and 2000 nodes to agree
+within 2 %; where the solver does not get there the test is a strict xfail whose reason
+gives the measured figures and the cause, so it flags the day it is fixed.
+
+The bodies are one or two particles: numba runs them on one thread (parallel regions
+cost more than they save here; with OpenMP's passive waiting a step of a single
+particle took ~270 us on 2 threads against ~10 us on one).
+"""
+
+import numba
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+import naive
+from lsdem.simulation import MaterialLaw, Simulation, Walls
+from lsdem.state import Particles, State
+from shtools import shape as S
+from shtools import template as T
+
+R = 2e-3
+RHO = 2500.0
+E = 1e7
+NU = 0.3
+E_STAR = E / (2 * (1 - NU ** 2))
+DT = 1e-6
+IDENTITY = np.array([1.0, 0.0, 0.0, 0.0])
+POSES = {
+    "aligned": np.tile(IDENTITY, (2, 1)),
+    **{f"turned-{c}": Rotation.random(2, random_state=seed).as_quat(scalar_first=True)
+       for c, seed in zip("abcde", (101, 202, 303, 404, 505))},
+}
+NODES = (500, 1000, 2000)
+
+
+@pytest.fixture(scope="module", autouse=True)
+def single_thread():
+    previous = numba.get_num_threads()
+    numba.set_num_threads(1)
+    yield
+    numba.set_num_threads(previous)
+
+
+@pytest.fixture(scope="module")
+def templates():
+    out = {"exact": T.build_template(S.sphere(R))}
+    for n in NODES:
+        out[n] = T.build_template(S.Ellipsoid(R, R, R), node_count=n)
+    return out
+
+
+@pytest.fixture(scope="module")
+def ode():
+    m = RHO * 4.0 / 3.0 * np.pi * R ** 3
+    return {
+        ("pair", 0.3): naive.hertz_impact(E_STAR, R / 2, m / 2, 0.3, 1.0),
+        ("pair", 0.0): naive.hertz_impact(E_STAR, R / 2, m / 2, 0.0, 1.0),
+        ("wall", 0.3): naive.hertz_impact(E_STAR, R, m, 0.3, 1.0),
+    }
+
+
+def _particles(template, n):
+    return Particles(template=np.zeros(n, np.int64), species=np.arange(n) % 2,
+                     mass=np.full(n, RHO * template.volume), inertia=np.tile(RHO * template.principal_moments, (n, 1)),
+                     radius=np.full(n, template.equivalent_radius),
+                     bounding_radius=np.full(n, template.bounding_radius))
+
+
+def _watch(sim, limit=20000):
+    """Step until the contact that starts has ended; returns (duration, largest overlap)."""
+    first = last = None
+    deepest = 0.0
+    for k in range(1, limit):
+        sim.advance(1)
+        c = sim.contacts()
+        if len(c["i"]):
+            first = k if first is None else first
+            last = k
+            deepest = max(deepest, c["overlap"].max())
+        elif first is not None:
+            return (last - first + 1) * sim.dt, deepest
+    raise AssertionError("the collision did not end")
+
+
+def collide_pair(template, damping, pose="aligned", speed=1.0, friction=0.0):
+    """Head-on collision along x at relative speed ``speed``; returns a dict of measures."""
+    gap = 1e-5
+    x = np.array([[-R - gap, 0, 0], [R + gap, 0, 0]])
+    v = np.array([[0.5 * speed, 0, 0], [-0.5 * speed, 0, 0]])
+    state = State(x, v, POSES[pose].copy(), np.zeros((2, 3)), np.zeros((2, 3)), np.zeros((2, 3)))
+    sim = Simulation([template], _particles(template, 2), state,
+                     MaterialLaw(E, NU, friction, 0.0, damping, 0.0), gravity=(0, 0, 0), dt=DT)
+    duration, deepest = _watch(sim)
+    rel = state.velocity[1] - state.velocity[0]
+    translational, rotational = sim.kinetic_energy()
+    return dict(e=rel[0] / speed, duration=duration, overlap=deepest,
+                transverse=np.hypot(rel[1], rel[2]) / speed,
+                spin_share=rotational / (translational + rotational), sim=sim)
+
+
+def collide_wall(template, damping, pose="aligned", speed=1.0):
+    """Normal impact on the plane y = 0 (the particle takes the first orientation of ``pose``)."""
+    gap = 1e-5
+    state = State(np.array([[0.0, R + gap, 0.0]]), np.array([[0.0, -speed, 0.0]]), POSES[pose][:1].copy(),
+                  np.zeros((1, 3)), np.zeros((1, 3)), np.zeros((1, 3)))
+    sim = Simulation([template], _particles(template, 1), state, MaterialLaw(E, NU, 0.0, 0.0, damping, 0.0),
+                     walls=Walls().with_plane((0, 0, 0), (0, 1, 0), -10), gravity=(0, 0, 0), dt=DT)
+    duration, deepest = _watch(sim)
+    v = state.velocity[0]
+    translational, rotational = sim.kinetic_energy()
+    return dict(e=v[1] / speed, duration=duration, overlap=deepest, transverse=np.hypot(v[0], v[2]) / speed,
+                spin_share=rotational / (translational + rotational), sim=sim)
+
+
+_cache = {}
+
+
+def cached(kind, key, run):
+    """Share collision runs between the tests of this module (each is a few seconds)."""
+    if (kind, key) not in _cache:
+        _cache[(kind, key)] = run()
+    return _cache[(kind, key)]
+
+
+def pair(templates, nodes, damping, pose="aligned"):
+    return cached("pair", (nodes, damping, pose), lambda: collide_pair(templates[nodes], damping, pose))
+
+
+def wall(templates, nodes, damping, pose="aligned"):
+    return cached("wall", (nodes, damping, pose), lambda: collide_wall(templates[nodes], damping, pose))
+
+
+def sweep(templates, nodes, damping, kind="pair"):
+    """The collision in every pose of POSES: {pose: result}."""
+    run = pair if kind == "pair" else wall
+    return {pose: run(templates, nodes, damping, pose) for pose in POSES}
+
+
+def _table(label, rows, want):
+    """Print one line per pose: e and t_c against the ODE."""
+    print(f"\n{label} (ODE e = {want[0]:.4f}, t_c = {want[1]:.4e} s):")
+    for pose, got in rows.items():
+        print(f"  {pose:9s} e = {got['e']:.4f} ({got['e'] / want[0] - 1:+.2%}), t_c = {got['duration']:.4e} s "
+              f"({got['duration'] / want[1] - 1:+.2%}), transverse/normal {got['transverse']:.1e}, "
+              f"rotational share of KE {got['spin_share']:.1e}")
+
+
+def _spread(values):
+    values = np.asarray(list(values))
+    return f"{values.min():+.2%}..{values.max():+.2%}"
+
+
+def _report(label, got, want):
+    print(f"\n{label}: e = {got['e']:.4f} (ODE {want[0]:.4f}, {got['e'] / want[0] - 1:+.2%}), "
+          f"t_c = {got['duration']:.4e} s (ODE {want[1]:.4e}, {got['duration'] / want[1] - 1:+.2%}), "
+          f"transverse/normal {got['transverse']:.3f}, rotational share of KE after {got['spin_share']:.3f}")
+
+
+def test_ode_reference_values(ode):
+    """The brief's numbers: e = 0.4231, t_c = 4.661e-4 s; C_n = 0 is elastic."""
+    e, duration, _ = ode[("pair", 0.3)]
+    assert e == pytest.approx(0.4231, abs=1e-4) and duration == pytest.approx(4.661e-4, rel=1e-3)
+    assert ode[("pair", 0.0)][0] == pytest.approx(1.0, abs=1e-9)
+    # Hertz closed form: delta_max = (5 m* v^2 / (4 k))^(2/5), t_c = 2.9432 delta_max / v, k = 4/3 E* sqrt(R*)
+    m = RHO * 4.0 / 3.0 * np.pi * R ** 3
+    k = 4.0 / 3.0 * E_STAR * np.sqrt(R / 2)
+    deepest = (5.0 * (m / 2) * 1.0 / (4.0 * k)) ** 0.4
+    assert ode[("pair", 0.0)][2] == pytest.approx(deepest, rel=1e-6)
+    assert ode[("pair", 0.0)][1] == pytest.approx(2.9432 * deepest / 1.0, rel=1e-4)
+    # the restitution of the damped law does not depend on R*, m* (only on C_n)
+    assert ode[("wall", 0.3)][0] == pytest.approx(e, rel=1e-8)
+
+
+def test_distributed_law_on_exact_spheres_matches_the_ode(ode):
+    """The level-set law without its discretisation: the distributed force integrated over two
+    exact spheres (naive.distributed_sphere_force, Hertz to first order in delta / R) with the
+    damping on the equivalent overlap, as an ODE, meets the issue's 1 % in e and t_c."""
+    from scipy.interpolate import CubicSpline
+
+    m = RHO * 4.0 / 3.0 * np.pi * R ** 3
+    k = 4.0 / 3.0 * E_STAR * np.sqrt(R / 2)
+    table = np.linspace(1e-7, 2.5e-4, 60)  # |F| / Hertz is smooth: its spline is good to ~1e-9
+    ratio = CubicSpline(table, [naive.distributed_sphere_force(R, R, d, E_STAR, R / 2) / (k * d ** 1.5)
+                                for d in table])
+    e, duration, deepest = naive.hertz_impact(E_STAR, R / 2, m / 2, 0.3, 1.0,
+                                              elastic=lambda d: float(ratio(d)) * k * d ** 1.5)
+    want = ode[("pair", 0.3)]
+    print(f"\ndistributed law on exact spheres: e = {e:.4f} ({e / want[0] - 1:+.2%}), t_c = {duration:.4e} s "
+          f"({duration / want[1] - 1:+.2%}), peak {deepest * 1e6:.1f} um")
+    assert deepest < table[-1]
+    assert e == pytest.approx(want[0], rel=1e-2)
+    assert duration == pytest.approx(want[1], rel=1e-2)
+
+
+# ---------------------------------------------------------------------------------------------
+# the exact-sphere fast path
+# ---------------------------------------------------------------------------------------------
+
+def test_exact_spheres_match_the_ode(templates, ode):
+    got, want = pair(templates, "exact", 0.3), ode[("pair", 0.3)]
+    _report("exact spheres C_n = 0.3", got, want)
+    assert got["e"] == pytest.approx(want[0], rel=5e-3)
+    assert got["duration"] == pytest.approx(want[1], rel=1e-2)
+    assert got["overlap"] == pytest.approx(want[2], rel=5e-3)
+    assert got["transverse"] < 1e-12 and got["spin_share"] < 1e-12
+
+
+def test_exact_spheres_without_damping_are_elastic(templates, ode):
+    got, want = pair(templates, "exact", 0.0), ode[("pair", 0.0)]
+    _report("exact spheres C_n = 0", got, want)
+    assert got["e"] == pytest.approx(1.0, abs=5e-3)
+    assert got["duration"] == pytest.approx(want[1], rel=1e-2)
+
+
+def test_exact_sphere_bounces_off_a_plane_wall(templates, ode):
+    got, want = wall(templates, "exact", 0.3), ode[("wall", 0.3)]
+    _report("exact sphere on a wall", got, want)
+    assert got["e"] == pytest.approx(want[0], rel=5e-3)
+    assert got["duration"] == pytest.approx(want[1], rel=1e-2)
+    assert got["overlap"] == pytest.approx(want[2], rel=5e-3)
+
+
+# ---------------------------------------------------------------------------------------------
+# the level-set path
+# ---------------------------------------------------------------------------------------------
+
+# Why the level-set path misses the issue's 1 %:
+# * duration: a contact exists only while some node penetrates. The node nearest the contact
+#   axis sits up to h / sqrt(3) off it (h the node spacing: 0.34, 0.24, 0.17 mm at 500, 1000,
+#   2000 nodes on R = 2 mm), where the surfaces are r^2 / (2 R*) (up to 19, 9.7, 4.8 um) apart,
+#   and the trilinear grid puts the sphere's surface 1.6 um inside the true one (the convex
+#   distance interpolated between grid points lies above it). The contact therefore starts and
+#   ends at a true overlap of 2-12 um at 1000 nodes (measured), and the end is slow: the
+#   spheres separate at e v = 0.42 m/s: 12 um at each end lose 12 + 27 of the ODE's 466 steps.
+# * restitution: the patch force is a quadrature of the Hertz pressure over the few nodes in
+#   the contact cap (pi R* delta / a = 6 nodes at the 98 um peak at 1000 nodes); its error
+#   depends on where the nodes sit and changes the shape of the force curve, not only its
+#   scale. The law itself is within 0.6 % (an ODE with the law integrated over the exact
+#   spheres, naive.distributed_sphere_force, gives e = 0.4218, t_c = 4.690e-4 s).
+LS_DURATION = ("t_c from first to last penetrating node: {figures} of the ODE's 4.661e-4 s; nodes up to h / sqrt(3) "
+               "off the contact axis start and end the contact at a true overlap of up to r^2 / (2 R*) "
+               "+ 1.6 um grid bias (2-12 um measured at 1000 nodes), lost at the slow separation")
+LS_RESTITUTION = ("e {figures} of the ODE's 0.4231; the patch force is a node quadrature of the Hertz pressure "
+                  "over a few nodes (~6 at the 98 um peak at 1000 nodes) whose error depends on the node positions")
+
+
+@pytest.mark.parametrize("nodes", [
+    pytest.param(500, marks=pytest.mark.xfail(strict=True, reason=LS_RESTITUTION.format(
+        figures="-0.5 %..+4.4 % (six poses, 500 nodes)"))),
+    pytest.param(1000, marks=pytest.mark.xfail(strict=True, reason=LS_RESTITUTION.format(
+        figures="+0.2 %..+1.2 % (six poses, 1000 nodes)"))),
+    2000,
+])
+def test_level_set_restitution_matches_the_ode(templates, ode, nodes):
+    """Within 1 % of the ODE in every one of six orientations of the two bodies."""
+    rows, want = sweep(templates, nodes, 0.3), ode[("pair", 0.3)]
+    _table(f"level-set spheres, {nodes} nodes, C_n = 0.3", rows, want)
+    for pose, got in rows.items():
+        assert got["e"] == pytest.approx(want[0], rel=1e-2), pose
+
+
+@pytest.mark.parametrize("nodes", [
+    pytest.param(500, marks=pytest.mark.xfail(strict=True, reason=LS_DURATION.format(
+        figures="-7.8 %..-1.1 % (six poses, 500 nodes)"))),
+    pytest.param(1000, marks=pytest.mark.xfail(strict=True, reason=LS_DURATION.format(
+        figures="-9.0 %..+1.0 % (six poses, 1000 nodes)"))),
+    pytest.param(2000, marks=pytest.mark.xfail(strict=True, reason=LS_DURATION.format(
+        figures="-3.0 %..+0.8 % (six poses, 2000 nodes)"))),
+])
+def test_level_set_duration_matches_the_ode(templates, ode, nodes):
+    """Within 1 % of the ODE in every one of six orientations."""
+    rows, want = sweep(templates, nodes, 0.3), ode[("pair", 0.3)]
+    _table(f"level-set spheres, {nodes} nodes, C_n = 0.3", rows, want)
+    for pose, got in rows.items():
+        assert got["duration"] == pytest.approx(want[1], rel=1e-2), pose
+
+
+@pytest.mark.xfail(strict=True, reason=(
+    "500 vs 2000 nodes: e {e}, t_c {t} over six poses (worst turned-b: e 0.4362 vs 0.4196, t_c 4.30e-4 vs "
+    "4.65e-4 s); the node quadrature and the late start/early end of the contact (see the duration test) "
+    "shrink only as the node spacing squared and depend on the pose").format(e="-1.5 %..+4.0 %", t="-7.5 %..+0.0 %"))
+def test_level_set_results_converge_with_node_count(templates):
+    """500 and 2000 nodes agree within 2 % in e and t_c, pose by pose."""
+    low, high = sweep(templates, 500, 0.3), sweep(templates, 2000, 0.3)
+    print("\n" + "\n".join(f"{pose:9s} e {low[pose]['e']:.4f} (500) / {high[pose]['e']:.4f} (2000) "
+                            f"{low[pose]['e'] / high[pose]['e'] - 1:+.2%}; t_c {low[pose]['duration']:.4e} / "
+                            f"{high[pose]['duration']:.4e} s {low[pose]['duration'] / high[pose]['duration'] - 1:+.2%}"
+                            for pose in POSES))
+    for pose in POSES:
+        assert low[pose]["e"] == pytest.approx(high[pose]["e"], rel=2e-2), pose
+        assert low[pose]["duration"] == pytest.approx(high[pose]["duration"], rel=2e-2), pose
+
+
+def test_level_set_spheres_without_damping_are_elastic(templates, ode):
+    """The distributed law is conservative: an undamped, frictionless impact gives back the
+    kinetic energy (to the Verlet error) in every pose."""
+    rows, want = sweep(templates, 1000, 0.0), ode[("pair", 0.0)]
+    _table("level-set spheres C_n = 0, 1000 nodes", rows, want)
+    m = RHO * templates[1000].volume
+    for pose, got in rows.items():
+        translational, rotational = got["sim"].kinetic_energy()
+        assert (translational + rotational) / (0.25 * m) == pytest.approx(1.0, abs=1e-4), pose
+        assert got["e"] == pytest.approx(1.0, abs=5e-3), pose
+
+
+@pytest.mark.parametrize("kind", ["pair", "wall"])
+def test_frictionless_head_on_impact_of_level_set_spheres_makes_no_spin(templates, kind):
+    """Without friction every contact force of a sphere passes through its centre: a head-on
+    impact must leave the spheres without spin, in every pose. The distributed law sums the
+    torque over the nodes, so only the tilt of the patch force (node quadrature, trilinear
+    gradient) and the asymmetry of the node set about the contact axis are left."""
+    rows = sweep(templates, 1000, 0.0, kind)
+    share = [g["spin_share"] for g in rows.values()]
+    print(f"\n{kind}, 1000 nodes, C_n = 0: rotational share of KE after {min(share):.1e}..{max(share):.1e}")
+    for pose, got in rows.items():
+        assert got["spin_share"] < 1e-3, pose
+
+
+@pytest.mark.parametrize("kind", [
+    pytest.param("pair", marks=pytest.mark.xfail(strict=True, reason=(
+        "transverse / normal velocity 1.8e-3..1.6e-2 over six poses (3 of 6 above 1e-2), 1000 nodes, C_n = 0: "
+        "the patch force is tilted by 0.05-0.5 deg off the line of centres (node quadrature over ~9 nodes at "
+        "the 139 um peak and the trilinear gradient of the 30-cell grid); a tilt a deflects by ~2 a"))),
+    "wall",
+])
+def test_frictionless_head_on_impact_of_level_set_spheres_is_not_deflected(templates, kind):
+    """No sideways velocity after a frictionless head-on impact (below 1 % of the normal
+    velocity) in every pose. A wall's gradient is the exact plane normal: none at all."""
+    rows = sweep(templates, 1000, 0.0, kind)
+    transverse = [g["transverse"] for g in rows.values()]
+    print(f"\n{kind}, 1000 nodes, C_n = 0: transverse/normal velocity {min(transverse):.1e}..{max(transverse):.1e}")
+    for pose, got in rows.items():
+        assert got["transverse"] < 1e-2, pose
+
+
+WALL_START = ("the plane's level set is exact, but the contact starts and ends only when a node touches: nodes up to "
+              "h / sqrt(3) off the axis sit up to r^2 / (2 R) above the plane (9.7, 4.8, 2.4 um at 500, 1000, 2000 "
+              "nodes), lost at the slow separation")
+
+
+@pytest.mark.parametrize("nodes", [
+    pytest.param(500, marks=pytest.mark.xfail(strict=True, reason=(
+        "wall at 500 nodes: e -0.8 %..+1.3 % of the ODE over six poses; the node quadrature of the Hertz pressure "
+        "over ~7 nodes at the 113 um peak"))),
+    1000,
+    2000,
+])
+def test_level_set_sphere_restitution_off_a_plane_wall(templates, ode, nodes):
+    """On a plane the distributed law is exactly Hertz at every overlap (no grid, no finite
+    overlap term): e within 1 % of the ODE in every pose."""
+    rows, want = sweep(templates, nodes, 0.3, "wall"), ode[("wall", 0.3)]
+    _table(f"level-set sphere on a wall, {nodes} nodes", rows, want)
+    for pose, got in rows.items():
+        assert got["e"] == pytest.approx(want[0], rel=1e-2), pose
+
+
+@pytest.mark.parametrize("nodes", [
+    pytest.param(500, marks=pytest.mark.xfail(strict=True, reason=(
+        "wall at 500 nodes: t_c -7.2 %..-1.2 % of the ODE's 5.354e-4 s over six poses; " + WALL_START))),
+    pytest.param(1000, marks=pytest.mark.xfail(strict=True, reason=(
+        "wall at 1000 nodes: t_c -2.7 %..-0.1 % of the ODE's 5.354e-4 s over six poses; " + WALL_START))),
+    pytest.param(2000, marks=pytest.mark.xfail(strict=True, reason=(
+        "wall at 2000 nodes: t_c -1.8 %..-0.1 % of the ODE's 5.354e-4 s over six poses; " + WALL_START))),
+])
+def test_level_set_sphere_contact_duration_on_a_plane_wall(templates, ode, nodes):
+    """t_c within 1 % of the ODE in every pose."""
+    rows, want = sweep(templates, nodes, 0.3, "wall"), ode[("wall", 0.3)]
+    _table(f"level-set sphere on a wall, {nodes} nodes", rows, want)
+    for pose, got in rows.items():
+        assert got["duration"] == pytest.approx(want[1], rel=1e-2), pose
+
+
+# ---------------------------------------------------------------------------------------------
+# rolling friction
+# ---------------------------------------------------------------------------------------------
+
+def roll(template, rolling_friction, seconds=0.1, dt=2e-6, speed=0.1):
+    """Roll without slipping along +x on the plane y = 0 under gravity; returns (times, v_x, omega_z)."""
+    m = RHO * template.volume
+    inertia = RHO * template.principal_moments
+    sag = (m * 9.81 / (4.0 / 3.0 * E_STAR * np.sqrt(R))) ** (2.0 / 3.0)  # static Hertz overlap
+    state = State(np.array([[0.0, R - sag, 0.0]]), np.array([[speed, 0.0, 0.0]]), IDENTITY[None].copy(),
+                  np.array([[0.0, 0.0, -inertia[2] * speed / R]]), np.zeros((1, 3)), np.zeros((1, 3)))
+    sim = Simulation([template], _particles(template, 1), state,
+                     MaterialLaw(E, NU, 0.3, rolling_friction, 0.3, 0.3),
+                     walls=Walls().with_plane((0, 0, 0), (0, 1, 0), -10), gravity=(0, -9.81, 0), dt=dt)
+    chunk = 500
+    times, vx, wz = [], [], []
+    for k in range(int(seconds / (chunk * dt))):
+        sim.advance(chunk)
+        times.append((k + 1) * chunk * dt)
+        vx.append(state.velocity[0, 0])
+        wz.append(sim.angular_velocity()[0, 2])
+    return np.array(times), np.array(vx), np.array(wz)
+
+
+def rolling_prediction(template, rolling_friction):
+    """Deceleration by the rolling-friction torque M_r = mu_r R |F_n| = mu_r R m g (laws.py,
+    forces.py: R_i is the particle's radius at a wall) against the spin.
+
+    Rolling without slipping along +x (omega_z = -v / R), F_t the friction force along x:
+    m dv/dt = F_t and I domega_z/dt = R F_t + M_r (contact at -R y; M_r opposes omega_z < 0); with
+    dv/dt = -R domega_z/dt this gives dv/dt = -M_r R / (I + m R^2) = -mu_r g m R^2 / (I + m R^2).
+    """
+    m = RHO * template.volume
+    inertia = RHO * template.principal_moments[2]
+    return -rolling_friction * 9.81 * m * R ** 2 / (inertia + m * R ** 2)
+
+
+@pytest.mark.parametrize("rolling_friction", [0.002, 0.01])
+def test_exact_sphere_decelerates_by_rolling_friction(templates, rolling_friction):
+    template = templates["exact"]
+    t, vx, wz = roll(template, rolling_friction)
+    settled = t > 0.01
+    a = np.polyfit(t[settled], vx[settled], 1)[0]
+    want = rolling_prediction(template, rolling_friction)
+    print(f"\nexact sphere mu_r = {rolling_friction}: a = {a:.5f} m/s^2, predicted {want:.5f} "
+          f"({a / want - 1:+.2%}); final slip v + omega R = {vx[-1] + wz[-1] * R:.1e} m/s")
+    assert a == pytest.approx(want, rel=2e-2)
+    assert np.all(np.abs(vx + wz * R) < 1e-3)  # rolls, does not slide
+    assert want == pytest.approx(-rolling_friction * 9.81 / 1.4, rel=1e-3)  # solid sphere: I = 2/5 m R^2
+
+
+@pytest.mark.xfail(strict=True, reason=(
+    "1000-node level-set sphere decelerates at -0.195 m/s^2 over 0.04 s against -0.0140 predicted (14 x; over "
+    "0.1 s: 16 x at 1000, 7.2 x at 2000, 18 x at 500 nodes): at rest one node carries the sphere's weight at a "
+    "depth (m g / (C a))^2 = 0.17 um (measured 0.14-0.19 um, one penetrating node) against Hertz's 1.8 um, "
+    "while the centre drops up to r^2 / (2 R) = 4.8 um between nodes: the sphere rolls as a polyhedron and the "
+    "normal damping eats the energy at every node-to-node step"))
+def test_level_set_sphere_rolls_like_the_exact_sphere(templates):
+    """A 1000-node level-set sphere should decelerate at the rolling-friction rate too (within
+    a factor 1.5 at the paper's mu_r = 0.002), as the exact sphere does."""
+    template = templates[1000]
+    t, vx, _ = roll(template, 0.002, seconds=0.04)
+    settled = t > 0.01
+    a = np.polyfit(t[settled], vx[settled], 1)[0]
+    want = rolling_prediction(template, 0.002)
+    print(f"\nlevel-set sphere mu_r = 0.002: a = {a:.4f} m/s^2, predicted {want:.4f} ({a / want:.1f} x)")
+    assert a == pytest.approx(want, rel=0.5)

@@ -1,0 +1,605 @@
+"""Node-to-level-set contacts (lsdem.kernels.narrowphase, lsdem.kernels.walls) against the
+pure-Python distributed law of tests/naive.py, the law's physics (the gradient of a
+potential, Hertz for spheres, orientation independence), concave pairs with several
+contacts, and the normal mismatch between the two choices of node holder.
+
+The penetrating nodes the kernel found are read back from its scratch arrays (filled in
+node order, the first m slots) and compared with the naive search node by node; the
+contacts (equivalent overlap, normal, point, elastic force and torque per patch) are
+compared with ``naive.distributed_contacts`` to round-off.
+"""
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+import naive
+from lsdem.kernels import levelset as ls_kernel
+from lsdem.kernels import narrowphase, quaternion, walls as wall_kernels
+from lsdem.simulation import MaterialLaw, Simulation
+from lsdem.state import Particles, State
+from lsdem.templates import TemplateTable
+from shtools import io as shio
+from shtools import shape as S
+from shtools import template as T
+
+REPO_ROOT = Path(__file__).resolve().parents[2]
+R = 2e-3
+CAPACITY = 512
+E_STAR = 1e7 / (2 * (1 - 0.3 ** 2))
+IDENTITY = np.array([1.0, 0.0, 0.0, 0.0])
+SH_FILE = "cases/shapes/degree/N05_S0.85.anm"
+MP = narrowphase.MAX_PATCHES
+
+
+def _lumpy():
+    """A small convex-ish SH body: A00 for R = 2 mm and a few degree-2/3 terms."""
+    c = np.zeros((4, 4), complex)
+    c[0, 0] = np.sqrt(4 * np.pi) * R
+    c[2, 0] = 0.25 * R
+    c[2, 2] = 0.15 * R * (1 + 0.5j)
+    c[3, 1] = 0.1 * R * (0.3 - 1j)
+    c[3, 3] = 0.08 * R
+    return S.SHShape(c, "lumpy")
+
+
+def _peanut(a=1.5e-3, b=0.7):
+    """r = a (1 + b P2(cos theta)): a two-lobed body with a concave waist (b > 0.29)."""
+    c = np.zeros((3, 3), complex)
+    c[0, 0] = np.sqrt(4 * np.pi) * a
+    c[2, 0] = np.sqrt(4 * np.pi / 5) * b * a
+    return S.SHShape(c, "peanut")
+
+
+@pytest.fixture(scope="module")
+def table():
+    """Templates: 0 the N = 5 file particle, 1 the lumpy SH body, 2 a peanut (long axis = body x),
+    3 a level-set sphere (Ellipsoid path) of radius 1.5 mm, 4 the exact sphere of 1.5 mm."""
+    templates = [
+        T.build_template(shio.read_anm(REPO_ROOT / SH_FILE), node_count=600),
+        T.build_template(_lumpy(), node_count=500),
+        T.build_template(_peanut(), node_count=800),
+        T.build_template(S.Ellipsoid(1.5e-3, 1.5e-3, 1.5e-3), node_count=800),
+        T.build_template(S.sphere(1.5e-3)),
+    ]
+    return templates, TemplateTable.from_templates(templates)
+
+
+def r_star_of(tab, tn, tg):
+    return tab.radius[tn] * tab.radius[tg] / (tab.radius[tn] + tab.radius[tg])
+
+
+def _scratch():
+    return (np.full(CAPACITY, -1, np.int64), np.zeros(CAPACITY), np.zeros((CAPACITY, 3)), np.zeros((CAPACITY, 3)),
+            np.zeros(CAPACITY, np.int64), np.zeros(CAPACITY, np.int64), np.zeros(CAPACITY, np.int64),
+            np.zeros(MP, np.int64), np.zeros(MP), np.zeros((MP, 3)), np.zeros((MP, 3)), np.zeros((MP, 3)),
+            np.zeros((MP, 3)))
+
+
+def _unpack(count, overflow, scratch, offset):
+    s_index, s_depth, s_grad, s_point, _, s_label, _, _, delta, normal, point, force, torque = scratch
+    m = int(np.sum(s_index >= 0))
+    return dict(count=count, overflow=overflow, nodes=s_index[:m] - offset, depth=s_depth[:m].copy(),
+                grad=s_grad[:m].copy(), point=s_point[:m].copy(), label=s_label[:m].copy(),
+                delta=delta[:count].copy(), contact_normal=normal[:count].copy(), contact_point=point[:count].copy(),
+                force=force[:count].copy(), torque=torque[:count].copy())
+
+
+def kernel_pair(tab, tn, tg, x_n, q_n, x_g, q_g, e_star=E_STAR, r_star=None):
+    """Run levelset_pair for node holder template tn and grid holder template tg.
+
+    Returns dict: count, overflow, nodes (indices within tn of penetrating nodes), depth, grad,
+    point, label (per penetrating node) and per contact delta, contact_normal, contact_point,
+    force, torque (about x_n)."""
+    r_star = r_star_of(tab, tn, tg) if r_star is None else r_star
+    scratch = _scratch()
+    count, overflow = narrowphase.levelset_pair(
+        tab.nodes, tab.node_areas, tab.node_offset[tn], tab.node_offset[tn + 1], tab.link[tn],
+        np.asarray(x_n, float), np.asarray(q_n, float), e_star, r_star, tab.is_sphere[tg], tab.radius[tg],
+        tab.grid_values, tab.grid_offset[tg], *(int(d) for d in tab.grid_dims[tg]), tab.grid_origin[tg],
+        tab.grid_spacing[tg], tab.bounding_radius[tg], np.asarray(x_g, float), np.asarray(q_g, float), *scratch)
+    return _unpack(count, overflow, scratch, tab.node_offset[tn])
+
+
+def kernel_wall(tab, tn, wall, x, q, e_star=E_STAR):
+    scratch = _scratch()
+    count, overflow = wall_kernels.wall_contacts(
+        np.asarray(wall, float), tab.is_sphere[tn], tab.radius[tn], tab.bounding_radius[tn], np.asarray(x, float),
+        np.asarray(q, float), tab.nodes, tab.node_areas, tab.node_offset[tn], tab.node_offset[tn + 1], tab.link[tn],
+        e_star, *scratch)
+    return _unpack(count, overflow, scratch, tab.node_offset[tn])
+
+
+def level_set(templates, tg, x_g, q_g):
+    """The naive level set of grid holder tg (an exact sphere's analytic one)."""
+    t = templates[tg]
+    if t.is_sphere:
+        return naive.sphere_phi(x_g, t.equivalent_radius)
+    return naive.grid_phi(t.grid.values, t.grid.origin, t.grid.spacing, x_g, q_g)
+
+
+def naive_pair(templates, tab, tn, tg, x_n, q_n, x_g, q_g, e_star=E_STAR, r_star=None):
+    """The same search and law in plain Python."""
+    r_star = r_star_of(tab, tn, tg) if r_star is None else r_star
+    t = templates[tn]
+    hits = naive.penetrating_nodes(t.nodes, x_n, q_n, level_set(templates, tg, x_g, q_g))
+    return dict(nodes=np.array([h[0] for h in hits], dtype=np.int64), depth=np.array([h[1] for h in hits]),
+                grad=np.array([h[2] for h in hits]).reshape(-1, 3), point=np.array([h[3] for h in hits]).reshape(-1, 3),
+                hits=hits, contacts=naive.distributed_contacts(hits, t.nodes, t.node_areas, tab.link[tn], x_n, e_star,
+                                                               r_star))
+
+
+def random_overlap(rng, tab, tn, tg, target, q_n=None, q_g=None, direction=None):
+    """A pose where the node holder tn penetrates the grid holder tg with an equivalent overlap
+    of about ``target`` (m): random orientations and approach direction, then bisection on the
+    centre distance."""
+    q_n = Rotation.random(random_state=rng.integers(2**31)).as_quat(scalar_first=True) if q_n is None else q_n
+    q_g = Rotation.random(random_state=rng.integers(2**31)).as_quat(scalar_first=True) if q_g is None else q_g
+    if direction is None:
+        direction = rng.normal(size=3)
+    direction = direction / np.linalg.norm(direction)
+    x_g = rng.uniform(-1e-3, 1e-3, 3)  # off the origin, so frames and offsets matter
+    near, far = 0.0, tab.bounding_radius[tn] + tab.bounding_radius[tg]
+    for _ in range(60):
+        mid = 0.5 * (near + far)
+        got = kernel_pair(tab, tn, tg, x_g + mid * direction, q_n, x_g, q_g)
+        depth = got["delta"].max() if got["count"] else 0.0
+        if depth > target:
+            near = mid
+        else:
+            far = mid
+    # the overlap jumps where a node crosses a grid cell face (the trilinear gradient does), and
+    # bisection homes in on such a jump: back off by a random 0.1-0.3 um to a generic pose
+    return x_g + (near + rng.uniform(1e-7, 3e-7)) * direction, q_n, x_g, q_g
+
+
+def assert_contacts_match(got, contacts):
+    """Kernel contacts against naive.distributed_contacts, to round-off."""
+    assert got["count"] == len(contacts)
+    for c, want in enumerate(contacts):
+        scale = np.linalg.norm(want["force"])
+        assert got["force"][c] == pytest.approx(want["force"], rel=1e-12, abs=1e-12 * scale)
+        assert got["torque"][c] == pytest.approx(want["torque"], rel=1e-12, abs=1e-12 * scale * R)
+        assert got["delta"][c] == pytest.approx(want["delta"], rel=1e-12)
+        assert got["contact_normal"][c] == pytest.approx(want["normal"], abs=1e-12)
+        assert got["contact_point"][c] == pytest.approx(want["point"], abs=1e-12 * R)
+        assert sorted(got["nodes"][got["label"] == c].tolist()) == sorted(want["nodes"].tolist())
+
+
+# ---------------------------------------------------------------------------------------------
+# the trilinear sampling kernel
+# ---------------------------------------------------------------------------------------------
+
+def test_sample_matches_numpy_interpolation_and_naive(table, rng):
+    templates, tab = table
+    grid = templates[1].grid
+    points = grid.origin + rng.uniform(0, 1, (300, 3)) * (np.array(grid.shape) - 1) * grid.spacing
+    phi, grad = grid.interpolate(points)
+    for p, f, g in zip(points, phi, grad):
+        ok, f_k, *g_k = ls_kernel.sample(tab.grid_values, tab.grid_offset[1], *(int(d) for d in tab.grid_dims[1]),
+                                         *tab.grid_origin[1], tab.grid_spacing[1], *p)
+        f_n, g_n = naive.trilinear(grid.values, grid.origin, grid.spacing, p)
+        assert ok
+        assert f_k == pytest.approx(f, abs=1e-15) and f_k == pytest.approx(f_n, abs=1e-15)
+        assert g_k == pytest.approx(g, abs=1e-11) and g_k == pytest.approx(g_n, abs=1e-11)
+    outside = grid.origin - grid.spacing * 0.01
+    assert not ls_kernel.sample(tab.grid_values, tab.grid_offset[1], *(int(d) for d in tab.grid_dims[1]),
+                                *tab.grid_origin[1], tab.grid_spacing[1], *outside)[0]
+
+
+# ---------------------------------------------------------------------------------------------
+# levelset_pair and wall_contacts against the naive distributed law
+# ---------------------------------------------------------------------------------------------
+
+@pytest.mark.parametrize("tn, tg", [(0, 1), (1, 0), (2, 1), (3, 2), (1, 4)])
+def test_levelset_pair_matches_naive_distributed_law(table, rng, tn, tg):
+    templates, tab = table
+    compared = 0
+    for target in (2e-5, 8e-5, 2e-4, 5e-4):
+        for _ in range(3):
+            x_n, q_n, x_g, q_g = random_overlap(rng, tab, tn, tg, target)
+            got = kernel_pair(tab, tn, tg, x_n, q_n, x_g, q_g)
+            want = naive_pair(templates, tab, tn, tg, x_n, q_n, x_g, q_g)
+            assert got["overflow"] == 0 and got["count"] >= 1
+            # the same penetrating nodes (up to nodes within round-off of the surface)
+            mine, theirs = set(got["nodes"].tolist()), set(want["nodes"].tolist())
+            phi = level_set(templates, tg, x_g, q_g)
+            rn = naive.quaternion_matrix(q_n)
+            for k in mine ^ theirs:
+                value, _ = phi(x_n + rn @ templates[tn].nodes[k])
+                assert value is not None and abs(value) < 1e-15, f"node {k} found by only one search (phi={value})"
+            common = sorted(mine & theirs)
+            ik = [got["nodes"].tolist().index(k) for k in common]
+            iw = [want["nodes"].tolist().index(k) for k in common]
+            assert got["depth"][ik] == pytest.approx(want["depth"][iw], abs=1e-12 * R)
+            assert got["grad"][ik] == pytest.approx(want["grad"][iw], abs=1e-11)
+            assert got["point"][ik] == pytest.approx(want["point"][iw], abs=1e-15)
+            if mine == theirs:
+                assert_contacts_match(got, want["contacts"])
+                compared += 1
+    assert compared >= 11
+
+
+@pytest.mark.parametrize("kind", ["plane", "cylinder"])
+def test_wall_contacts_match_naive_distributed_law(table, rng, kind):
+    """A level-set body (lumpy SH, LS sphere) against a static plane and the drum cylinder:
+    R* is the particle's radius (a wall is flat)."""
+    templates, tab = table
+    for tn in (1, 3):
+        t = templates[tn]
+        for target in (1e-5, 5e-5, 2e-4):
+            q = Rotation.random(random_state=rng.integers(2**31)).as_quat(scalar_first=True)
+            if kind == "plane":
+                normal = rng.normal(size=3)
+                normal /= np.linalg.norm(normal)
+                origin = rng.uniform(-1e-3, 1e-3, 3)
+                wall = np.concatenate([[2.0], origin, normal, [0.0]])
+                phi = naive.plane_phi(origin, normal)
+                place = lambda h: origin + h * normal  # noqa: E731
+            else:
+                drum = 0.02
+                wall = np.array([0.0, 0, 0, 0, 0, 0, 0, drum])
+                phi = naive.cylinder_phi(drum)
+                angle = rng.uniform(0, 2 * np.pi)
+                outward = np.array([np.cos(angle), np.sin(angle), 0.0])
+                place = lambda h: (drum - h) * outward + [0, 0, 1e-3]  # noqa: E731
+            near, far = 0.0, t.bounding_radius
+            for _ in range(60):  # bisection on the centre's distance from the wall
+                mid = 0.5 * (near + far)
+                got = kernel_wall(tab, tn, wall, place(mid), q)
+                if (got["delta"].max() if got["count"] else 0.0) > target:
+                    near = mid
+                else:
+                    far = mid
+            x = place(near)
+            got = kernel_wall(tab, tn, wall, x, q)
+            hits = naive.penetrating_nodes(t.nodes, x, q, phi)
+            assert sorted(got["nodes"].tolist()) == [h[0] for h in hits]
+            contacts = naive.distributed_contacts(hits, t.nodes, t.node_areas, tab.link[tn], x, E_STAR,
+                                                  t.equivalent_radius)
+            assert_contacts_match(got, contacts)
+
+
+def test_exact_sphere_at_a_wall_is_the_hertz_point_contact(table):
+    _, tab = table
+    wall = np.array([2.0, 0, 0, 0, 0, 1, 0, 0])
+    got = kernel_wall(tab, 4, wall, [1e-3, 1.5e-3 - 3e-5, 0.0], IDENTITY)
+    assert got["count"] == 1 and got["delta"][0] == pytest.approx(3e-5, rel=1e-10)
+    f = 4.0 / 3.0 * E_STAR * math.sqrt(1.5e-3) * 3e-5 ** 1.5
+    assert got["force"][0] == pytest.approx([0.0, f, 0.0], rel=1e-12, abs=1e-12 * f)
+    assert got["torque"][0] == pytest.approx(np.zeros(3), abs=1e-12 * f * R)
+    assert got["contact_point"][0] == pytest.approx([1e-3, -1.5e-5, 0.0], abs=1e-15)
+
+
+def test_separated_pair_has_no_contact(table, rng):
+    templates, tab = table
+    for _ in range(5):
+        d = rng.normal(size=3)
+        d *= (tab.bounding_radius[0] + tab.bounding_radius[1]) * 1.001 / np.linalg.norm(d)
+        q = Rotation.random(2, random_state=rng.integers(2**31)).as_quat(scalar_first=True)
+        got = kernel_pair(tab, 0, 1, d, q[0], np.zeros(3), q[1])
+        assert got["count"] == 0 and len(got["nodes"]) == 0
+
+
+def test_exact_sphere_grid_holder_is_analytic(table, rng):
+    """A sphere grid holder uses phi = |x - c| - R exactly: depths and (unit) gradients of every node."""
+    templates, tab = table
+    x_n, q_n, x_g, q_g = random_overlap(rng, tab, 1, 4, 1e-4)
+    got = kernel_pair(tab, 1, 4, x_n, q_n, x_g, q_g)
+    world = x_n + templates[1].nodes @ naive.quaternion_matrix(q_n).T
+    r = np.linalg.norm(world - x_g, axis=1)
+    inside = np.nonzero(r < 1.5e-3)[0]
+    assert sorted(got["nodes"].tolist()) == inside.tolist()
+    assert got["depth"] == pytest.approx(r[got["nodes"]] - 1.5e-3, abs=1e-18)
+    expected = (world[got["nodes"]] - x_g) / r[got["nodes"], None]
+    assert got["grad"] == pytest.approx(expected, abs=1e-14)
+
+
+# ---------------------------------------------------------------------------------------------
+# the distributed law: a conservative force, Hertz for spheres
+# ---------------------------------------------------------------------------------------------
+
+def _turn(q, axis, angle):
+    """q turned by ``angle`` about the world ``axis`` (a rotation about the body's centre)."""
+    return (Rotation.from_rotvec(angle * np.asarray(axis)) * Rotation.from_quat(q, scalar_first=True)).as_quat(
+        scalar_first=True)
+
+
+@pytest.mark.parametrize("tn, tg", [(0, 1), (2, 1), (3, 3), (1, 4)])
+def test_force_and_torque_are_minus_the_gradient_of_the_potential(table, rng, tn, tg):
+    """The elastic force on the node holder is -dU/dx_n and its torque about x_n is -dU/dtheta,
+    U = sum_k a_k (2/3) C d_k^1.5 (naive.distributed_potential), by central differences:
+    moving the node holder by h = 0.1 nm (turning it by h / R), far below a grid cell, so the
+    trilinear pieces do not change."""
+    templates, tab = table
+    t = templates[tn]
+    r_star = r_star_of(tab, tn, tg)
+    for target in (3e-5, 2e-4):
+        x_n, q_n, x_g, q_g = random_overlap(rng, tab, tn, tg, target)
+        got = kernel_pair(tab, tn, tg, x_n, q_n, x_g, q_g)
+        force, torque = got["force"].sum(axis=0), got["torque"].sum(axis=0)
+        phi = level_set(templates, tg, x_g, q_g)
+
+        def energy(x, q):
+            return naive.distributed_potential(naive.penetrating_nodes(t.nodes, x, q, phi), t.node_areas, E_STAR,
+                                               r_star)
+
+        h = 1e-10
+        grad_x = np.array([(energy(x_n + h * e, q_n) - energy(x_n - h * e, q_n)) / (2 * h) for e in np.eye(3)])
+        a = h / R
+        grad_t = np.array([(energy(x_n, _turn(q_n, e, a)) - energy(x_n, _turn(q_n, e, -a))) / (2 * a)
+                           for e in np.eye(3)])
+        size = np.linalg.norm(force)
+        assert -grad_x == pytest.approx(force, abs=1e-6 * size)
+        assert -grad_t == pytest.approx(torque, abs=1e-6 * size * R)
+
+
+def _sphere_pair_forces(tab, tn, tg, overlap, poses, rng):
+    """Total elastic force of node holder tn on grid holder tg, two spheres of radius 1.5 mm at a
+    true overlap ``overlap`` (centre distance 3 mm - overlap), random orientations and
+    directions. Returns |F| / Hertz and the angle (deg) of F from the line of centres."""
+    ratio, angle = [], []
+    r_star = 0.75e-3
+    hertz = 4.0 / 3.0 * E_STAR * math.sqrt(r_star) * overlap ** 1.5
+    for _ in range(poses):
+        d = rng.normal(size=3)
+        d /= np.linalg.norm(d)
+        q = Rotation.random(2, random_state=rng.integers(2**31)).as_quat(scalar_first=True)
+        x_g = rng.uniform(-1e-3, 1e-3, 3)
+        got = kernel_pair(tab, tn, tg, x_g + (3e-3 - overlap) * d, q[0], x_g, q[1], r_star=r_star)
+        f = got["force"].sum(axis=0)
+        ratio.append(np.linalg.norm(f) / hertz)
+        angle.append(np.degrees(np.arccos(np.clip(f @ d / max(np.linalg.norm(f), 1e-300), -1, 1))))
+    return np.array(ratio), np.array(angle)
+
+
+def test_area_shares_sum_to_the_surface_area(table):
+    templates, _ = table
+    for t in templates[:4]:
+        assert t.node_areas.sum() == pytest.approx(t.surface_area, rel=1e-12)
+        assert np.all(t.node_areas > 0)
+
+
+def test_distributed_law_on_exact_geometry_is_hertz_to_first_order():
+    """The law integrated over exact spheres (naive.distributed_sphere_force): a sphere on a
+    plane gets Table 1's Hertz force at every overlap; a sphere pair only to first order in
+    delta / R: |F| / Hertz = 1 - c delta / R with c ~ 0.3 for equal spheres, 2.2 % low at the
+    139 um peak of test_impact's undamped 1 m/s collision of 2 mm spheres."""
+    r = 2e-3
+    for delta in (1e-6, 1e-5, 1.39e-4, 5e-4):
+        plane = naive.distributed_sphere_force(r, np.inf, delta, E_STAR, r)
+        assert plane == pytest.approx(4.0 / 3.0 * E_STAR * math.sqrt(r) * delta ** 1.5, rel=1e-9)
+    slope = {}
+    for delta in (1e-6, 1e-5, 1.39e-4):
+        hertz = 4.0 / 3.0 * E_STAR * math.sqrt(r / 2) * delta ** 1.5
+        ratio = naive.distributed_sphere_force(r, r, delta, E_STAR, r / 2) / hertz
+        slope[delta] = (1.0 - ratio) / (delta / r)
+        print(f"\nequal 2 mm spheres, delta {delta * 1e6:.0f} um: distributed / Hertz = {ratio:.5f} "
+              f"(1 - {slope[delta]:.3f} delta/R)")
+    assert slope[1e-6] == pytest.approx(slope[1e-5], rel=0.05)  # first order: a constant slope
+    assert 0.1 < slope[1e-6] < 0.5
+    assert 1.0 - slope[1.39e-4] * 1.39e-4 / r == pytest.approx(0.978, abs=1e-3)
+
+
+def _grid_bias(template, rng, count=4000):
+    """Mean trilinear phi on the exact surface of a level-set sphere: the convex distance
+    function interpolated between grid points lies above it (m)."""
+    u = rng.normal(size=(count, 3))
+    u /= np.linalg.norm(u, axis=1)[:, None]
+    phi, _ = template.grid.interpolate(u * template.equivalent_radius)
+    return float(np.mean(phi))
+
+
+@pytest.mark.parametrize("overlap", [3e-5, 1.04e-4, 3e-4], ids=["30um", "104um", "300um"])
+@pytest.mark.parametrize("tg", [4, 3], ids=["exact-grid", "level-set-grid"])
+def test_level_set_sphere_force_is_the_distributed_law(table, rng, tg, overlap):
+    """800-node level-set sphere nodes against the exact sphere (only the node quadrature errs)
+    and against the level-set sphere's own grid (30 cells per diameter), 60 random poses.
+
+    A uniformly random rotation puts every node uniformly on the sphere, so the mean over poses
+    of sum_k a_k f(x_k) is the surface integral: the mean force must be the law integrated over
+    the exact geometry (naive.distributed_sphere_force) within 4 standard errors, with the
+    overlap reduced by the grid's mean phi on the true surface for the level-set grid. 104 um is
+    the peak of test_impact.py's undamped 1 m/s impact scaled to these spheres (139 um x 0.75)."""
+    templates, tab = table
+    ratio, angle = _sphere_pair_forces(tab, 3, tg, overlap, 60, rng)
+    bias = 0.0 if tg == 4 else _grid_bias(templates[3], rng)
+    hertz = 4.0 / 3.0 * E_STAR * math.sqrt(0.75e-3) * overlap ** 1.5
+    law = naive.distributed_sphere_force(1.5e-3, 1.5e-3, overlap - bias, E_STAR, 0.75e-3) / hertz
+    error = ratio.std(ddof=1) / math.sqrt(len(ratio))
+    per_node = templates[3].surface_area / len(templates[3].nodes)
+    print(f"\nLS sphere nodes on {'exact sphere' if tg == 4 else 'LS grid'} at {overlap * 1e6:.0f} um "
+          f"({math.pi * 0.75e-3 * overlap / per_node:.1f} nodes in the cap, grid bias {bias * 1e6:.2f} um): "
+          f"|F|/Hertz mean {ratio.mean():.4f} +- {error:.4f}, std {ratio.std():.4f}, range {ratio.min():.3f}.."
+          f"{ratio.max():.3f}; the law on the exact geometry {law:.4f}; angle from the line of centres mean "
+          f"{angle.mean():.2f} deg, max {angle.max():.2f}")
+    assert ratio.mean() == pytest.approx(law, abs=4 * error)
+
+
+# ---------------------------------------------------------------------------------------------
+# concave pairs: several contacts, merging
+# ---------------------------------------------------------------------------------------------
+
+def test_sphere_in_peanut_waist_touches_twice_then_merges(table):
+    """A 1.5 mm sphere lowered into the waist of a peanut lying along x: first two separate
+    contacts (one per lobe, mirror images), then one once the touching regions join."""
+    templates, tab = table
+    # |x| of the peanut's surface point nearest the sphere's centre (0, h, 0): r(alpha) =
+    # a (1 + b P2(cos alpha)), alpha from the long axis x
+    alpha = np.linspace(0.0, np.pi / 2, 200001)
+    r = 1.5e-3 * (1 + 0.7 * 0.5 * (3 * np.cos(alpha) ** 2 - 1))
+    closest = {h: (r * np.cos(alpha))[np.argmin(np.hypot(r * np.cos(alpha), r * np.sin(alpha) - h))]
+               for h in np.linspace(2.53e-3, 2.40e-3, 14)}
+    seen = []
+    for h in np.linspace(2.53e-3, 2.40e-3, 14):
+        for tn, tg, x_n, x_g in ((2, 4, np.zeros(3), [0, h, 0]),   # peanut nodes, exact sphere
+                                 (3, 2, [0, h, 0], np.zeros(3))):  # LS sphere nodes, peanut grid
+            got = kernel_pair(tab, tn, tg, x_n, IDENTITY, x_g, IDENTITY)
+            want = naive_pair(templates, tab, tn, tg, np.asarray(x_n, float), IDENTITY, np.asarray(x_g, float),
+                              IDENTITY)
+            if set(got["nodes"].tolist()) == set(want["nodes"].tolist()):
+                assert_contacts_match(got, want["contacts"])
+            assert got["count"] == len(want["contacts"])
+            seen.append((tn, got["count"]))
+            if got["count"] == 2:
+                (pa, pb), (na, nb) = got["contact_point"], got["contact_normal"]
+                # one per lobe, near where the surfaces are closest (within half a node spacing)
+                assert pa[0] * pb[0] < 0
+                assert abs(abs(pa[0]) - closest[h]) < tab.link[tn] / 3
+                assert abs(abs(pb[0]) - closest[h]) < tab.link[tn] / 3
+                assert abs(pa[0] + pb[0]) < 0.2e-3 and abs(pa[1] - pb[1]) < 0.1e-3  # mirror images
+                assert na[0] * nb[0] < 0 and abs(na[1] - nb[1]) < 0.1
+    for tn in (2, 3):
+        counts = [c for t, c in seen if t == tn]
+        assert counts[0] == 2, counts           # shallow: two contacts
+        assert counts[-1] == 1, counts          # deep: merged into one
+        assert all(c in (1, 2) for c in counts)
+        first_one = counts.index(1)
+        assert all(c == 1 for c in counts[first_one:]), counts  # once merged, stays merged
+
+
+def test_two_parallel_peanuts_make_two_contacts_in_simulation(table):
+    """Two peanuts side by side (both along x, offset in y) touch lobe to lobe twice;
+    Simulation.contacts() lists two rows for the pair with mirror-image normals."""
+    templates, tab = table
+    peanut = templates[2]
+    gap = 2 * peanut.nodes[:, 1].max() - 4e-5  # lobes overlap by ~40 um
+    rho = 2500.0
+    n = 2
+    particles = Particles(template=np.zeros(n, np.int64), species=np.arange(n), mass=np.full(n, rho * peanut.volume),
+                          inertia=np.tile(rho * peanut.principal_moments, (n, 1)),
+                          radius=np.full(n, peanut.equivalent_radius),
+                          bounding_radius=np.full(n, peanut.bounding_radius))
+    state = State(np.array([[0.0, 0.0, 0.0], [0.0, gap, 0.0]]), np.zeros((n, 3)), np.tile(IDENTITY, (n, 1)),
+                  np.zeros((n, 3)), np.zeros((n, 3)), np.zeros((n, 3)))
+    sim = Simulation([peanut], particles, state, MaterialLaw(1e7, 0.3, 0.3, 0.0, 0.3, 0.3), dt=1e-6)
+    c = sim.contacts()
+    rows = np.nonzero((c["i"] == 0) & (c["j"] == 1))[0]
+    assert len(rows) == 2
+    na, nb = c["normal"][rows]
+    # the midplane y = gap / 2 maps one peanut onto the other: each lobe's force on particle 0
+    # is along -y (up to the normal error of level-set spheres, < 3 deg, see below)
+    print(f"\nparallel peanuts: normals {na}, {nb}")
+    assert na @ [0, -1, 0] > np.cos(np.radians(3.0)) and nb @ [0, -1, 0] > np.cos(np.radians(3.0))
+    assert np.all(c["overlap"][rows] > 1e-5) and np.all(c["normal_force"][rows] > 0)
+    anchors = sim.pair_geometry[0, :2, 5:8]
+    assert abs(anchors[0, 0] - anchors[1, 0]) > 2e-3  # distinct contact points, one per lobe
+    # net force on 0 is along -y (symmetric pair) and equal and opposite on 1
+    assert state.force[0, 1] < 0
+    assert state.force[0] == pytest.approx(-state.force[1], abs=1e-12 * abs(state.force[0, 1]))
+
+
+# ---------------------------------------------------------------------------------------------
+# which body gives the nodes: normal mismatch (a measurement, with a bound)
+# ---------------------------------------------------------------------------------------------
+
+def _mismatch(tab, rng, a, b, target, poses):
+    angles, depth_ratio = [], []
+    for _ in range(poses):
+        x_a, q_a, x_b, q_b = random_overlap(rng, tab, a, b, target)
+        ab = kernel_pair(tab, a, b, x_a, q_a, x_b, q_b)   # a's nodes in b's grid: normal out of b
+        ba = kernel_pair(tab, b, a, x_b, q_b, x_a, q_a)   # b's nodes in a's grid: normal out of a
+        if ab["count"] == 0 or ba["count"] == 0:
+            angles.append(np.nan)
+            continue
+        n_ab = ab["contact_normal"][np.argmax(ab["delta"])]
+        n_ba = ba["contact_normal"][np.argmax(ba["delta"])]
+        angles.append(np.degrees(np.arccos(np.clip(-n_ab @ n_ba, -1, 1))))
+        depth_ratio.append(ba["delta"].max() / ab["delta"].max())
+    return np.array(angles), np.array(depth_ratio)
+
+
+# regression bounds on a measurement (no requirement of the issue): (mean, max) angle in degrees.
+# Distributed law (N = 5 particle 600 nodes vs lumpy SH 500 nodes, 30 cells per diameter, 40
+# poses): 20 um: mean 6.3 deg, max 18, overlap ratio 0.34..1.86, 4 of 40 missed one way;
+# 100 um: mean 2.2 deg, max 5.1, ratio 0.83..1.09. The deepest-node law it replaced measured
+# 7.6 / 16 deg and 9.2 / 25 deg: the 100 um bound would catch a return to it.
+MISMATCH_BOUNDS = {2e-5: (10.0, 22.0), 1e-4: (4.0, 10.0)}
+
+
+@pytest.mark.parametrize("target", sorted(MISMATCH_BOUNDS))
+def test_normal_mismatch_between_node_holder_choices(table, rng, target):
+    """Run the pair kernel both ways for random overlapping poses of the N = 5 particle and
+    the lumpy SH body (overlap ~1 % and 5 % of R); report and bound the angle between the
+    two normals and the ratio of the two overlaps.
+
+    A shallow contact can fall between the nodes of one body (no penetrating node at all
+    that way round): counted as a miss and bounded too."""
+    _, tab = table
+    angles, ratio = _mismatch(tab, rng, 0, 1, target, 40)
+    misses = int(np.sum(np.isnan(angles)))
+    angles = angles[~np.isnan(angles)]
+    print(f"\nnormal mismatch at overlap {target * 1e6:.0f} um: mean {angles.mean():.2f} deg, "
+          f"median {np.median(angles):.2f}, max {angles.max():.2f}; overlap ratio (b->a / a->b) "
+          f"{ratio.min():.3f}..{ratio.max():.3f}, median {np.median(ratio):.3f}; missed one way: {misses}/40")
+    mean_bound, max_bound = MISMATCH_BOUNDS[target]
+    assert np.mean(angles) < mean_bound
+    assert np.max(angles) < max_bound
+    assert misses <= 4
+    assert 0.5 < np.median(ratio) < 2.0
+
+
+@pytest.mark.parametrize("target", [2e-5, 1e-4])
+def test_level_set_sphere_normal_against_line_of_centres(table, rng, target):
+    """Two level-set spheres (800 nodes, 30 cells per diameter): the true normal is the line
+    of centres. Report and bound each direction's error and their mismatch."""
+    _, tab = table
+    errors, mismatch = [], []
+    for _ in range(30):
+        x_a, q_a, x_b, q_b = random_overlap(rng, tab, 3, 3, target)
+        exact = (x_a - x_b) / np.linalg.norm(x_a - x_b)
+        ab = kernel_pair(tab, 3, 3, x_a, q_a, x_b, q_b)
+        ba = kernel_pair(tab, 3, 3, x_b, q_b, x_a, q_a)
+        if ba["count"] == 0:
+            continue
+        n_ab = ab["contact_normal"][np.argmax(ab["delta"])]
+        n_ba = ba["contact_normal"][np.argmax(ba["delta"])]
+        errors += [np.degrees(np.arccos(np.clip(n_ab @ exact, -1, 1))),
+                   np.degrees(np.arccos(np.clip(-n_ba @ exact, -1, 1)))]
+        mismatch.append(np.degrees(np.arccos(np.clip(-n_ab @ n_ba, -1, 1))))
+    errors, mismatch = np.array(errors), np.array(mismatch)
+    print(f"\nLS sphere pair at overlap {target * 1e6:.0f} um: normal error vs line of centres mean "
+          f"{errors.mean():.2f} deg, max {errors.max():.2f}; mismatch mean {mismatch.mean():.2f}, "
+          f"max {mismatch.max():.2f} ({len(mismatch)} poses)")
+    assert len(mismatch) >= 25
+    # measured: 20 um mean 1.2 deg, max 2.9; 100 um mean 0.5, max 1.4 (bounds as for the mismatch)
+    assert errors.mean() < 2.5 and errors.max() < 6.0
+
+
+# ---------------------------------------------------------------------------------------------
+# helpers the kernel relies on
+# ---------------------------------------------------------------------------------------------
+
+def test_group_patches_matches_connected_components(rng):
+    """Random clusters of points: patch count, labels and deepest member per patch as the naive BFS."""
+    for trial in range(20):
+        centres = rng.uniform(-1, 1, (rng.integers(1, 7), 3))
+        pts = np.concatenate([c + 0.05 * rng.normal(size=(rng.integers(1, 15), 3)) for c in centres])
+        m = len(pts)
+        depth = -rng.uniform(0.0, 1.0, m)
+        index = np.arange(m, dtype=np.int64)
+        parent = np.zeros(m, np.int64)
+        label = np.zeros(m, np.int64)
+        patch = np.zeros(m, np.int64)
+        deepest = np.zeros(MP, np.int64)
+        link = 0.12
+        count = narrowphase.group_patches(m, index, depth, pts, link, parent, label, patch, deepest)
+        patches = naive.connected_patches(pts, link)
+        if len(patches) > MP:  # only the deepest MAX_PATCHES patches are kept, in their order
+            rank = sorted(range(len(patches)), key=lambda p: (min(depth[patches[p]]), p))
+            patches = [patches[p] for p in sorted(rank[:MP])]
+        assert count == len(patches)
+        assert deepest[:count].tolist() == [p[int(np.argmin(depth[p]))] for p in patches]
+        want = np.full(m, -1)
+        for c, p in enumerate(patches):
+            want[p] = c
+        assert label[:m].tolist() == want.tolist()
+
+
+def test_rotate_matches_naive_matrix(rng):
+    for q in Rotation.random(20, random_state=1).as_quat(scalar_first=True):
+        v = rng.normal(size=3)
+        assert quaternion.rotate(q, *v) == pytest.approx(naive.quaternion_matrix(q) @ v, abs=1e-14)
