@@ -180,8 +180,6 @@ def cmd_convert(args):
     out = Path(args.out)
     if out.exists() and not out.is_dir():
         raise UsageError(f"--out {out} exists and is not a folder")
-    if not out.exists() and not out.parent.is_dir():
-        raise UsageError(f"--out {out}: folder {out.parent} does not exist")
     item = _load(args.file, args.unit, args.degree)
     if isinstance(item, ParticleTemplate):
         raise UsageError(f"{args.file} is already a template; convert takes an A_nm file or a shape spec")
@@ -190,16 +188,18 @@ def cmd_convert(args):
         mesh_level=args.mesh_level, spacing=args.spacing,
         cells_per_diameter=args.cells_per_diameter, node_count=args.nodes)
     out.mkdir(parents=True, exist_ok=True)
-    stem = out / template.name
+    def named(suffix):  # not Path.with_suffix: shape names such as N05_S0.85 contain dots
+        return out / f"{template.name}.{suffix}"
+
     written = []
     if "h5" in formats:
-        templates.save(template, stem.with_suffix(".h5"))
-        written.append(stem.with_suffix(".h5"))
+        templates.save(template, named("h5"))
+        written.append(named("h5"))
     mesh = template.mesh()
     for fmt in MESH_FORMATS:
         if fmt in formats:
-            meshes.export(mesh, stem.with_suffix("." + fmt))
-            written.append(stem.with_suffix("." + fmt))
+            meshes.export(mesh, named(fmt))
+            written.append(named(fmt))
     if "vtp" in formats:  # ParaView also gets the nodes and the level set
         for data, path in ((node_cloud(template), out / f"{template.name}_nodes.vtp"),
                            (levelset_image(template.grid), out / f"{template.name}_levelset.vti")):
@@ -210,8 +210,8 @@ def cmd_convert(args):
     summary = template.summary()
     from .io import atomic_write_text
 
-    atomic_write_text(stem.with_suffix(".json"), json.dumps(summary, indent=2) + "\n")
-    written.append(stem.with_suffix(".json"))
+    atomic_write_text(named("json"), json.dumps(summary, indent=2) + "\n")
+    written.append(named("json"))
     print(f"{template.name}: volume {template.volume:.4e} m^3, sphericity {template.sphericity:.4f}, "
           f"grid {'x'.join(map(str, template.grid.shape))} at {template.grid.spacing:.3e} m, "
           f"{len(template.nodes)} nodes")

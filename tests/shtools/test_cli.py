@@ -790,3 +790,24 @@ def test_generate_unreachable_request(families, argv, needle, tmp_path):
     result = run_cli("generate", *argv, "--out", out)
     assert_one_line_error(result.returncode, result.stderr, needle)
     assert not out.exists()
+
+
+def test_convert_creates_nested_output_folders(tmp_path):
+    """--out of convert is a folder; missing parents are created (the README's main job relies on it)."""
+    from shtools.cli import main
+
+    spec = tmp_path / "s.toml"
+    spec.write_text('shape = "sphere"\nradius = 0.002\n')
+    out = tmp_path / "a" / "b" / "c"
+    assert main(["convert", str(spec), "--out", str(out), "--nodes", "50", "--formats", "h5"]) == 0
+    assert (out / "s.h5").is_file()
+
+
+def test_convert_keeps_dots_in_shape_names(tmp_path):
+    """A shape named N05_S0.85 gives N05_S0.85.h5, not N05_S0.h5."""
+    from shtools.cli import main
+
+    spec = tmp_path / "N05_S0.85.toml"
+    spec.write_text('shape = "sphere"\nradius = 0.002\n')
+    assert main(["convert", str(spec), "--out", str(tmp_path / "o"), "--nodes", "50", "--formats", "h5,stl"]) == 0
+    assert sorted(p.name for p in (tmp_path / "o").iterdir()) == ["N05_S0.85.h5", "N05_S0.85.json", "N05_S0.85.stl"]
