@@ -58,6 +58,7 @@ def main():
     args = parser.parse_args()
     import numba
 
+    import lsdem.kernels.step  # noqa: F401  (sets the threading layer)
     from lsdem.drum import omega_from_rpm
     from shtools import template as templates
     from shtools.io import read_anm
