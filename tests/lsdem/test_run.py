@@ -102,8 +102,8 @@ def test_interrupted_run_resumes_bit_identically(finished, tmp_path):
     while time.time() < deadline and process.poll() is None:
         if list((run_b / "checkpoints").glob("step_*.h5")):
             break
-        time.sleep(0.05)
-    time.sleep(0.3)
+        time.sleep(0.02)
+    # at once: the loop looks at signals after every frame (~580 steps here), well before the end
     process.send_signal(signal.SIGINT)
     out, err = process.communicate(timeout=240)
     if process.returncode == 0:
