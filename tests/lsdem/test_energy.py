@@ -34,11 +34,8 @@ G = 9.81
 
 
 @pytest.fixture(scope="module", autouse=True)
-def single_thread():
-    previous = numba.get_num_threads()
-    numba.set_num_threads(1)
-    yield
-    numba.set_num_threads(previous)
+def _one_thread(single_thread):
+    """These tests simulate a few bodies: one thread (tests/lsdem/conftest.py)."""
 
 
 @pytest.fixture(scope="module")
