@@ -65,3 +65,87 @@ def random_orientations(count, rng):
     q /= np.linalg.norm(q, axis=1, keepdims=True)
     q[q[:, 0] < 0] *= -1.0
     return q
+
+
+def _rotation_matrices(q):
+    """(n, 3, 3) body -> world rotations of unit quaternions (n, 4) (w, x, y, z)."""
+    w, x, y, z = q[:, 0], q[:, 1], q[:, 2], q[:, 3]
+    return np.stack([
+        np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], axis=-1),
+        np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], axis=-1),
+        np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], axis=-1),
+    ], axis=-2)
+
+
+def _clear_of(grid, nodes_world, centre, rotation, margin):
+    """True when no node (k, 3) (world) lies within `margin` of the body (level set `grid`) at centre/rotation."""
+    local = (nodes_world - centre) @ rotation  # world -> body: R^T x, written row-wise
+    phi, _ = grid.interpolate(local)
+    inside_grid = np.isfinite(phi)
+    return not np.any(phi[inside_grid] < margin)
+
+
+def shape_fill(templates, template_of, drum_radius, drum_length, rng, gap=0.05, tries=30):
+    """Random positions and orientations of non-spherical bodies, checked shape against shape.
+
+    A bounding-sphere lattice wastes most of the drum on bodies whose bounding
+    radius is well above their equivalent radius (1.46 for the S_r = 0.8
+    particle: the paper's 10,000-particle bed would not fit). Here the
+    lattice pitch is set by the largest *equivalent* radius; each particle,
+    in turn, takes the highest free site and draws random orientations
+    (up to `tries`) until its surface nodes are clear of every neighbour's
+    level set and every neighbour's nodes clear of its own (by gap times the
+    equivalent radius), and all its nodes are inside the drum. A site no
+    orientation fits is skipped.
+
+    templates : the ParticleTemplate objects; template_of : (n,) template index per particle.
+    Returns centres (n, 3) m and orientations (n, 4) (w, x, y, z), in particle order.
+    """
+    template_of = np.asarray(template_of, dtype=np.int64)
+    count = len(template_of)
+    r_eq = max(templates[t].equivalent_radius for t in set(template_of.tolist()))
+    pitch = 2.0 * r_eq * (1.0 + gap)
+    margin = gap * r_eq
+    inner = drum_radius - r_eq
+    half = 0.5 * drum_length - r_eq
+    if inner <= 0 or half < 0:
+        raise FillError(f"particles of equivalent radius {r_eq:.3g} m do not fit in the drum")
+    ticks = np.arange(-inner, inner + 1e-12, pitch)
+    zs = np.arange(-half, half + 1e-12, pitch) if half > 0 else np.zeros(1)
+    gx, gy, gz = np.meshgrid(ticks - ticks.mean(), ticks - ticks.mean(), zs - zs.mean(), indexing="ij")
+    sites = np.stack([gx.ravel(), gy.ravel(), gz.ravel()], axis=1)
+    sites = sites[np.hypot(sites[:, 0], sites[:, 1]) <= inner]
+    sites = sites[np.lexsort((rng.random(len(sites)), -sites[:, 1]))]
+    centres = np.zeros((count, 3))
+    orientations = np.zeros((count, 4))
+    world_nodes = [None] * count
+    bound = np.array([templates[t].bounding_radius for t in template_of])
+    site = 0
+    for k in range(count):
+        template = templates[template_of[k]]
+        placed = False
+        while not placed:
+            if site >= len(sites):
+                raise FillError(f"only {k} of {count} particles fit in the drum (R = {drum_radius} m, "
+                                f"L = {drum_length} m) without touching; use a larger drum or fewer particles")
+            centre = sites[site] + rng.uniform(-0.5, 0.5, 3) * (pitch - 2.0 * r_eq)
+            site += 1
+            near = [j for j in range(k) if np.linalg.norm(centres[j] - centre) < bound[j] + bound[k] + margin]
+            for q in random_orientations(tries, rng):
+                rotation = _rotation_matrices(q[None])[0]
+                nodes = template.nodes @ rotation.T + centre
+                if (np.any(np.hypot(nodes[:, 0], nodes[:, 1]) > drum_radius - margin)
+                        or np.any(np.abs(nodes[:, 2]) > 0.5 * drum_length - margin)):
+                    continue
+                ok = True
+                for j in near:
+                    rj = _rotation_matrices(orientations[j][None])[0]
+                    if not (_clear_of(templates[template_of[j]].grid, nodes, centres[j], rj, margin)
+                            and _clear_of(template.grid, world_nodes[j], centre, rotation, margin)):
+                        ok = False
+                        break
+                if ok:
+                    centres[k], orientations[k], world_nodes[k] = centre, q, nodes
+                    placed = True
+                    break
+    return centres, orientations

@@ -104,15 +104,21 @@ def initial_conditions(case, templates, group_template, rng):
                            "(give explicit positions for free-space cases)")
         total = sum(g.count for _, g, _ in fill_groups)
         bound = max(templates[t].bounding_radius for _, _, t in fill_groups)
-        try:
-            sites = fill.lattice_fill(total, bound, case.drum.radius, case.drum.length, rng)
-        except fill.FillError as error:
-            raise RunError(f"particles: {error}") from None
         # groups are interleaved at random over the sites
         owner = rng.permutation(np.repeat(np.arange(len(fill_groups)), [g.count for _, g, _ in fill_groups]))
+        try:
+            if all(templates[t].is_sphere for _, _, t in fill_groups):
+                sites = fill.lattice_fill(total, bound, case.drum.radius, case.drum.length, rng)
+                turns = None
+            else:  # bounding spheres would waste most of the drum: check shape against shape
+                template_of = np.array([fill_groups[k][2] for k in owner])
+                sites, turns = fill.shape_fill(templates, template_of, case.drum.radius, case.drum.length, rng)
+        except fill.FillError as error:
+            raise RunError(f"particles: {error}") from None
         for k, (number, group, t) in enumerate(fill_groups):
             positions[number] = sites[owner == k]
-            orientations[number] = fill.random_orientations(group.count, rng)
+            orientations[number] = (fill.random_orientations(group.count, rng) if turns is None
+                                    else turns[owner == k])
     template = np.concatenate(template_ids).astype(np.int64)
     position = np.ascontiguousarray(np.concatenate(positions), dtype=float)
     quaternion = np.ascontiguousarray(np.concatenate(orientations), dtype=float)
