@@ -55,6 +55,9 @@ def main():
     parser.add_argument("--threads", default="1,2")
     parser.add_argument("--settle", type=float, default=0.15)
     parser.add_argument("--steps", type=int, default=1000)
+    parser.add_argument("--record", metavar="JSON",
+                        help="also write the figures where `lsdem run --dry-run` reads its time estimates "
+                             "(lsdem/throughput.json)")
     args = parser.parse_args()
     import numba
 
@@ -70,6 +73,9 @@ def main():
     shape = read_anm(ROOT / "cases" / "shapes" / "sphericity" / "S0.80_N10.anm")
     for nodes in (int(v) for v in args.nodes.split(",")):
         bodies.append((f"SH S0.80 N10, {nodes} nodes", templates.build_template(shape, node_count=nodes)))
+    record = {"machine": f"{platform.machine()} {os.cpu_count()} cores, {platform.node()}",
+              "date": time.strftime("%Y-%m-%d"), "source": "bench/solver.py", "particles": args.particles,
+              "sphere": {}, "levelset": {}}
     print(f"{'body':<28} {'grid':>12} {'threads':>7} {'particle-steps/s':>17} {'contacts':>8}")
     for name, template in bodies:
         sim, radius = bed(template, args.particles, np.random.default_rng(1))
@@ -84,6 +90,16 @@ def main():
             rate = args.steps * args.particles / (time.perf_counter() - start)
             grid = "analytic" if template.is_sphere else "x".join(map(str, template.grid.shape))
             print(f"{name:<28} {grid:>12} {threads:>7} {rate:17.4g} {len(sim.contacts()['i']):>8}", flush=True)
+            entry = record["sphere"] if template.is_sphere else record["levelset"].setdefault(str(len(template.nodes)), {})
+            entry[str(threads)] = 1.0 / rate
+    if args.record:
+        import json
+
+        from shtools.io import atomic_write_text
+
+        record["note"] = "seconds per particle-step by node count (level set) and thread count"
+        atomic_write_text(args.record, json.dumps(record, indent=1) + "\n")
+        print(f"recorded in {args.record}")
 
 
 if __name__ == "__main__":

@@ -3,6 +3,8 @@
     lsdem run CASE --out DIR [--set section.key=value ...] [--threads N] [--dry-run]
     lsdem run --resume DIR [--threads N]
     lsdem info DIR
+    lsdem analyze RUN [--window T0 T1] [--plots]
+    lsdem study STUDY.toml [--out DIR] [--workers N | --scheduler ADDRESS] [--dry-run]
 
 Errors exit with status 2 and one line; Ctrl-C (or SIGTERM) writes a
 checkpoint and exits with status 130, saying how to resume.
@@ -49,20 +51,48 @@ def cmd_run(args):
 
 
 def dry_run(case, threads):
-    """Print what the run would do: sizes, time step, step counts."""
-    from .run import Schedule, build_templates, time_step
+    """Print what the run would do: sizes, time step, step counts and a time estimate from the benchmark."""
+    import os
 
-    templates, _ = build_templates(case)
-    dt, t_r, t_c, speed = time_step(case, templates)
-    schedule = Schedule(case, dt)
-    steps = schedule.settle_steps + schedule.rotation_steps
-    nodes = [len(t.nodes) for t in templates]
-    print(json.dumps({
-        "particles": case.n_particles, "templates": len(templates), "nodes": nodes,
-        "grids": [list(t.grid.shape) for t in templates], "dt": dt, "rayleigh_time": t_r, "hertz_time": t_c,
-        "settle_steps": schedule.settle_steps, "rotation_steps": schedule.rotation_steps, "total_steps": steps,
-        "particle_steps": steps * case.n_particles, "frames": steps // schedule.frame_every + 1,
-    }, indent=2))
+    from .estimate import estimate_loaded_case
+
+    print(json.dumps(estimate_loaded_case(case, threads or os.cpu_count() or 1), indent=2))
+    return 0
+
+
+def cmd_analyze(args):
+    from .analysis.analyze import analyze_run
+
+    metrics = analyze_run(args.run, window=args.window, plots=args.plots, by=args.by,
+                          cube_factor=args.cube_factor)
+    rate, stderr = metrics["mixing_rate"], metrics["mixing_rate_stderr"]
+    summary = {
+        "run": str(args.run), "engine": metrics["engine"], "frames": metrics["frames"], "window": metrics["window"],
+        "mixing_rate": rate, "mixing_rate_stderr": stderr, "final_lacey": metrics["lacey"]["M"][-1],
+        "repose_angle_deg": metrics["repose_angle_deg"], "coordination_number": metrics["mean_coordination_number"],
+        "mean_kinetic_energy": metrics["mean_kinetic_energy"],
+        "written": str(Path(args.run) / "analysis" / "metrics.json"),
+    }
+    print(json.dumps(summary, indent=2))
+    return 0
+
+
+def cmd_study(args):
+    from .study import StudyError, run_study
+
+    if args.workers is not None and args.scheduler:
+        raise StudyError("give --workers N (a local process pool) or --scheduler ADDRESS (Dask), not both")
+    rows, failed = run_study(args.study, out=args.out, workers=args.workers, scheduler=args.scheduler,
+                             dry_run=args.dry_run)
+    if args.dry_run:
+        total = sum(r["estimated_seconds"] for r in rows)
+        print(json.dumps({"cases": rows, "estimated_seconds_total": total,
+                          "estimated_hours_total": total / 3600.0}, indent=2))
+        return 0
+    if failed:
+        print(f"lsdem study: {len(failed)} case(s) failed: " + "; ".join(f"{r['case']}: {r.get('error', '')}"
+                                                                      for r in failed), file=sys.stderr)
+        return 1
     return 0
 
 
@@ -110,17 +140,37 @@ def build_parser():
     info = sub.add_parser("info", help="describe a run folder")
     info.add_argument("dir")
     info.set_defaults(handler=cmd_info)
+    analyze = sub.add_parser("analyze", help="compute the paper's measures of a run folder")
+    analyze.add_argument("run", help="run folder (lsdem's, or parsed from LIGGGHTS/YADE)")
+    analyze.add_argument("--window", nargs=2, type=float, metavar=("T0", "T1"),
+                         help="rotation-time window (s) of the steady-flow averages (default: second half)")
+    analyze.add_argument("--plots", action="store_true", help="also write the PNG figures")
+    analyze.add_argument("--by", choices=("volume", "number"), default="volume",
+                         help="Lacey species share by volume (the paper) or by number")
+    analyze.add_argument("--cube-factor", type=float, default=3.0,
+                         help="Lacey cube side in equivalent diameters (the paper: 3)")
+    analyze.set_defaults(handler=cmd_analyze)
+    study = sub.add_parser("study", help="run a parameter study (a sweep of cases) and its figures")
+    study.add_argument("study", help="study file (TOML)")
+    study.add_argument("--out", help="study folder (default: out/<name> beside the study file)")
+    study.add_argument("--workers", type=_threads, default=None, help="local worker processes")
+    study.add_argument("--scheduler", metavar="ADDRESS", help="a Dask distributed scheduler, e.g. tcp://host:8786")
+    study.add_argument("--dry-run", action="store_true", help="print every case's step counts and time estimate")
+    study.set_defaults(handler=cmd_study)
     return parser
 
 
 def main(argv=None):
+    from .analysis.analyze import AnalysisError
     from .case import CaseError
     from .run import RunError
+    from .study import StudyError
+    from .write.trajectory import TrajectoryError
 
     args = build_parser().parse_args(argv)
     try:
         return args.handler(args)
-    except (CaseError, RunError) as error:
+    except (CaseError, RunError, AnalysisError, StudyError, TrajectoryError) as error:
         print(f"lsdem {args.command}: error: {error}", file=sys.stderr)
         return 2
     except OSError as error:

@@ -1,0 +1,158 @@
+"""`lsdem analyze` on run folders with known answers, and on a real (tiny) run."""
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+import trimesh
+
+from lsdem import cli
+from lsdem.analysis.analyze import AnalysisError, analyze_run
+from lsdem.case import case_to_toml, loads_case
+from lsdem.write import TrajectoryWriter
+
+DRUM_R, DRUM_L, RADIUS = 0.05, 0.02, 1e-3
+ANGLE = 25.0
+
+
+def _inclined_bed(rng, angle_deg, count):
+    """Particle centres (count, 3) filling the disk below a line through the centre at angle_deg."""
+    slope = math.tan(math.radians(angle_deg))
+    points = []
+    while len(points) < count:
+        x, y = rng.uniform(-DRUM_R, DRUM_R, 2)
+        if math.hypot(x, y) < DRUM_R - RADIUS and y + RADIUS < slope * x:
+            points.append((x, y, rng.uniform(-0.5 * DRUM_L + RADIUS, 0.5 * DRUM_L - RADIUS)))
+    return np.array(points)
+
+
+@pytest.fixture(scope="module")
+def synthetic_run(tmp_path_factory):
+    """A run folder whose every measure is known.
+
+    Frame 0 is the bed segregated by x (M = 0); the last two frames carry the
+    species shuffled over the bed (M = 1 within noise); positions lie below
+    a 25 deg line; velocities and spins are set so the energies are exact; each
+    frame has a known contact list.
+    """
+    rng = np.random.default_rng(11)
+    run = tmp_path_factory.mktemp("synthetic")
+    n, frames = 3000, 6
+    base = _inclined_bed(rng, ANGLE, n)
+    species = (base[:, 0] >= 0).astype(np.int64)
+    case = loads_case(f"""
+seed = 1
+[drum]
+radius = {DRUM_R}
+length = {DRUM_L}
+rpm = 30.0
+[[particles]]
+shape = "sphere"
+count = {n}
+equivalent_diameter = {2 * RADIUS}
+""")
+    (run / "case.toml").write_text(case_to_toml(case))
+    mesh = trimesh.creation.icosphere(subdivisions=1, radius=RADIUS)
+    mass = np.full(n, 2500 * 4 / 3 * math.pi * RADIUS ** 3)
+    inertia = np.tile(0.4 * mass[:1, None] * RADIUS ** 2, (n, 3))
+    particles = {"species": species, "template": np.zeros(n, np.int64), "radius": np.full(n, RADIUS),
+                 "mass": mass, "inertia": inertia}
+    writer = TrajectoryWriter(run / "trajectory.h5", particles,
+                              [("sphere", "0" * 64, np.asarray(mesh.vertices), np.asarray(mesh.faces))])
+    writer.set_species(species, rotation_start_time=0.5)
+    expected = {"translational": [], "rotational": [], "cn": [], "wall": []}
+    for f in range(frames):
+        position = base.copy()
+        if f >= frames - 2:  # fully mixed: the same sites, species drawn at random
+            position = base[rng.permutation(n)]
+        speed = 0.01 * (f + 1)
+        velocity = np.tile([speed, 0.0, 0.0], (n, 1))
+        omega = np.tile([0.0, 0.0, 2.0 * (f + 1)], (n, 1))
+        # contacts: a chain i - i+1 for the first 10 f particles, one duplicated row (a two-patch pair),
+        # and f wall contacts
+        pairs = [(k, k + 1, 1.0 + k) for k in range(10 * f)] + ([(0, 1, 0.5)] if f else [])
+        walls = [(k, -1, 2.0) for k in range(f)]
+        rows = pairs + walls
+        contacts = {"i": np.array([r[0] for r in rows], np.int64), "j": np.array([r[1] for r in rows], np.int64),
+                    "normal_force": np.array([r[2] for r in rows], float),
+                    "normal": np.tile([0.0, 1.0, 0.0], (len(rows), 1))}
+        writer.append_frame(0.5 + 0.1 * f, position, np.tile([1.0, 0, 0, 0], (n, 1)), velocity, omega, 0.0,
+                            contacts)
+        expected["translational"].append(0.5 * mass.sum() * speed ** 2)
+        expected["rotational"].append(0.5 * inertia[:, 2].sum() * (2.0 * (f + 1)) ** 2)
+        expected["cn"].append(2 * 10 * f / n)
+        expected["wall"].append(f / n)
+    writer.close()
+    return run, expected
+
+
+def test_metrics_of_a_synthetic_run(synthetic_run):
+    run, expected = synthetic_run
+    metrics = analyze_run(run)
+    assert set(metrics) >= {"lacey", "mixing_rate", "mixing_rate_stderr", "repose_angle_deg", "coordination_number",
+                            "kinetic_energy", "mean_kinetic_energy", "normal_force_pdf"}
+    assert json.loads((run / "analysis" / "metrics.json").read_text()) == metrics
+    # times are rotation times (the drum started at 0.5 s)
+    np.testing.assert_allclose(metrics["lacey"]["time"], 0.1 * np.arange(6), atol=1e-12)
+    lacey = np.array(metrics["lacey"]["M"])
+    assert abs(lacey[0]) < 0.1 and np.all(np.abs(lacey[-2:] - 1.0) < 0.15)
+    assert metrics["repose_angle_deg"] == pytest.approx(ANGLE, abs=0.5)
+    np.testing.assert_allclose(metrics["kinetic_energy"]["translational"], expected["translational"], rtol=1e-12)
+    np.testing.assert_allclose(metrics["kinetic_energy"]["rotational"], expected["rotational"], rtol=1e-12)
+    np.testing.assert_allclose(metrics["coordination_number"]["value"], expected["cn"], rtol=1e-12)
+    np.testing.assert_allclose(metrics["coordination_number"]["wall"], expected["wall"], rtol=1e-12)
+    # default window: the second half of the rotation (0.25-0.5 s): frames 3, 4, 5
+    assert metrics["window"] == pytest.approx([0.25, 0.5])
+    assert metrics["mean_kinetic_energy"]["translational"] == pytest.approx(np.mean(expected["translational"][3:]))
+    assert metrics["mean_coordination_number"] == pytest.approx(np.mean(expected["cn"][3:]))
+    # force PDF over particle-particle contacts of the window only (walls excluded): normalised
+    pdf = metrics["normal_force_pdf"]
+    forces = np.concatenate([np.r_[1.0 + np.arange(10 * f), 0.5] for f in (3, 4, 5)])
+    assert pdf["contacts"] == len(forces) and pdf["mean_force"] == pytest.approx(forces.mean())
+    edges = np.sqrt(np.array(pdf["bin_centres"][:-1]) * np.array(pdf["bin_centres"][1:]))
+    assert len(edges) > 5
+    table = pd.read_csv(run / "analysis" / "kinetic_energy.csv")
+    np.testing.assert_allclose(table["translational"], expected["translational"], rtol=1e-9)
+
+
+def test_window_selects_frames_and_is_checked(synthetic_run):
+    run, expected = synthetic_run
+    metrics = analyze_run(run, window=(0.0, 0.15))
+    assert metrics["mean_kinetic_energy"]["translational"] == pytest.approx(np.mean(expected["translational"][:2]))
+    with pytest.raises(AnalysisError, match="no frame"):
+        analyze_run(run, window=(7.0, 8.0))
+    with pytest.raises(AnalysisError, match="T0 must not exceed"):
+        analyze_run(run, window=(0.3, 0.1))
+
+
+def test_analyze_cli_writes_plots_and_reports_errors(synthetic_run, tmp_path, capsys):
+    run, _ = synthetic_run
+    assert cli.main(["analyze", str(run), "--plots"]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert summary["repose_angle_deg"] == pytest.approx(ANGLE, abs=0.5)
+    pngs = {p.name for p in (run / "analysis").glob("*.png")}
+    assert {"lacey.png", "kinetic_energy.png", "coordination.png", "force_pdf.png", "velocity_field.png"} <= pngs
+    assert sum(name.startswith("snapshot_") for name in pngs) == 3
+    assert not list((run / "analysis").glob(".*"))  # no temporary files left behind
+    assert cli.main(["analyze", str(tmp_path)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "not a run folder" in err[0]
+
+
+def test_analyze_refuses_a_run_that_never_turned(tmp_path):
+    case = loads_case("seed = 1\n[drum]\nradius = 0.05\nlength = 0.02\nrpm = 30.0\n"
+                      "[[particles]]\nshape = \"sphere\"\ncount = 2\nequivalent_diameter = 0.002\n")
+    (tmp_path / "case.toml").write_text(case_to_toml(case))
+    mesh = trimesh.creation.icosphere(subdivisions=1, radius=1e-3)
+    particles = {"species": np.zeros(2, np.int64), "template": np.zeros(2, np.int64), "radius": np.full(2, 1e-3),
+                 "mass": np.full(2, 1e-5)}
+    with TrajectoryWriter(tmp_path / "trajectory.h5", particles,
+                          [("s", "0" * 64, np.asarray(mesh.vertices), np.asarray(mesh.faces))]) as writer:
+        for f in range(3):
+            writer.append_frame(0.1 * f, np.zeros((2, 3)), np.tile([1.0, 0, 0, 0], (2, 1)), np.zeros((2, 3)),
+                                np.zeros((2, 3)), 0.0)
+    with pytest.raises(AnalysisError, match="rotation_start_time"):
+        analyze_run(tmp_path)
