@@ -1,0 +1,134 @@
+"""``lsdem reference ...``: decks, runs, parsing and comparisons with LIGGGHTS and YADE.
+
+    lsdem reference deck CASE --engine liggghts|yade --model sphere|multisphere|levelset --out DIR
+                         [--set section.key=value ...]
+    lsdem reference run DIR [--threads N]
+    lsdem reference parse DIR --out RUN
+    lsdem reference compare RUN_A RUN_B [...] --out DIR [--labels A,B,...]
+
+lsdem's CLI wires it with ``reference.cli.register(subparsers)``; every handler takes
+the parsed args and returns an exit status; user errors raise
+:class:`reference.errors.ReferenceError` (one line; lsdem maps it to exit status 2).
+``python -m reference.cli ...`` runs the same commands standalone.
+"""
+
+import argparse
+import shlex
+import sys
+
+from .errors import ReferenceError
+
+
+def _threads(text):
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 1, got {text!r}")
+    return value
+
+
+def _command_line():
+    return " ".join(shlex.quote(a) for a in sys.argv)
+
+
+def cmd_deck(args):
+    from .engines import write_deck
+
+    record = write_deck(args.case, args.engine, args.model, args.out, overrides=args.set or (),
+                        command_line=_command_line())
+    print(f"{args.out}: {record['engine']} deck ({record['model']}), {record['n_particles']} particles, dt "
+          f"{record['dt']:.4g} s, {record['settle_steps']} + {record['rotation_steps']} steps, a frame every "
+          f"{record['frame_every']}; run it with `lsdem reference run {args.out}`")
+    return 0
+
+
+def cmd_run(args):
+    from .engines import run_deck
+
+    status, wall = run_deck(args.dir, threads=args.threads, quiet=args.quiet)
+    print(f"{args.dir}: finished in {wall:.1f} s; parse it with `lsdem reference parse {args.dir} --out RUN`")
+    return status
+
+
+def cmd_parse(args):
+    from .deck import read_deck
+
+    record = read_deck(args.dir)
+    if record["engine"] == "liggghts":
+        from .liggghts.parse import parse
+    else:
+        from .yade.parse import parse
+    count = parse(args.dir, args.out, command_line=_command_line())
+    print(f"{args.out}: {count} frames from {record['engine']} ({args.dir})")
+    return 0
+
+
+def cmd_compare(args):
+    from .compare import compare_runs
+
+    labels = args.labels.split(",") if args.labels else None
+    result = compare_runs(args.runs, args.out, labels=labels, plots=not args.no_plots)
+    print(result["summary"])
+    return 0 if result["passed"] or not args.strict else 1
+
+
+def register(subparsers):
+    """Add the ``reference`` command (with deck/run/parse/compare) to lsdem's subparsers."""
+    from shtools.cli import OneLineParser
+
+    parser = subparsers.add_parser("reference", help="LIGGGHTS/YADE decks, runs, parsing and comparisons",
+                                   description=__doc__.split("\n\n")[0])
+    sub = parser.add_subparsers(dest="reference_command", metavar="{deck,run,parse,compare}",
+                                parser_class=OneLineParser)
+    sub.required = True
+
+    deck = sub.add_parser("deck", help="write an engine deck for a case")
+    deck.add_argument("case", help="the case file (TOML)")
+    deck.add_argument("--engine", required=True, choices=("liggghts", "yade"))
+    deck.add_argument("--model", default="sphere", choices=("sphere", "multisphere", "levelset"))
+    deck.add_argument("--out", required=True, help="the deck folder to write")
+    deck.add_argument("--set", action="append", metavar="section.key=value", help="override a case value")
+    deck.set_defaults(handler=cmd_deck)
+
+    run = sub.add_parser("run", help="run the engine on a deck folder")
+    run.add_argument("dir", help="the deck folder")
+    run.add_argument("--threads", type=_threads, default=1,
+                     help="LIGGGHTS: MPI ranks (mpirun -np N); YADE: OpenMP threads (-jN)")
+    run.add_argument("--quiet", action="store_true", help="do not echo the engine's output")
+    run.set_defaults(handler=cmd_run)
+
+    parse = sub.add_parser("parse", help="convert an engine's dumps into a run folder")
+    parse.add_argument("dir", help="the deck folder (after `run`)")
+    parse.add_argument("--out", required=True, help="the run folder to write")
+    parse.set_defaults(handler=cmd_parse)
+
+    compare = sub.add_parser("compare", help="measures of two or more runs side by side")
+    compare.add_argument("runs", nargs="+", help="run folders (the first is the reference)")
+    compare.add_argument("--out", required=True, help="folder for comparison.json, report.md and plots")
+    compare.add_argument("--labels", help="comma-separated names of the runs (default: folder names)")
+    compare.add_argument("--no-plots", action="store_true", help="skip the overlay plots")
+    compare.add_argument("--strict", action="store_true", help="exit 1 when a measure is out of tolerance")
+    compare.set_defaults(handler=cmd_compare)
+    return parser
+
+
+def main(argv=None):
+    """Standalone entry point: ``python -m reference.cli deck|run|parse|compare ...``."""
+    from shtools.cli import OneLineParser
+
+    parser = OneLineParser(prog="reference", description=__doc__.split("\n\n")[0])
+    subparsers = parser.add_subparsers(dest="command", parser_class=OneLineParser)
+    register(subparsers)
+    argv = list(sys.argv[1:] if argv is None else argv)
+    args = parser.parse_args(["reference"] + argv)
+    try:
+        return args.handler(args)
+    except ReferenceError as error:
+        print(f"reference: error: {error}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,1 @@
+"""LIGGGHTS: deck writer (``deck``) and dump parser (``parse``)."""

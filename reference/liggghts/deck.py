@@ -1,0 +1,215 @@
+"""LIGGGHTS 3.8 input deck for a case: the same drum, particles, material, fill and protocol.
+
+Files written into DIR (besides deck.json, case.toml, particles.npz; see reference.deck):
+
+    in.liggghts      the commented input script (mapping table in its header)
+    particles.data   read_data file: lsdem's initial packing (atom type 1), velocities
+    drum.stl         the drum: cylinder + end discs in rings (reference.geometry), type 2,
+                     turned by ``fix move/mesh ... rotate`` after settling (end plates included)
+
+Dumps (every frame_every steps, in DIR/dumps): particles.dump (``dump custom``: id x y z
+vx vy vz omegax omegay omegaz, sorted by id), contacts.dump (``compute pair/gran/local id
+force_normal``), walls.dump (``compute wall/gran/local id force_normal``) and start.dump
+(one snapshot when the drum starts turning: species are assigned from it).
+
+Plane walls of the case (axis-aligned only) become meshed rectangles (planeK.stl) spanning the box:
+``compute wall/gran/local`` works with mesh walls only. The wall dump's mesh index m is the m-th
+entry of deck.json's ``wall_ids`` (-1 the drum, -10-k the case's plane k, as in lsdem's trajectories).
+"""
+
+import math
+from pathlib import Path
+
+import numpy as np
+
+from .. import geometry, mapping as maps
+from ..deck import axis_plane, drum_record, particle_extent, schedule, write_deck_json, write_particles
+from ..errors import ReferenceError
+
+PARTICLE_COLUMNS = ("id", "x", "y", "z", "vx", "vy", "vz", "omegax", "omegay", "omegaz")
+CONTACT_COLUMNS = ("c_pairs[1]", "c_pairs[2]", "c_pairs[4]", "c_pairs[5]", "c_pairs[6]")
+WALL_COLUMNS = tuple(f"c_wallforces[{k}]" for k in range(1, 7))
+FILES = {"input": "in.liggghts", "data": "particles.data", "mesh": "drum.stl",
+         "particles": "dumps/particles.dump", "contacts": "dumps/contacts.dump", "walls": "dumps/walls.dump",
+         "start": "dumps/start.dump", "rotation": "dumps/rotation_start.txt", "log": "log.liggghts"}
+
+
+def write(case, out, model, packing, records, command_line=""):
+    """Write the LIGGGHTS deck for ``case`` into ``out`` (a prepared folder). Returns deck.json's dict."""
+    if model == "levelset":
+        raise ReferenceError("--model levelset: LIGGGHTS has no level-set bodies (superquadrics are not compiled "
+                             "into Debian's LIGGGHTS 3.8 either); use --engine yade, or --model sphere/multisphere")
+    if model != "sphere":
+        raise ReferenceError(f"--model {model}: not available for LIGGGHTS in this build of the harness")
+    out = Path(out)
+    dt = packing.dt
+    steps = schedule(case, dt)
+    mapping = maps.liggghts_mapping(case, dt)
+    v = mapping.values
+    r_min = float(packing.radius.min())
+    low, high = particle_extent(packing, case)
+
+    drum = None
+    if case.drum is not None:
+        segments = geometry.segments_for(case.drum.radius, r_min)
+        vertices, faces = geometry.drum_mesh(case.drum.radius, case.drum.length, segments)
+        geometry.write_stl(out / FILES["mesh"], vertices, faces)
+        drum = drum_record(case, segments, geometry.polygon_radius(case.drum.radius, segments))
+        drum["triangles"] = int(len(faces))
+
+    _write_data(out / FILES["data"], packing, low, high, case)
+
+    lines = _header(case, model, packing, mapping, steps, command_line)
+    lines += _script(case, packing, v, steps, low, high, drum, r_min, out)
+    wall_ids = ([-1] if drum is not None else []) + [-10 - k for k in range(len(case.walls))]
+    geometry.atomic_write(out / FILES["input"], "\n".join(lines) + "\n")
+
+    record = {"engine": "liggghts", "model": model, "case": "case.toml", "case_source": str(case.source),
+              "n_particles": packing.count, "dt": dt, **steps, "settle_mode": case.time.settle_mode,
+              "settle_energy": case.time.settle_energy, "drum": drum, "wall_ids": wall_ids, "files": FILES,
+              "columns": {"particles": PARTICLE_COLUMNS, "contacts": CONTACT_COLUMNS, "walls": WALL_COLUMNS},
+              "mapping": mapping.to_dict(), "command_line": command_line}
+    write_particles(out / "particles.npz", packing, records)
+    write_deck_json(out, record)
+    return record
+
+
+def _header(case, model, packing, mapping, steps, command_line):
+    lines = ["# LIGGGHTS 3.8 input written by `lsdem reference deck` (reference/liggghts/deck.py)",
+             f"# case: {case.source} (resolved copy: case.toml), seed {case.seed}, model {model}",
+             f"# command: {command_line}" if command_line else "#",
+             f"# {packing.count} spheres (volume-equivalent radius of each particle), lsdem's seeded initial packing "
+             "in particles.data",
+             f"# time step {packing.dt:.6g} s = {packing.dt / packing.t_rayleigh:.3f} Rayleigh time, 1/"
+             f"{packing.t_hertz / packing.dt:.1f} Hertz time (lsdem's choice for the case)",
+             f"# protocol: settle {steps['settle_steps']} steps ({case.time.settle_mode} mode), then turn "
+             f"{steps['rotation_steps']} steps; a frame every {steps['frame_every']} steps",
+             "#"]
+    lines += mapping.header("#")
+    lines += ["#", "# Normal law: hertz with limitForce on, i.e. Table 1's normal force clipped at zero (as lsdem).",
+              "# Tangential: Mindlin no-slip stiffness 8 G* sqrt(R* d), linear in the tangential displacement up to",
+              "# mu F_n (Table 1 softens as (1 - d_t/d_t,max)^1.5 on the way: a known model difference).", ""]
+    return lines
+
+
+def _script(case, packing, v, steps, low, high, drum, r_min, out):
+    g = np.asarray(case.time.gravity, float)
+    e = v["restitution"]
+    lines = [
+        "atom_style granular",
+        "atom_modify map array",
+        "boundary f f f",
+        "newton off",
+        "communicate single vel yes",
+        "units si",
+        "processors * 1 1  # MPI ranks split along x",
+        "",
+        f"read_data {FILES['data']}",
+        f"neighbor {0.2 * r_min:.6g} bin  # skin 0.1 d",
+        "neigh_modify delay 0",
+        "",
+        "# materials: type 1 = particles, type 2 = walls (same material; see the mapping above)",
+        f"fix m1 all property/global youngsModulus peratomtype {v['youngs_modulus']:.10g} {v['youngs_modulus']:.10g}",
+        f"fix m2 all property/global poissonsRatio peratomtype {v['poisson_ratio']:.10g} {v['poisson_ratio']:.10g}",
+        f"fix m3 all property/global coefficientRestitution peratomtypepair 2 {e:.10g} {e:.10g} {e:.10g} {e:.10g}",
+        "fix m4 all property/global coefficientFriction peratomtypepair 2 "
+        + " ".join([f"{v['friction']:.10g}"] * 4),
+        "fix m5 all property/global coefficientRollingFriction peratomtypepair 2 "
+        f"{v['rolling_pair']:.10g} {v['rolling_wall']:.10g} {v['rolling_wall']:.10g} {v['rolling_pair']:.10g}",
+        "",
+        "pair_style gran model hertz tangential history rolling_friction cdt limitForce on",
+        "pair_coeff * *",
+        f"timestep {packing.dt:.10g}",
+    ]
+    if np.linalg.norm(g) > 0:
+        unit = g / np.linalg.norm(g)
+        lines.append(f"fix gravi all gravity {np.linalg.norm(g):.10g} vector {unit[0]:.10g} {unit[1]:.10g} {unit[2]:.10g}")
+    lines.append("")
+    wall_model = "model hertz tangential history rolling_friction cdt"
+    meshes = []
+    if drum is not None:
+        lines += [f"# the drum: {drum['triangles']} triangles, {drum['segments']} segments around, vertex radius "
+                  f"{drum['polygon_radius']:.6g} m (area-equal polygon of R = {drum['radius']} m), end plates included",
+                  f"fix drum all mesh/surface file {FILES['mesh']} type 2 curvature_tolerant yes"]
+        meshes.append("drum")
+    for k, wall in enumerate(case.walls):
+        # compute wall/gran/local needs mesh walls: each plane is a meshed rectangle spanning the box
+        axis, offset, sign = axis_plane(wall, k)
+        vertices, faces = geometry.plane_mesh(axis, offset, sign, low, high, 20.0 * r_min)
+        geometry.write_stl(out / f"plane{k}.stl", vertices, faces, name=f"plane{k}")
+        lines.append(f"fix plane{k} all mesh/surface file plane{k}.stl type 2  # walls[{k}]: "
+                     f"{'xyz'[axis]} = {offset:g}, particles on the {'+' if sign > 0 else '-'} side")
+        meshes.append(f"plane{k}")
+    if meshes:
+        lines.append(f"fix walls all wall/gran {wall_model} mesh n_meshes {len(meshes)} meshes {' '.join(meshes)} "
+                     "limitForce on")
+    lines += [
+        "",
+        "fix integr all nve/sphere",
+        "compute ket all ke",
+        "compute ker all erotate/sphere",
+        "variable kpp equal (c_ket+c_ker)/atoms",
+        "variable st equal step",
+        "thermo_style custom step atoms c_ket c_ker cpu",
+        f"thermo {steps['frame_every']}",
+        "thermo_modify lost error norm no",
+        "",
+        "# frames (same steps as lsdem's): particles, particle-particle and particle-wall normal forces",
+        "compute pairs all pair/gran/local id force_normal",
+    ]
+    has_walls = bool(meshes)
+    if has_walls:
+        lines.append("compute wallforces all wall/gran/local id force_normal")
+    fe = steps["frame_every"]
+    lines += [f"dump dp all custom {fe} {FILES['particles']} {' '.join(PARTICLE_COLUMNS)}",
+              "dump_modify dp sort id format \"%d" + " %.12e" * (len(PARTICLE_COLUMNS) - 1) + "\"",
+              f"dump dc all local {fe} {FILES['contacts']} {' '.join(CONTACT_COLUMNS)}",
+              "dump_modify dc format \"%.0f %.0f %.10e %.10e %.10e\""]
+    if has_walls:
+        lines += [f"dump dw all local {fe} {FILES['walls']} {' '.join(WALL_COLUMNS)}",
+                  "dump_modify dw format \"%.0f %.0f %.0f %.10e %.10e %.10e\""]
+    lines.append("")
+    settle = steps["settle_steps"]
+    if case.time.settle_mode == "energy":
+        lines += [f"# settle until the kinetic energy per particle is below {case.time.settle_energy:g} J "
+                  f"(checked every frame, as lsdem), at most {settle} steps",
+                  "label settle",
+                  f"run {fe}",
+                  f"if \"${{kpp}} < {case.time.settle_energy:.10g} || ${{st}} >= {settle}\" then \"jump SELF settled\"",
+                  "jump SELF settle",
+                  "label settled"]
+    elif settle > 0:
+        lines += [f"# settle {case.time.settle} s", f"run {settle}"]
+    lines += ["",
+              "# the drum starts: a snapshot for the species (x < 0 blue), then turn",
+              f"print \"${{st}}\" file {FILES['rotation']}",
+              f"dump ds all custom 1 {FILES['start']} {' '.join(PARTICLE_COLUMNS)}",
+              "dump_modify ds sort id format \"%d" + " %.12e" * (len(PARTICLE_COLUMNS) - 1) + "\"",
+              "run 0",
+              "undump ds"]
+    if drum is not None and drum["rpm"] != 0:
+        axis = 1 if drum["rpm"] > 0 else -1
+        lines.append(f"fix turn all move/mesh mesh drum rotate origin 0. 0. 0. axis 0. 0. {axis}. "
+                     f"period {60.0 / abs(drum['rpm']):.12g}  # {drum['rpm']} rpm about {'+' if axis > 0 else '-'}z")
+    rotation = steps["rotation_steps"]
+    if rotation > 0:
+        lines.append(f"run {rotation}")
+    return lines
+
+
+def _write_data(path, packing, low, high, case):
+    n = packing.count
+    lines = ["LIGGGHTS data file written by lsdem reference deck (lsdem's initial packing)", "",
+             f"{n} atoms", "2 atom types", "",
+             f"{low[0]:.12g} {high[0]:.12g} xlo xhi", f"{low[1]:.12g} {high[1]:.12g} ylo yhi",
+             f"{low[2]:.12g} {high[2]:.12g} zlo zhi", "", "Atoms", ""]
+    density = case.material.density
+    for k in range(n):
+        x = packing.position[k]
+        lines.append(f"{k + 1} 1 {2.0 * packing.radius[k]:.15g} {density:.15g} {x[0]:.15g} {x[1]:.15g} {x[2]:.15g}")
+    if np.any(packing.velocity != 0) or np.any(packing.angular_velocity != 0):
+        lines += ["", "Velocities", ""]
+        for k in range(n):
+            u, w = packing.velocity[k], packing.angular_velocity[k]
+            lines.append(f"{k + 1} {u[0]:.15g} {u[1]:.15g} {u[2]:.15g} {w[0]:.15g} {w[1]:.15g} {w[2]:.15g}")
+    geometry.atomic_write(path, "\n".join(lines) + "\n")
