@@ -14,12 +14,36 @@ x < 0, 1 (red) otherwise, as in the paper.
 
 A checkpoint holds the state, the contact slots and the pair list exactly,
 so a resumed run continues bit for bit; frames and thermo rows written after
-the checkpoint are cut away on resume, never duplicated.
+the checkpoint are cut away on resume, never duplicated. A run killed before
+its first checkpoint, or whose trajectory a crash damaged, is started again
+from step 0 by ``Run.resume`` (its case.toml holds the seed, so a
+deterministic run writes the same frames again).
+
+Before anything is written, ``Run.start`` checks that the output folder can
+be written (a real probe file: root ignores permission bits), that its disk
+can hold at least the start of the run, and that the initial state is
+healthy; so a case that cannot run leaves no run folder behind.
+
+HEALTH. After every ``advance`` call, before any frame, thermo row or
+checkpoint of that state is written, the run stops (RunError, naming the
+step, the particles and the likely cause; the last good checkpoint is kept)
+on: a non-finite value in the state; a particle outside the drum or behind a
+flat wall; an overlap deeper than OVERLAP_LIMIT of the smaller radius of the
+pair; or a rise of the mechanical energy (kinetic + gravitational + Hertz
+elastic) since the previous check beyond what the turning drum can supply
+(ten times the bed's weight carried at the wall speed) plus ENERGY_TOLERANCE
+of the energy scale. Contacts, friction and damping only take energy out,
+so a rise beyond that is the integrator gaining energy: a time step too large
+for the stiffness. A failed write (a full disk) stops the run the same way,
+with the previous checkpoint intact.
 """
 
 import math
+import os
+import re
 import signal
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -29,10 +53,16 @@ from . import drum as drums, fill, provenance
 from .case import Case, case_to_toml, load_case
 from .simulation import MaterialLaw, Simulation, Walls
 from .state import Clock, ContactHistory, Particles, State
-from .write import checkpoint as checkpoints
+from .write import checkpoint as checkpoints, faults
 from .write.paraview import ParaviewWriter
 from .write.table import ThermoWriter
-from .write.trajectory import TrajectoryWriter, template_record
+from .write.trajectory import TrajectoryError, TrajectoryWriter, template_record
+
+OVERLAP_LIMIT = 0.10
+"""Deepest overlap accepted, as a fraction of the smaller volume-equivalent radius of the pair."""
+ENERGY_TOLERANCE = 0.05
+"""Rise of the mechanical energy between two health checks accepted beyond the drum's supply,
+as a fraction of the energy scale (kinetic + elastic energy + every particle falling one diameter)."""
 
 
 class RunError(ValueError):
@@ -221,6 +251,8 @@ class Run:
         self.threads = threads
         self.quiet = quiet
         self.command_line = command_line if command_line is not None else sys.argv
+        self.last_checkpoint = None  # step of the newest checkpoint this run folder holds
+        self._energy = None  # (step, mechanical energy) at the last health check
 
     # -- setup ---------------------------------------------------------------------------------
     def _prepare(self):
@@ -251,46 +283,113 @@ class Run:
         lines.append(f"  steps: {s.settle_steps} settling + {s.rotation_steps} turning, a frame every {s.frame_every}")
         print("\n".join(lines), file=sys.stderr, flush=True)
 
+    def _say(self, text):
+        if not self.quiet:
+            print(f"lsdem: {text}", file=sys.stderr, flush=True)
+
     @classmethod
     def start(cls, case, run_dir, threads=0, quiet=False, command_line=None):
-        """A new run folder (which must not hold a run already)."""
+        """A new run folder (which must not hold a run already).
+
+        Everything that can fail on the case (templates, the fill, overlapping
+        or escaping initial positions, a folder that cannot be written, too
+        little free space) fails before the folder is created or written to.
+        """
         run = cls(case, run_dir, threads, quiet, command_line)
-        run.dir.mkdir(parents=True, exist_ok=True)
-        if (run.dir / "trajectory.h5").exists() or (run.dir / "checkpoints").exists():
-            raise RunError(f"{run.dir} already holds a run; resume it with `lsdem run --resume {run.dir}` "
-                           "or choose another --out")
+        check_new_run_folder(run.dir)
         run._prepare()
-        from shtools.io import atomic_write_text
-
-        atomic_write_text(run.dir / "case.toml", case_to_toml(case))
-        for k, template in enumerate(run.templates):
-            from shtools.template import save
-
-            save(template, run.dir / f"template_{k}.h5")
-        seeds = case.seed_sequence()
-        run.rng = np.random.default_rng(seeds)
-        particles, state = initial_conditions(case, run.templates, run.group_template, run.rng)
-        run.particles, run.state = particles, state
-        run.clock = Clock(rng_state=run.rng.bit_generator.state)
-        run.rotation_start = None if run.schedule.energy_mode else run.schedule.settle_steps
-        run.sim = Simulation(run.templates, particles, state, material_law(case), run.walls,
-                             gravity=case.time.gravity, dt=run.dt)
-        run._open_writers(resume=False)
-        run._write_frame()
+        run._initialize()
+        run._check_space()
+        run._create()
         return run
+
+    def _initialize(self):
+        """State at t = 0, in memory only (the seeded fill draws from the case's SeedSequence)."""
+        case = self.case
+        self.rng = np.random.default_rng(case.seed_sequence())
+        particles, state = initial_conditions(case, self.templates, self.group_template, self.rng)
+        self.particles, self.state = particles, state
+        self.clock = Clock(rng_state=self.rng.bit_generator.state)
+        self.rotation_start = None if self.schedule.energy_mode else self.schedule.settle_steps
+        self.sim = Simulation(self.templates, particles, state, material_law(case), self.walls,
+                              gravity=case.time.gravity, dt=self.dt)
+        self._energy = None
+        self._check_health(initial=True)
+
+    def _create(self, restart=False):
+        """Write the run folder: case.toml, templates, the writers and frame 0.
+
+        restart : the folder holds a run that never reached a checkpoint (or whose
+            trajectory was damaged); its outputs are replaced, its case.toml kept.
+        """
+        self.dir.mkdir(parents=True, exist_ok=True)
+        from shtools.io import atomic_write_text
+        from shtools.template import save
+
+        if restart:
+            for _, path in checkpoints.list_checkpoints(self.dir):  # an abandoned timeline
+                path.unlink()
+            (self.dir / "thermo.csv").unlink(missing_ok=True)  # ThermoWriter would continue it
+        else:
+            atomic_write_text(self.dir / "case.toml", case_to_toml(self.case))
+        for k, template in enumerate(self.templates):
+            save(template, self.dir / f"template_{k}.h5")
+        faults.point("run.start", self.dir)
+        self._open_writers(resume=False)
+        self._write_frame()
+
+    def _check_space(self):
+        """Fail before writing when the disk cannot hold the start of the run; warn when it cannot hold it all."""
+        probe = _existing_ancestor(self.dir)
+        try:
+            stats = os.statvfs(probe)
+        except OSError:
+            return
+        free = stats.f_bavail * stats.f_frsize
+        n = self.particles.count
+        templates = sum(_template_bytes(t) for t in self.templates)
+        state = sum(np.asarray(getattr(self.state, k)).nbytes for k in self.state.__dataclass_fields__)
+        checkpoint = state + sum(np.asarray(v).nbytes for v in self.sim.contact_arrays().values())
+        frame = n * 13 * 8 + 4 * 8 * 8 * n  # trajectory arrays plus a few contacts a particle
+        picture = n * 162 * 12 + n * 320 * 4 * 8  # a VTP frame, uncompressed
+        start = templates + 2 * checkpoint + 2 * (frame + picture)
+        s = self.schedule
+        frames = (s.settle_steps + s.rotation_steps) // s.frame_every + 2
+        whole = templates + (self.case.output.checkpoints_kept + 1) * checkpoint + frames * (frame + picture)
+        if free < start:
+            raise RunError(f"--out {self.dir}: {_megabytes(free)} free on its disk, and the run needs about "
+                           f"{_megabytes(start)} to start (about {_megabytes(whole)} in all); free some space "
+                           "or choose another --out")
+        if free < whole:
+            self._say(f"warning: {_megabytes(free)} free on the disk of {self.dir}, and the run may write about "
+                      f"{_megabytes(whole)}; it stops with its last checkpoint kept if the disk fills")
 
     @classmethod
     def resume(cls, run_dir, threads=0, quiet=False, command_line=None):
-        """Continue the run in ``run_dir`` from its latest good checkpoint."""
+        """Continue the run in ``run_dir`` from its latest good checkpoint.
+
+        A run killed before its first checkpoint (or whose trajectory a crash
+        damaged) is started again from step 0 from its case.toml: a
+        deterministic run then writes the same frames again.
+        """
         run_dir = Path(run_dir)
         if not (run_dir / "case.toml").exists():
-            raise RunError(f"{run_dir} is not a run folder (no case.toml)")
+            raise RunError(f"{run_dir} is not a run folder (no case.toml); a run killed before it wrote its "
+                           "case.toml has nothing to resume: start it again with `lsdem run CASE --out DIR`")
+        check_writable(run_dir, "the run folder")
         case = load_case(run_dir / "case.toml")
         run = cls(case, run_dir, threads, quiet, command_line)
         run._prepare()
+        _remove_temporaries(run_dir)
         found = checkpoints.load_latest(run_dir)
         if found is None:
-            raise RunError(f"{run_dir} has no readable checkpoint to resume from")
+            if checkpoints.list_checkpoints(run_dir):
+                raise RunError(f"{run_dir}: none of its checkpoints is readable (all fail their sha256 or HDF5 "
+                               "check); the run cannot continue exactly")
+            run._say(f"{run_dir} has no checkpoint yet: starting it again from step 0")
+            run._initialize()
+            run._create(restart=True)
+            return run
         path, clock, state, history, extra = found
         hashes = [t.content_hash for t in run.templates]
         if list(extra.get("template_hashes", [])) != hashes:
@@ -308,7 +407,15 @@ class Run:
                              gravity=case.time.gravity, dt=run.dt, initialize=False,
                              omega_drum=float(extra["omega_drum"]), drum_angle=clock.drum_angle)
         run.sim.restore_contacts(extra)
-        run._open_writers(resume=True)
+        run.last_checkpoint = clock.step
+        try:
+            run._open_writers(resume=True)
+        except TrajectoryError as damage:
+            run._say(f"{damage}; starting the run again from step 0")
+            run._initialize()
+            run._create(restart=True)
+            return run
+        run._check_health(initial=True)
         if not quiet:
             print(f"lsdem: resuming {run_dir} at step {clock.step} (t = {clock.time:.4f} s) from {path.name}",
                   file=sys.stderr, flush=True)
@@ -322,9 +429,16 @@ class Run:
                                              extra={"dt": self.dt, "resumed": resume})
         if resume:
             self.trajectory = TrajectoryWriter.open_existing(self.dir / "trajectory.h5", self.clock.frames)
-            self.paraview = ParaviewWriter.open_existing(self.dir, records, self.clock.frames)
-            self.thermo = ThermoWriter(self.dir / "thermo.csv")
-            self.thermo.truncate(self.clock.step)
+            try:
+                self.paraview = ParaviewWriter.open_existing(self.dir, records, self.clock.frames)
+                if self.paraview.frames != self.clock.frames:
+                    raise TrajectoryError(self.dir / "trajectory.pvd", f"lists {self.paraview.frames} frames, "
+                                          f"the checkpoint counts {self.clock.frames}")
+                self.thermo = ThermoWriter(self.dir / "thermo.csv")
+                self.thermo.truncate(self.clock.step)
+            except BaseException:
+                self.trajectory.close()
+                raise
         else:
             self.trajectory = TrajectoryWriter(self.dir / "trajectory.h5", self.particles, records)
             self.paraview = ParaviewWriter(self.dir, records)
@@ -343,6 +457,7 @@ class Run:
     def _write_frame(self):
         contacts = self.sim.contacts() if self.case.output.contacts else None
         self.trajectory.append(self.clock.time, self.state, self.particles.inertia, self.sim.drum_angle, contacts)
+        faults.point("run.frame", self.dir)
         self.paraview.append(self.clock.time, self.state, template=self.particles.template,
                              species=self.particles.species)
         self.clock.frames += 1
@@ -361,6 +476,9 @@ class Run:
         self._last_overlap_ratio = ratio
 
     def _checkpoint(self):
+        # the frames and rows the checkpoint counts reach the disk before it does
+        self.trajectory.sync()
+        self.thermo.sync()
         self.clock.drum_angle = self.sim.drum_angle
         self.clock.rng_state = self.rng.bit_generator.state
         extra = dict(self.sim.contact_arrays())
@@ -369,21 +487,155 @@ class Run:
                      template_hashes=[t.content_hash for t in self.templates], dt=self.dt)
         checkpoints.save_checkpoint(self.dir, self.clock, self.state, ContactHistory.empty(), extra,
                                     keep=self.case.output.checkpoints_kept)
+        self.last_checkpoint = self.clock.step
 
-    def _check_health(self):
-        s = self.state
-        bad = ~np.all(np.isfinite(s.position), axis=1) | ~np.all(np.isfinite(s.velocity), axis=1)
-        if bad.any():
-            raise RunError(f"step {self.clock.step}: non-finite position or velocity of particles "
-                           f"{np.flatnonzero(bad)[:5].tolist()}: the time step ({self.dt:.3g} s) is probably too "
-                           "large for the stiffness; the last good checkpoint is kept")
+    # -- health --------------------------------------------------------------------------------
+    def _kept(self):
+        if self.last_checkpoint is None:
+            return "no checkpoint was written yet"
+        return f"the last good checkpoint (step {self.last_checkpoint}) is kept"
+
+    def _time_step_cause(self, what="the stiffness"):
+        m = self.case.material
+        chosen = "the time step" if self.case.time.auto_dt else "the time step (time.dt)"
+        text = (f"{chosen} {self.dt:.3g} s (1/{self.t_hertz / self.dt:.3g} of the Hertz collision time "
+                f"{self.t_hertz:.3g} s, {self.dt / self.t_rayleigh:.3g} of the Rayleigh time) is probably too large "
+                f"for {what} (E = {m.youngs_modulus:.3g} Pa)")
+        if not self.case.time.auto_dt:
+            text += '; try time.dt = "auto"'
+        return text
+
+    def _template_cause(self):
+        shaped = [t.name for t in self.templates if not t.is_sphere]
+        return f", or a bad template ({', '.join(shaped)}: check its level set and nodes)" if shaped else ""
+
+    def _diverged(self, initial, text, cause):
+        if initial:
+            where = "at the start (t = 0)"
+            tail = "nothing was written" if self.last_checkpoint is None else f"{self._kept()}"
+        else:
+            where = f"at step {self.clock.step} (t = {self.clock.time:.6g} s)"
+            tail = f"{self._kept()} and this step's frame was not written"
+        return RunError(f"{where}: {text}: {cause}; {tail}")
+
+    def _check_health(self, initial=False):
+        """Stop a run that diverged before its state is written (see HEALTH in the module notes).
+
+        Checks, in this order: non-finite values; particles outside the drum or
+        behind a flat wall; an overlap deeper than OVERLAP_LIMIT of the smaller
+        radius; a rise of the mechanical energy (kinetic + gravitational +
+        elastic) since the last check beyond what the turning drum can supply.
+        """
+        s, p = self.state, self.particles
+        ids = lambda mask: _first(np.flatnonzero(mask))  # noqa: E731
+        names = [k for k in ("position", "velocity", "quaternion", "angular_momentum", "force", "torque")
+                 if not np.all(np.isfinite(getattr(s, k)))]
+        if names:
+            bad = np.zeros(p.count, dtype=bool)
+            for k in names:
+                bad |= ~np.all(np.isfinite(getattr(s, k)), axis=1)
+            raise self._diverged(initial, f"non-finite {', '.join(names)} of particle(s) {ids(bad)}",
+                                 self._time_step_cause() + self._template_cause())
+        speed = self._initial_speed_cause()
         if self.case.drum is not None:
+            drum = self.case.drum
             r = np.hypot(s.position[:, 0], s.position[:, 1])
-            out = (r > self.case.drum.radius + self.particles.bounding_radius) | (
-                np.abs(s.position[:, 2]) > 0.5 * self.case.drum.length + self.particles.bounding_radius)
+            out = (r > drum.radius + p.bounding_radius) | (np.abs(s.position[:, 2]) > 0.5 * drum.length + p.bounding_radius)
             if out.any():
-                raise RunError(f"step {self.clock.step}: particles {np.flatnonzero(out)[:5].tolist()} left the drum "
-                               "(time step too large, or overlapping initial positions)")
+                k = int(np.flatnonzero(out)[0])
+                raise self._diverged(initial, f"particle(s) {ids(out)} left the drum (particle {k} at {r[k]:.4g} m "
+                                     f"from the axis, z = {s.position[k, 2]:.4g} m; the drum has R = {drum.radius} m, "
+                                     f"L = {drum.length} m)",
+                                     ("the initial positions lie outside the drum" if initial else
+                                      self._time_step_cause("the speeds") + speed))
+        for w, wall in enumerate(self.case.walls):
+            depth = (s.position - np.asarray(wall.point)) @ np.asarray(wall.normal)
+            behind = depth < -p.bounding_radius
+            if behind.any():
+                raise self._diverged(initial, f"particle(s) {ids(behind)} passed through the flat wall walls[{w}]",
+                                     ("the initial positions lie behind it" if initial else
+                                      self._time_step_cause("the speeds") + speed))
+        contacts = self.sim.contacts()
+        if len(contacts["i"]):
+            i, j = contacts["i"], contacts["j"]
+            smaller = np.where(j >= 0, np.minimum(p.radius[i], p.radius[np.maximum(j, 0)]), p.radius[i])
+            ratio = contacts["overlap"] / smaller
+            worst = int(np.argmax(ratio))
+            if ratio[worst] > OVERLAP_LIMIT:
+                deep = ratio > OVERLAP_LIMIT
+                partner = f"particle {int(j[worst])}" if j[worst] >= 0 else _wall_name(int(j[worst]))
+                text = (f"particle {int(i[worst])} overlaps {partner} by {100 * ratio[worst]:.3g}% of the smaller "
+                        f"radius (limit {100 * OVERLAP_LIMIT:g}%; {int(np.count_nonzero(deep))} contact(s) beyond it, "
+                        f"particles {_first(np.unique(np.concatenate([i[deep], j[deep][j[deep] >= 0]])))})")
+                cause = ("the initial positions overlap" + self._template_cause() if initial else
+                         self._time_step_cause() + " or the stiffness too low for the impact speeds"
+                         + self._template_cause())
+                raise self._diverged(initial, text, cause)
+        energy = self._mechanical_energy(contacts)
+        if not np.isfinite(energy):
+            raise self._diverged(initial, "non-finite energy", self._time_step_cause() + self._template_cause())
+        if self._energy is not None and not initial:
+            step0, energy0, scale0 = self._energy
+            seconds = (self.clock.step - step0) * self.dt
+            supply = self._drum_power() * seconds
+            allowance = supply + ENERGY_TOLERANCE * scale0
+            if energy - energy0 > allowance:
+                speed_now = np.linalg.norm(s.velocity, axis=1)
+                fast = speed_now > 0.5 * speed_now.max()
+                raise self._diverged(
+                    initial,
+                    f"the energy (kinetic + gravitational + elastic) rose from {energy0:.4g} J at step {step0} to "
+                    f"{energy:.4g} J, {energy - energy0:.3g} J more than the drum can supply ({supply:.3g} J) plus "
+                    f"{100 * ENERGY_TOLERANCE:g}% of the energy scale; fastest particle(s) {ids(fast)}",
+                    self._time_step_cause() + self._template_cause())
+        self._energy = (self.clock.step, energy, self._energy_scale(contacts))
+
+    def _mechanical_energy(self, contacts):
+        """Kinetic + gravitational (relative to the origin) + Hertz elastic energy of the contacts, J."""
+        translational, rotational = self.sim.kinetic_energy()
+        p = self.particles
+        potential = -float(np.sum(p.mass * (self.state.position @ np.asarray(self.case.time.gravity, float))))
+        return translational + rotational + potential + self._elastic_energy(contacts)
+
+    def _elastic_energy(self, contacts):
+        if not len(contacts["i"]):
+            return 0.0
+        p = self.particles
+        i, j = contacts["i"], contacts["j"]
+        ri = p.radius[i]
+        rj = p.radius[np.maximum(j, 0)]
+        reduced = np.where(j >= 0, ri * rj / (ri + rj), ri)  # a wall: infinite radius
+        delta = np.maximum(contacts["overlap"], 0.0)
+        e_star = self.case.material.youngs_modulus / (2.0 * (1.0 - self.case.material.poisson_ratio ** 2))
+        return float(np.sum(8.0 / 15.0 * e_star * np.sqrt(reduced) * delta ** 2.5))
+
+    def _energy_scale(self, contacts):
+        """What a legitimate step-to-step energy change is measured against (J)."""
+        p = self.particles
+        g = float(np.linalg.norm(self.case.time.gravity))
+        translational, rotational = self.sim.kinetic_energy()
+        drop = float(np.sum(p.mass * g * 2.0 * p.radius))  # every particle falling one diameter
+        wall = 0.0
+        if self.case.drum is not None:
+            wall = 0.5 * float(np.sum(p.mass)) * (abs(self.omega_target) * self.case.drum.radius) ** 2
+        floor = 0.5 * float(np.sum(p.mass)) * 1e-6 ** 2  # (1 um/s)^2: at rest without gravity
+        return translational + rotational + self._elastic_energy(contacts) + drop + wall + floor
+
+    def _drum_power(self):
+        """An upper bound (W) of the power the turning drum can feed into the bed: ten times the
+        whole weight (and centripetal load) carried at the wall speed."""
+        if self.case.drum is None or not self.sim.omega_drum:
+            return 0.0
+        g = float(np.linalg.norm(self.case.time.gravity))
+        omega, radius = abs(self.sim.omega_drum), self.case.drum.radius
+        return 10.0 * float(np.sum(self.particles.mass)) * (g + omega ** 2 * radius) * omega * radius
+
+    def _initial_speed_cause(self):
+        fastest = 0.0
+        for group in self.case.particles:
+            if group.velocities is not None:
+                fastest = max(fastest, float(np.max(np.linalg.norm(np.asarray(group.velocities), axis=1))))
+        return f", or the initial velocities are too high (up to {fastest:.3g} m/s)" if fastest else ""
 
     def total_steps(self):
         if self.rotation_start is None:  # energy mode, not yet turning
@@ -404,7 +656,26 @@ class Run:
 
     # -- the loop ------------------------------------------------------------------------------
     def execute(self):
-        """Run to the end (or to a signal). Returns "completed" or "interrupted"."""
+        """Run to the end (or to a signal). Returns "completed" or "interrupted".
+
+        Raises RunError when the run diverges (nothing of the bad state is
+        written) or a write fails (a full disk: the last checkpoint is kept and
+        the run can be resumed once there is space).
+        """
+        try:
+            return self._execute()
+        except RunError:
+            self._stop("diverged")
+            raise
+        except OSError as error:
+            self._stop("failed")
+            where = error.filename or self.dir
+            resume = (f"resume with `lsdem run --resume {self.dir}`" if self.last_checkpoint is not None else
+                      f"`lsdem run --resume {self.dir}` starts it again from step 0")
+            raise RunError(f"{where}: {error.strerror or error}: the run stopped at step {self.clock.step}; "
+                           f"{self._kept()}; once the disk has room (or the folder is fixed) {resume}") from None
+
+    def _execute(self):
         s = self.schedule
         wall_start = time.perf_counter()
         last_report = wall_start
@@ -461,8 +732,93 @@ class Run:
                   f"written. Resume with: lsdem run --resume {self.dir}", file=sys.stderr, flush=True)
         return status
 
+    def _stop(self, status):
+        """Close what can be closed after a failure; errors while doing so are not the news."""
+        for writer in (getattr(self, "trajectory", None), getattr(self, "thermo", None)):
+            try:
+                if writer is not None:
+                    writer.close()
+            except (OSError, ValueError, RuntimeError):
+                pass
+        try:
+            provenance.finish(self.provenance, status)
+            provenance.write(self.dir, self.provenance)
+        except (OSError, ValueError, TypeError, AttributeError):
+            pass
+
     def close(self, status="completed"):
         for writer in (self.trajectory, self.thermo):
             writer.close()
         provenance.finish(self.provenance, status)
         provenance.write(self.dir, self.provenance)
+
+
+# ----------------------------------------------------------------------------- folders
+def _existing_ancestor(path):
+    probe = Path(os.path.abspath(path))
+    while not probe.exists() and probe != probe.parent:
+        probe = probe.parent
+    return probe
+
+
+def check_writable(folder, what="the folder"):
+    """RunError unless a file can be created in ``folder`` (a real probe: root ignores permission bits,
+    not read-only mounts)."""
+    try:
+        fd, name = tempfile.mkstemp(prefix=".lsdem-probe-", dir=folder)
+        os.close(fd)
+        os.unlink(name)
+    except OSError as error:
+        raise RunError(f"{folder}: cannot write in {what} ({error.strerror or error})") from None
+
+
+def check_new_run_folder(run_dir):
+    """RunError, before anything is written, unless ``run_dir`` can become a new run folder."""
+    run_dir = Path(run_dir)
+    if run_dir.exists() and not run_dir.is_dir():
+        raise RunError(f"--out {run_dir} exists and is not a folder")
+    if run_dir.is_dir() and ((run_dir / "trajectory.h5").exists() or (run_dir / "checkpoints").exists()):
+        raise RunError(f"{run_dir} already holds a run; resume it with `lsdem run --resume {run_dir}` "
+                       "or choose another --out")
+    probe = _existing_ancestor(run_dir)
+    if not probe.is_dir():
+        raise RunError(f"--out {run_dir}: {probe} is a file, not a folder")
+    check_writable(probe, "the folder" if probe == Path(os.path.abspath(run_dir)) else f"{probe}, where --out {run_dir} would be made")
+
+
+_TEMPORARY = (re.compile(r"^\.(case\.toml|thermo\.csv|trajectory\.pvd|provenance\.json)\..+\.tmp$"),
+              re.compile(r"^\.template_\d+\.h5\.tmp$"), re.compile(r"^\.lsdem-probe-"))
+
+
+def _remove_temporaries(run_dir):
+    """Temporary files a killed run left behind (their targets were never replaced)."""
+    run_dir = Path(run_dir)
+    for item in run_dir.iterdir():
+        if item.is_file() and any(p.match(item.name) for p in _TEMPORARY):
+            item.unlink(missing_ok=True)
+    folder = checkpoints.checkpoint_dir(run_dir)
+    if folder.is_dir():
+        for item in folder.iterdir():
+            if item.name.startswith(".step_") and item.name.endswith(".tmp"):
+                item.unlink(missing_ok=True)
+
+
+def _template_bytes(template):
+    arrays = (template.vertices, template.faces, template.nodes, template.node_areas, template.node_normals,
+              template.grid.values)
+    return sum(a.nbytes for a in arrays) + 4096
+
+
+def _megabytes(n):
+    return f"{n / 1e6:.3g} MB"
+
+
+def _first(indices, limit=5):
+    indices = [int(k) for k in indices]
+    return str(indices[:limit])[:-1] + (f", ... ({len(indices)} in all)]" if len(indices) > limit else "]")
+
+
+def _wall_name(j):
+    if j in (-1, -2, -3):
+        return {-1: "the drum wall", -2: "the drum's end plate at z = -L/2", -3: "the drum's end plate at z = +L/2"}[j]
+    return f"the flat wall walls[{-10 - j}]"

@@ -25,6 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from ..state import Clock, ContactHistory, State
+from . import faults
 
 FORMAT = "lsdem-checkpoint"
 VERSION = 1
@@ -126,6 +127,7 @@ def save_checkpoint(run_dir, clock, state, history, extra=None, keep=3):
     fd, tmp = tempfile.mkstemp(dir=folder, prefix=f".{path.name}.", suffix=".tmp")
     os.close(fd)
     try:
+        faults.point("checkpoint.write", tmp)
         with h5py.File(tmp, "w") as h5:
             h5.attrs["format"] = FORMAT
             h5.attrs["version"] = VERSION
@@ -139,11 +141,13 @@ def save_checkpoint(run_dir, clock, state, history, extra=None, keep=3):
         with open(tmp, "rb") as handle:
             os.fsync(handle.fileno())
         os.chmod(tmp, 0o644)
+        faults.point("checkpoint.tmp", tmp)
         os.replace(tmp, path)
         _fsync_dir(folder)
     finally:
         if os.path.exists(tmp):
             os.unlink(tmp)
+    faults.point("checkpoint.renamed", path)
     _prune(run_dir, step, keep)
     return path
 

@@ -12,6 +12,7 @@ atomically after each frame's VTP file is in place, so ParaView never sees a
 frame that is not fully written.
 """
 
+import errno
 import os
 import re
 import xml.etree.ElementTree as ET
@@ -20,6 +21,8 @@ from pathlib import Path
 import numpy as np
 
 from shtools.io import atomic_write_text
+
+from . import faults
 
 FRAME_DIR = "paraview"
 FRAME_NAME = "frame_{:06d}.vtp"
@@ -155,10 +158,12 @@ class ParaviewWriter:
         tmp = self.frame_dir / f".{Path(name).stem}.tmp.vtp"
         try:
             _write_vtp(mesh, tmp, self.compression_level)
+            faults.point("paraview.frame", tmp)
             os.replace(tmp, path)
         finally:
             if tmp.exists():
                 tmp.unlink()
+        faults.point("paraview.pvd", self.pvd_path)
         self.entries.append((frame, float(time), f"{FRAME_DIR}/{name}"))
         self.next_frame = frame + 1
         self._write_pvd()
@@ -219,8 +224,21 @@ def _write_vtp(mesh, path, level):
     compressor = vtkZLibDataCompressor()
     compressor.SetCompressionLevel(int(level))
     writer.SetCompressor(compressor)
-    if writer.Write() != 1:
-        raise OSError(f"{path}: VTK could not write the frame")
+    from vtkmodules.vtkCommonCore import vtkObject
+    from vtkmodules.vtkCommonMisc import vtkErrorCode
+
+    shown = vtkObject.GetGlobalWarningDisplay()
+    vtkObject.GlobalWarningDisplayOff()  # VTK's own multi-line report; the OSError below says it in one
+    try:
+        written = writer.Write()
+    finally:
+        vtkObject.SetGlobalWarningDisplay(shown)
+    if written != 1 or writer.GetErrorCode():
+        code = writer.GetErrorCode()
+        if code == vtkErrorCode.OutOfDiskSpaceError:
+            raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), str(path))
+        reason = vtkErrorCode.GetStringFromErrorCode(code) if code else "unknown error"
+        raise OSError(errno.EIO, f"VTK could not write the frame ({reason})", str(path))
 
 
 def format_pvd(entries):

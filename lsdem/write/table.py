@@ -16,6 +16,8 @@ from pathlib import Path
 
 from shtools.io import atomic_write_text
 
+from . import faults
+
 COLUMNS = ("step", "time", "kinetic_translational", "kinetic_rotational", "contacts", "wall_contacts",
            "max_overlap_ratio", "steps_per_second")
 INTEGER_COLUMNS = frozenset({"step", "contacts", "wall_contacts"})
@@ -74,8 +76,14 @@ class ThermoWriter:
         extra = [c for c in row if c not in self.columns]
         if missing or extra:
             raise ValueError(f"thermo row: missing {missing}, unknown {extra}")
-        line = ",".join(_format(c, row[c]) for c in self.columns)
-        self._handle.write(line + "\n")
+        line = ",".join(_format(c, row[c]) for c in self.columns) + "\n"
+        if faults.active():  # expose a half-written row to the fault tests
+            half = len(line) // 2
+            self._handle.write(line[:half])
+            self._handle.flush()
+            faults.point("thermo.row", self.path)
+            line = line[half:]
+        self._handle.write(line)
         self._handle.flush()
 
     append = write
@@ -94,6 +102,11 @@ class ThermoWriter:
                 kept.append(line)
         atomic_write_text(self.path, "".join(line + "\n" for line in kept))
         self._open()
+
+    def sync(self):
+        """Flush and fsync the rows written so far."""
+        self._handle.flush()
+        os.fsync(self._handle.fileno())
 
     def close(self):
         if self._handle is not None and not self._handle.closed:

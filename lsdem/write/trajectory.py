@@ -32,12 +32,25 @@ reads only it (through :func:`read_trajectory`)::
 A frame is written in full and flushed before ``/frames.attrs["complete"]`` is
 raised and flushed again, so a killed run leaves a file whose counted frames
 are all whole; datasets may hold one extra, partial frame beyond the count.
+
+No byte of a counted frame is ever rewritten elsewhere: HDF5 moves a
+compressed chunk it rewrites and hands the old space to the next chunk it
+writes, so a run killed between those writes and the metadata flush (or a
+reader holding the old metadata) would find another chunk's bytes where a
+counted frame was. So compressed frame chunks hold one frame each (written
+once), and the contact arrays, whose chunks fill over several frames, are
+stored uncompressed (rewritten in place, with the same bytes for the rows
+already there). :meth:`TrajectoryWriter.open_existing` also checks that every
+chunk of the frames it keeps is in the file.
 """
 
+import os
 import time
 from pathlib import Path
 
 import numpy as np
+
+from . import faults
 
 FORMAT = "lsdem-trajectory"
 VERSION = 1
@@ -46,7 +59,6 @@ PARTICLE_FIELDS = ("species", "template", "radius", "mass")
 CONTACT_FIELDS = ("i", "j", "normal_force", "normal")
 DRUM_PARTS = (-1, -2, -3)  # lsdem.state.DRUM_CYLINDER, DRUM_PLATE_LOW, DRUM_PLATE_HIGH
 _COMPRESSION = {"compression": "gzip", "compression_opts": 4, "shuffle": True}
-_FRAME_CHUNK_BYTES = 1 << 16  # a partly filled chunk is rewritten at every flush: keep it small
 _CONTACT_CHUNK = 4096
 _READ_ATTEMPTS = 3
 
@@ -93,12 +105,9 @@ def _particle_field(particles, name, required=True):
     return value
 
 
-def _frame_chunk(n, width, frames_expected):
-    per_frame = max(1, n * width * 8)
-    frames = max(1, min(16, _FRAME_CHUNK_BYTES // per_frame))
-    if frames_expected:
-        frames = max(1, min(frames, int(frames_expected)))
-    return (frames, n, width)
+def _frame_chunk(n, width, frames_expected=None):
+    """One frame a chunk: each compressed chunk is written once and never moved (see the module notes)."""
+    return (1, n, width)
 
 
 def wall_to_output(j):
@@ -116,7 +125,7 @@ class TrajectoryWriter:
     templates : one entry per template index: (name, content_hash, vertices,
         faces) or (..., file), a dict with those keys, or a ParticleTemplate
         (its own mesh is used then; see :func:`template_record` for a coarse one).
-    frames_expected : a hint for the chunk size only.
+    frames_expected : accepted for compatibility; chunks hold one frame whatever it says.
     engine : the attribute "engine" ("lsdem", or the reference engine a parser reads).
     """
 
@@ -175,11 +184,11 @@ class TrajectoryWriter:
             frames.attrs["complete"] = 0
             contacts = h5.create_group("contacts")
             contacts.create_dataset("frame_offset", data=np.zeros(1, np.int64), maxshape=(None,), chunks=(1024,))
+            # uncompressed: a partly filled chunk is rewritten in place, never moved (module notes)
             for key, dtype in (("i", np.int64), ("j", np.int64), ("normal_force", np.float64)):
-                contacts.create_dataset(key, shape=(0,), maxshape=(None,), dtype=dtype,
-                                        chunks=(_CONTACT_CHUNK,), **_COMPRESSION)
+                contacts.create_dataset(key, shape=(0,), maxshape=(None,), dtype=dtype, chunks=(_CONTACT_CHUNK,))
             contacts.create_dataset("normal", shape=(0, 3), maxshape=(None, 3), dtype=np.float64,
-                                    chunks=(_CONTACT_CHUNK, 3), **_COMPRESSION)
+                                    chunks=(_CONTACT_CHUNK, 3))
             h5.flush()
         except BaseException:
             self._h5.close()
@@ -211,9 +220,11 @@ class TrajectoryWriter:
                 raise TrajectoryError(path, f"cannot keep {keep_frames} frames: the file holds {complete} complete frames")
             offsets = self._h5["contacts/frame_offset"]
             rows = int(offsets[keep])
+            _check_chunks(path, self._h5, keep, rows)
             # Lower the counter first: a crash during the cut leaves a consistent file.
             frames.attrs["complete"] = keep
             self._h5.flush()
+            faults.point("trajectory.truncate", path)
             for key in FRAME_FIELDS:
                 frames[key].resize(keep, axis=0)
             offsets.resize(keep + 1, axis=0)
@@ -260,6 +271,8 @@ class TrajectoryWriter:
         for key, value in data.items():
             frames[key].resize(f + 1, axis=0)
             frames[key][f] = value
+            if key == "position":
+                faults.point("trajectory.frame", self.path)
         group = h5["contacts"]
         offsets = group["frame_offset"]
         start = int(offsets[f])
@@ -271,11 +284,22 @@ class TrajectoryWriter:
         offsets.resize(f + 2, axis=0)
         offsets[f + 1] = stop
         h5.flush()
+        faults.point("trajectory.flushed", self.path)
 
     def _commit(self):
         self.frames += 1
         self._h5["frames"].attrs["complete"] = self.frames
         self._h5.flush()
+        faults.point("trajectory.committed", self.path)
+
+    def sync(self):
+        """Flush and fsync the file, so that its counted frames survive a power cut too."""
+        self._h5.flush()
+        fd = os.open(self.path, os.O_RDONLY)
+        try:
+            os.fsync(fd)
+        finally:
+            os.close(fd)
 
     def set_species(self, species, rotation_start_time=None):
         """Overwrite /particles/species (assigned when the drum starts turning) and record
@@ -318,6 +342,38 @@ def _contact_arrays(contacts):
         if len(out[key]) != m:
             raise ValueError(f"contacts[{key!r}] has {len(out[key])} rows, contacts['i'] has {m}")
     return out
+
+
+def _allocated_chunks(dataset):
+    """The origins (along axis 0) of the chunks of ``dataset`` present in the file."""
+    dsid = dataset.id
+    found = set()
+    if hasattr(dsid, "chunk_iter"):
+        dsid.chunk_iter(lambda info: found.add(info.chunk_offset[0]))
+    else:  # pragma: no cover - h5py without chunk_iter
+        for k in range(dsid.get_num_chunks()):
+            found.add(dsid.get_chunk_info(k).chunk_offset[0])
+    return found
+
+
+def _check_chunks(path, h5, frames, rows):
+    """Raise TrajectoryError unless every chunk holding frames [0, frames) and contact rows [0, rows) exists.
+
+    A chunk the metadata does not list reads back as zeros without any error;
+    this is what a crash in the middle of an HDF5 metadata flush could leave.
+    """
+    needs = [(h5["frames"][key], frames) for key in FRAME_FIELDS]
+    needs.append((h5["contacts/frame_offset"], frames + 1))
+    needs += [(h5["contacts"][key], rows) for key in CONTACT_FIELDS]
+    for dataset, length in needs:
+        if length == 0 or dataset.chunks is None:
+            continue
+        step = dataset.chunks[0]
+        missing = sorted(set(range(0, length, step)) - _allocated_chunks(dataset))
+        if missing:
+            what = "frame" if dataset.name.startswith("/frames") or dataset.name.endswith("frame_offset") else "row"
+            raise TrajectoryError(path, f"damaged trajectory: {dataset.name} lost its chunk at {what} {missing[0]} "
+                                        f"({len(missing)} chunk(s) missing below {length})")
 
 
 def _check_file(path):
