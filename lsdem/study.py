@@ -340,17 +340,23 @@ def run_study(study_file, out=None, workers=None, scheduler=None, dry_run=False,
     study = load_study(study_file)
     out = Path(out) if out else study.source.parent / "out" / study.name
     if dry_run:
-        from .estimate import estimate_loaded_case
         from .case import load_case
+        from .estimate import estimate_loaded_case
+        from .run import build_templates
 
-        rows = []
+        rows, built = [], {}
+        threads = study.threads or os.cpu_count() or 1
         for key_values in itertools.product(*(study.sweep[k] for k in study.sweep)):
             values = dict(zip(study.sweep, key_values))
             overrides = tuple(_override_text(k, v) for k, v in study.fixed.items()) + tuple(
                 _override_text(k, v) for k, v in values.items())
             case = load_case(study.base_case, overrides=overrides)
+            shapes = (tuple((g.shape, g.equivalent_diameter) for g in case.particles),
+                      case.levelset.nodes, case.levelset.cells_per_diameter)
+            if shapes not in built:  # a template is built once per shape, not once per case
+                built[shapes] = build_templates(case)
             rows.append({"case": "__".join(_short(k, v) for k, v in values.items()),
-                         **estimate_loaded_case(case, study.threads or 1)})
+                         **estimate_loaded_case(case, threads, templates=built[shapes])})
         return rows, []
     specs = expand(study, out)
     for folder in ("cases", "runs", "logs", "figures"):
