@@ -263,6 +263,36 @@ def cmd_render(args):
     print(f"wrote {args.out}")
 
 
+def cmd_clump(args):
+    from . import multisphere
+    from .io import atomic_write_text
+
+    out = Path(args.out)
+    if out.exists() and not out.is_dir():
+        raise UsageError(f"--out {out} exists and is not a folder")
+    item = _load(args.file, args.unit, args.degree)
+    stem = Path(args.file).stem  # not with_suffix: names such as S0.80_N10 contain dots
+    body = multisphere.as_body(item, diameter=args.diameter, name=stem)
+    clump = multisphere.fit_clump(body, args.spheres, method=args.method, resolution=args.resolution,
+                                  seed=args.seed, mass_correction=args.mass_correction)
+    out.mkdir(parents=True, exist_ok=True)
+    paths = {suffix: out / f"{stem}_clump.{suffix}" for suffix in ("xyzr", "json", "png")}
+    multisphere.write_clump(paths["xyzr"], clump)
+    atomic_write_text(paths["json"], json.dumps(clump.report, indent=2) + "\n")
+    if not args.no_picture:
+        multisphere.render_clump(body, clump, paths["png"])
+    else:
+        del paths["png"]
+    report = clump.report
+    correction = (f"density x {clump.density_scale:.4f}" if clump.mass_correction == "density"
+                  else f"radii x {clump.radius_scale:.4f}")
+    print(f"{stem}: {clump.count} spheres ({args.method}), volume error {report['volume_error']:+.4f}, "
+          f"Dice {report['dice']:.4f}, surface deviation mean {report['surface_deviation_mean']:.4f} "
+          f"max {report['surface_deviation_max']:.4f} D, mass corrected by {correction}")
+    for path in paths.values():
+        print(f"  wrote {path}")
+
+
 def build_parser():
     parser = OneLineParser(prog="shtools", description=__doc__.splitlines()[0])
     parser.add_argument("--version", action="version", version=f"shtools {__version__}")
@@ -315,6 +345,22 @@ def build_parser():
     render.add_argument("--nodes", type=_positive_int, default=1000, help="surface nodes (default 1000)")
     render.add_argument("--cells-per-diameter", type=_positive_float, default=30.0)
     render.set_defaults(run=cmd_render)
+
+    clump = sub.add_parser("clump", help="fit a clump of K spheres (multisphere) to a shape")
+    shape_options(clump)
+    clump.add_argument("--spheres", type=_positive_int, required=True, metavar="K", help="number of spheres")
+    clump.add_argument("--method", choices=("edt", "surface"), default="edt",
+                       help="edt: medial balls of the voxelised body; surface: Ferellec-McDowell "
+                            "tangent spheres (default edt)")
+    clump.add_argument("--out", required=True, help="output folder (gets STEM_clump.xyzr, .json and .png)")
+    clump.add_argument("--diameter", type=_positive_float, help="scale to this equivalent diameter (m)")
+    clump.add_argument("--resolution", type=_integer_at_least(8, 512), default=64,
+                       help="voxels along the longest side of the body (default 64)")
+    clump.add_argument("--mass-correction", choices=("density", "radii"), default="density",
+                       help="match the particle's mass by scaling the density or the radii (default density)")
+    clump.add_argument("--seed", type=_non_negative_int, default=0, help="random seed (default 0)")
+    clump.add_argument("--no-picture", action="store_true", help="skip the PNG")
+    clump.set_defaults(run=cmd_clump)
     return parser
 
 
