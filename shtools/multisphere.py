@@ -48,7 +48,7 @@ import heapq
 import json
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -322,7 +322,7 @@ def as_body(item, diameter=None, mesh_level=5, name=None):
         raise ShapeError(f"equivalent diameter must be positive, got {diameter}")
     if isinstance(item, Body):
         if diameter is None:
-            return item
+            return item if name is None else replace(item, name=name)
         f = diameter / item.equivalent_diameter
         scaled_inside = item.inside
         return Body(name=name or item.name, volume=item.volume * f**3,
