@@ -1,0 +1,91 @@
+"""reference.compare on hand-made metrics.json files: differences, verdicts, report, plots."""
+
+import json
+
+import numpy as np
+import pytest
+
+from reference import cli
+from reference.compare import compare_metrics, compare_runs, lacey_rms
+
+
+def metrics(repose=30.0, lacey_shift=0.0, cn=4.0, ke=(1e-3, 2e-4), rate=0.5):
+    t = np.linspace(0, 3, 61)
+    m = np.clip(1 - np.exp(-rate * t * 2), 0, 1) + lacey_shift
+    f = np.linspace(0.05, 4, 40)
+    return {"lacey": {"time": t.tolist(), "M": m.tolist()}, "mixing_rate": rate, "mixing_rate_stderr": 0.01,
+            "repose_angle_deg": repose, "coordination_number": {"time": t.tolist(), "value": [cn] * len(t)},
+            "mean_coordination_number": cn,
+            "kinetic_energy": {"time": t.tolist(), "translational": [ke[0]] * len(t), "rotational": [ke[1]] * len(t)},
+            "mean_kinetic_energy": {"translational": ke[0], "rotational": ke[1]},
+            "normal_force_pdf": {"bin_centres": f.tolist(), "density": np.exp(-f).tolist()}}
+
+
+def run_folder(tmp_path, name, m):
+    run = tmp_path / name
+    (run / "analysis").mkdir(parents=True)
+    (run / "analysis" / "metrics.json").write_text(json.dumps(m))
+    return run
+
+
+def verdicts(rows):
+    return {r["measure"]: r["passed"] for r in rows}
+
+
+def test_identical_runs_pass_with_zero_differences():
+    rows = compare_metrics(metrics(), metrics())
+    v = verdicts(rows)
+    assert v["angle of repose"] and v["Lacey curve (RMS)"] and v["coordination number"] and v["mean kinetic energy"]
+    assert all(r["difference"] in (0.0, None) for r in rows)
+
+
+@pytest.mark.parametrize("change, measure, inside, outside", [
+    ("repose", "angle of repose", 31.9, 32.1),
+    ("lacey_shift", "Lacey curve (RMS)", 0.049, 0.051),
+    ("cn", "coordination number", 4.39, 4.41),
+])
+def test_each_tolerance_is_applied_at_its_edge(change, measure, inside, outside):
+    base = metrics()
+    assert verdicts(compare_metrics(base, metrics(**{change: inside})))[measure] is True
+    assert verdicts(compare_metrics(base, metrics(**{change: outside})))[measure] is False
+
+
+def test_kinetic_energy_is_judged_on_the_total():
+    base = metrics(ke=(1e-3, 0.0))
+    assert verdicts(compare_metrics(base, metrics(ke=(0.95e-3, 0.14e-3))))["mean kinetic energy"] is True
+    assert verdicts(compare_metrics(base, metrics(ke=(0.95e-3, 0.16e-3))))["mean kinetic energy"] is False
+
+
+def test_lacey_rms_interpolates_on_the_common_times():
+    t = np.linspace(0, 2, 21)
+    coarse = np.linspace(0, 3, 7)
+    assert lacey_rms((t, t / 2), (coarse, coarse / 2)) == pytest.approx(0.0, abs=1e-12)
+    assert lacey_rms((t, t / 2), (coarse, coarse / 2 + 0.1)) == pytest.approx(0.1)
+
+
+def test_compare_runs_writes_report_json_and_plots(tmp_path):
+    a = run_folder(tmp_path, "lsdem", metrics())
+    b = run_folder(tmp_path, "liggghts", metrics(repose=33.0))
+    c = run_folder(tmp_path, "yade", metrics(cn=4.1))
+    result = compare_runs([a, b, c], tmp_path / "cmp", labels=["lsdem", "liggghts", "yade"])
+    assert result["passed"] is False and "liggghts: angle of repose" in result["summary"]
+    record = json.loads((tmp_path / "cmp" / "comparison.json").read_text())
+    assert set(record["comparisons"]) == {"liggghts", "yade"}
+    report = (tmp_path / "cmp" / "report.md").read_text()
+    assert "| angle of repose (deg) | 30 | 33 | 3 |" in report and "**FAIL**" in report
+    for name in ("lacey.png", "kinetic_energy.png", "coordination.png", "force_pdf.png"):
+        assert (tmp_path / "cmp" / name).stat().st_size > 1000
+
+
+def test_compare_cli_reports_bad_metrics_with_the_file(tmp_path, capsys):
+    a = run_folder(tmp_path, "a", metrics())
+    b = tmp_path / "b"
+    (b / "analysis").mkdir(parents=True)
+    (b / "analysis" / "metrics.json").write_text('{"lacey": {"time": [0, 1]}}')
+    assert cli.main(["compare", str(a), str(b), "--out", str(tmp_path / "o"), "--no-plots"]) == 2
+    err = capsys.readouterr().err
+    assert "metrics.json" not in err or "lacey" in err
+    assert "key 'lacey' must hold time, M" in err
+    (b / "analysis" / "metrics.json").write_text('{"lacey": ')
+    assert cli.main(["compare", str(a), str(b), "--out", str(tmp_path / "o"), "--no-plots"]) == 2
+    assert "metrics.json:1: not readable JSON" in capsys.readouterr().err
