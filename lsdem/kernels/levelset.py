@@ -6,6 +6,42 @@ from ._jit import kernel
 
 
 @kernel
+def sample_phi(values, offset, nx, ny, nz, ox, oy, oz, spacing, x, y, z):
+    """phi alone at body-frame point (x, y, z): (inside_grid, phi), the same value as ``sample``.
+
+    Most nodes tested in a pair are outside the partner; the gradient is then
+    not needed, and skipping it halves the cost of those samples.
+    """
+    fx = (x - ox) / spacing
+    fy = (y - oy) / spacing
+    fz = (z - oz) / spacing
+    if fx < 0.0 or fy < 0.0 or fz < 0.0 or fx > nx - 1 or fy > ny - 1 or fz > nz - 1:
+        return False, 0.0
+    i = min(int(fx), nx - 2)
+    j = min(int(fy), ny - 2)
+    k = min(int(fz), nz - 2)
+    fx -= i
+    fy -= j
+    fz -= k
+    base = offset + (i * ny + j) * nz + k
+    c000 = values[base]
+    c001 = values[base + 1]
+    c010 = values[base + nz]
+    c011 = values[base + nz + 1]
+    c100 = values[base + ny * nz]
+    c101 = values[base + ny * nz + 1]
+    c110 = values[base + ny * nz + nz]
+    c111 = values[base + ny * nz + nz + 1]
+    c00 = c000 + (c001 - c000) * fz
+    c01 = c010 + (c011 - c010) * fz
+    c10 = c100 + (c101 - c100) * fz
+    c11 = c110 + (c111 - c110) * fz
+    c0 = c00 + (c01 - c00) * fy
+    c1 = c10 + (c11 - c10) * fy
+    return True, c0 + (c1 - c0) * fx
+
+
+@kernel
 def sample(values, offset, nx, ny, nz, ox, oy, oz, spacing, x, y, z):
     """phi and grad(phi) at body-frame point (x, y, z) of one template grid.
 

@@ -196,15 +196,34 @@ def levelset_pair(nodes, node_areas, node_start, node_stop, link, x_n, q_n, e_st
     m = 0
     overflow = 0
     bound2 = bound_g * bound_g
+    # One transform per pair, node holder's body frame -> grid holder's body frame:
+    # b = M p + t with M = R_g^T R_n and t = R_g^T (x_n - x_g). World positions and
+    # normals are computed for penetrating nodes only.
+    n00, n01, n02, n10, n11, n12, n20, n21, n22 = quaternion.matrix(q_n)
+    g00, g01, g02, g10, g11, g12, g20, g21, g22 = quaternion.matrix(q_g)
+    m00 = g00 * n00 + g10 * n10 + g20 * n20
+    m01 = g00 * n01 + g10 * n11 + g20 * n21
+    m02 = g00 * n02 + g10 * n12 + g20 * n22
+    m10 = g01 * n00 + g11 * n10 + g21 * n20
+    m11 = g01 * n01 + g11 * n11 + g21 * n21
+    m12 = g01 * n02 + g11 * n12 + g21 * n22
+    m20 = g02 * n00 + g12 * n10 + g22 * n20
+    m21 = g02 * n01 + g12 * n11 + g22 * n21
+    m22 = g02 * n02 + g12 * n12 + g22 * n22
+    e0 = x_n[0] - x_g[0]
+    e1 = x_n[1] - x_g[1]
+    e2 = x_n[2] - x_g[2]
+    t0 = g00 * e0 + g10 * e1 + g20 * e2
+    t1 = g01 * e0 + g11 * e1 + g21 * e2
+    t2 = g02 * e0 + g12 * e1 + g22 * e2
     for k in range(node_start, node_stop):
-        a0, a1, a2 = quaternion.rotate(q_n, nodes[k, 0], nodes[k, 1], nodes[k, 2])
-        p0 = x_n[0] + a0
-        p1 = x_n[1] + a1
-        p2 = x_n[2] + a2
-        d0 = p0 - x_g[0]
-        d1 = p1 - x_g[1]
-        d2 = p2 - x_g[2]
-        r2 = d0 * d0 + d1 * d1 + d2 * d2
+        v0 = nodes[k, 0]
+        v1 = nodes[k, 1]
+        v2 = nodes[k, 2]
+        b0 = m00 * v0 + m01 * v1 + m02 * v2 + t0
+        b1 = m10 * v0 + m11 * v1 + m12 * v2 + t1
+        b2 = m20 * v0 + m21 * v1 + m22 * v2 + t2
+        r2 = b0 * b0 + b1 * b1 + b2 * b2
         if r2 >= bound2:
             continue  # outside the grid holder's bounding sphere
         if grid_is_sphere:
@@ -212,17 +231,24 @@ def levelset_pair(nodes, node_areas, node_start, node_stop, link, x_n, q_n, e_st
             phi = r - sphere_radius
             if phi >= 0.0 or r == 0.0:
                 continue
-            g0, g1, g2 = d0 / r, d1 / r, d2 / r
+            h0, h1, h2 = b0 / r, b1 / r, b2 / r
         else:
-            b0, b1, b2 = quaternion.rotate_inverse(q_g, d0, d1, d2)
-            ok, phi, h0, h1, h2 = levelset.sample(grid_values, grid_offset, nx, ny, nz,
-                                                  origin[0], origin[1], origin[2], spacing, b0, b1, b2)
+            ok, phi = levelset.sample_phi(grid_values, grid_offset, nx, ny, nz,
+                                          origin[0], origin[1], origin[2], spacing, b0, b1, b2)
             if not ok or phi >= 0.0:
                 continue
-            g0, g1, g2 = quaternion.rotate(q_g, h0, h1, h2)  # |grad phi| ~ 1, kept unnormalised
+            ok, phi, h0, h1, h2 = levelset.sample(grid_values, grid_offset, nx, ny, nz,
+                                                  origin[0], origin[1], origin[2], spacing, b0, b1, b2)
         if m == capacity:
             overflow += 1
             continue
+        # to the world: gradient by R_g (|grad phi| ~ 1, kept unnormalised), node by R_n
+        g0 = g00 * h0 + g01 * h1 + g02 * h2
+        g1 = g10 * h0 + g11 * h1 + g12 * h2
+        g2 = g20 * h0 + g21 * h1 + g22 * h2
+        p0 = x_n[0] + n00 * v0 + n01 * v1 + n02 * v2
+        p1 = x_n[1] + n10 * v0 + n11 * v1 + n12 * v2
+        p2 = x_n[2] + n20 * v0 + n21 * v1 + n22 * v2
         record_hit(m, k, phi, g0, g1, g2, p0, p1, p2, scratch_index, scratch_depth, scratch_normal, scratch_point)
         m += 1
     if m == 0:

@@ -42,6 +42,15 @@ def rotate(q, v0, v1, v2):
 
 
 @kernel
+def matrix(q):
+    """The body -> world rotation matrix of q as 9 scalars, row-major (no allocation)."""
+    w, x, y, z = q[0], q[1], q[2], q[3]
+    return (1.0 - 2.0 * (y * y + z * z), 2.0 * (x * y - w * z), 2.0 * (x * z + w * y),
+            2.0 * (x * y + w * z), 1.0 - 2.0 * (x * x + z * z), 2.0 * (y * z - w * x),
+            2.0 * (x * z - w * y), 2.0 * (y * z + w * x), 1.0 - 2.0 * (x * x + y * y))
+
+
+@kernel
 def rotate_inverse(q, v0, v1, v2):
     """Rotate the world-frame vector (v0, v1, v2) into the body frame (by the conjugate)."""
     return _rotate(q[0], -q[1], -q[2], -q[3], v0, v1, v2)

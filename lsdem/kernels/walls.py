@@ -64,11 +64,14 @@ def wall_contacts(wall, is_sphere, radius, bound, x, q, nodes, node_areas, node_
     capacity = scratch_index.shape[0]
     m = 0
     overflow = 0
+    r00, r01, r02, r10, r11, r12, r20, r21, r22 = quaternion.matrix(q)  # once per particle, not per node
     for k in range(node_start, node_stop):
-        a0, a1, a2 = quaternion.rotate(q, nodes[k, 0], nodes[k, 1], nodes[k, 2])
-        p0 = x[0] + a0
-        p1 = x[1] + a1
-        p2 = x[2] + a2
+        v0 = nodes[k, 0]
+        v1 = nodes[k, 1]
+        v2 = nodes[k, 2]
+        p0 = x[0] + r00 * v0 + r01 * v1 + r02 * v2
+        p1 = x[1] + r10 * v0 + r11 * v1 + r12 * v2
+        p2 = x[2] + r20 * v0 + r21 * v1 + r22 * v2
         phi, g0, g1, g2 = wall_phi(wall, p0, p1, p2)
         if phi >= 0.0:
             continue
