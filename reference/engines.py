@@ -63,6 +63,9 @@ def engine_command(record, deck_dir, threads=1):
     files = record["files"]
     if engine == "liggghts":
         command = [exe, "-in", files["input"], "-log", files["log"]]
+        stdbuf = shutil.which("stdbuf")
+        if stdbuf:  # LIGGGHTS block-buffers its screen output into a pipe: line-buffer it to stream progress
+            command = [stdbuf, "-oL"] + command
         if threads > 1:
             mpirun = shutil.which("mpirun")
             if mpirun is None:
