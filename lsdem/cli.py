@@ -5,6 +5,7 @@
     lsdem info DIR
     lsdem analyze RUN [--window T0 T1] [--plots]
     lsdem study STUDY.toml [--out DIR] [--workers N | --scheduler ADDRESS] [--dry-run]
+    lsdem reference deck|run|parse|compare ...   (LIGGGHTS/YADE cross-checks: reference/cli.py)
 
 Errors exit with status 2 and one line; Ctrl-C (or SIGTERM) writes a
 checkpoint and exits with status 130, saying how to resume.
@@ -157,6 +158,9 @@ def build_parser():
     study.add_argument("--scheduler", metavar="ADDRESS", help="a Dask distributed scheduler, e.g. tcp://host:8786")
     study.add_argument("--dry-run", action="store_true", help="print every case's step counts and time estimate")
     study.set_defaults(handler=cmd_study)
+    from reference.cli import register as register_reference
+
+    register_reference(sub)  # lsdem reference deck|run|parse|compare
     return parser
 
 
@@ -166,12 +170,14 @@ def main(argv=None):
     from .run import RunError
     from .study import StudyError
     from .write.trajectory import TrajectoryError
+    from reference.errors import ReferenceError as HarnessError  # not the builtin ReferenceError
 
     args = build_parser().parse_args(argv)
     try:
         return args.handler(args)
-    except (CaseError, RunError, AnalysisError, StudyError, TrajectoryError) as error:
-        print(f"lsdem {args.command}: error: {error}", file=sys.stderr)
+    except (CaseError, RunError, AnalysisError, StudyError, TrajectoryError, HarnessError) as error:
+        command = args.command if args.command != "reference" else f"reference {args.reference_command}"
+        print(f"lsdem {command}: error: {error}", file=sys.stderr)
         return 2
     except OSError as error:
         where = f"{error.filename}: " if error.filename else ""
