@@ -84,7 +84,7 @@ def study_figures(out, table, sweep_keys):
             metrics = _metrics(out, row["case"])
             if metrics is None:
                 continue
-            t, m = np.array(metrics["lacey"]["time"]), np.array(metrics["lacey"]["M"])
+            t, m = np.array(metrics["lacey"]["time"]), np.array(metrics["lacey"]["M"], dtype=float)
             colour = colours[k % len(colours)]
             ax.plot(t, m, "o", ms=2.5, color=colour, label=f"{row['rpm']:g} rpm")
             rate = metrics.get("mixing_rate")

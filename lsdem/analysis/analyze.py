@@ -100,9 +100,13 @@ def analyze_run(run_dir, window=None, plots=False, cube_factor=3.0, by="volume",
     with _open_read(path) as h5:
         times = h5["frames/time"][:complete]
     start = head["attrs"].get("rotation_start_time")
+    notes = []
     if start is None:
-        raise AnalysisError(f"{path}: no rotation_start_time attribute: the drum never started turning "
-                            "(the run is still settling, or it has no drum)")
+        if case.drum is not None:
+            raise AnalysisError(f"{path}: no rotation_start_time attribute: the drum has not started turning "
+                                "(the run is still settling)")
+        start = float(times[0])  # a free-space or flat-wall run: times from its first frame
+        notes.append("no drum: times are measured from the first frame; no repose angle or velocity field")
     rotation_time = times - float(start)
     rotating = np.flatnonzero(rotation_time >= -1e-12)
     if len(rotating) < 2:
@@ -144,7 +148,12 @@ def analyze_run(run_dir, window=None, plots=False, cube_factor=3.0, by="volume",
         data = read_trajectory(path, frames=frames, contacts=True)
         position = data["frames/position"]
         sl = slice(chunk_start, chunk_start + len(frames))
-        lacey[sl] = measures.lacey_series(position, species, volume, cube, by=by, origin=origin)
+        try:
+            lacey[sl] = measures.lacey_series(position, species, volume, cube, by=by, origin=origin)
+        except ValueError as error:  # one species, or one particle per cube: M is undefined
+            lacey[sl] = np.nan
+            if not any(n.startswith("Lacey") for n in notes):
+                notes.append(f"Lacey index undefined: {error}")
         cn = measures.coordination_number(data["contacts/frame_offset"], data["contacts/i"], data["contacts/j"], n)
         coordination[sl] = cn.particle
         wall_coordination[sl] = cn.wall
@@ -171,8 +180,11 @@ def analyze_run(run_dir, window=None, plots=False, cube_factor=3.0, by="volume",
     t_rot = rotation_time[rotating]
     metrics = {"engine": head["attrs"].get("engine", "lsdem"), "particles": n, "frames": int(len(rotating)),
                "rotation_start_time": float(start), "window": [t0, t1], "cube_size": cube, "lacey_by": by,
-               "lacey": {"time": t_rot.tolist(), "M": lacey.tolist()}}
+               "lacey": {"time": t_rot.tolist(), "M": [None if not np.isfinite(m) else float(m) for m in lacey]},
+               "notes": notes}
     try:
+        if not np.all(np.isfinite(lacey)):
+            raise ValueError("the Lacey index is undefined in some frames")
         rate, stderr = measures.fit_mixing_rate(t_rot, lacey)
         metrics["mixing_rate"], metrics["mixing_rate_stderr"] = float(rate), float(stderr)
     except (RuntimeError, ValueError) as error:  # a curve erf cannot fit: report, do not invent a rate
@@ -256,8 +268,11 @@ def _write_plots(out, metrics, species, radius, drum, snapshots, rotation_time, 
     from . import figures
 
     lacey = metrics["lacey"]
-    figures.plot_lacey(np.array(lacey["time"]), np.array(lacey["M"]), out / "lacey.png",
-                       M_r=metrics["mixing_rate"], label=metrics["engine"])
+    lacey_m = np.array(lacey["M"], dtype=float)  # None (undefined) -> nan
+    if np.isfinite(lacey_m).any():
+        keep = np.isfinite(lacey_m)
+        figures.plot_lacey(np.array(lacey["time"])[keep], lacey_m[keep], out / "lacey.png",
+                           M_r=metrics["mixing_rate"], label=metrics["engine"])
     ke = metrics["kinetic_energy"]
     figures.plot_series(np.array(ke["time"]), {"translational": np.array(ke["translational"]),
                                                "rotational": np.array(ke["rotational"])},

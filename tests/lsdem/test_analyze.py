@@ -156,3 +156,25 @@ def test_analyze_refuses_a_run_that_never_turned(tmp_path):
                                 np.zeros((2, 3)), 0.0)
     with pytest.raises(AnalysisError, match="rotation_start_time"):
         analyze_run(tmp_path)
+
+
+def test_a_free_space_run_gets_the_measures_that_need_no_drum(tmp_path):
+    case = loads_case("seed = 1\n[[particles]]\nshape = \"sphere\"\nequivalent_diameter = 0.002\n"
+                      "positions = [[-0.01, 0.0, 0.0], [0.01, 0.0, 0.0]]\n")
+    (tmp_path / "case.toml").write_text(case_to_toml(case))
+    mesh = trimesh.creation.icosphere(subdivisions=1, radius=1e-3)
+    mass = np.full(2, 1e-5)
+    particles = {"species": np.array([0, 1]), "template": np.zeros(2, np.int64), "radius": np.full(2, 1e-3),
+                 "mass": mass}
+    with TrajectoryWriter(tmp_path / "trajectory.h5", particles,
+                          [("s", "0" * 64, np.asarray(mesh.vertices), np.asarray(mesh.faces))]) as writer:
+        for f in range(4):
+            v = np.array([[0.1 * f, 0, 0], [-0.1 * f, 0, 0]])
+            writer.append_frame(1.0 + 0.1 * f, np.array([[-0.01, 0, 0], [0.01, 0, 0]]),
+                                np.tile([1.0, 0, 0, 0], (2, 1)), v, np.zeros((2, 3)), 0.0)
+    metrics = analyze_run(tmp_path, plots=True)
+    assert metrics["repose_angle_deg"] is None and metrics["notes"]
+    np.testing.assert_allclose(metrics["kinetic_energy"]["time"], [0.0, 0.1, 0.2, 0.3], atol=1e-12)
+    np.testing.assert_allclose(metrics["kinetic_energy"]["translational"], [0.5 * 2e-5 * (0.1 * f) ** 2
+                                                                            for f in range(4)], rtol=1e-12)
+    assert metrics["mixing_rate"] is None  # one particle per cube: the Lacey index is undefined
