@@ -45,6 +45,7 @@ import signal
 import sys
 import tempfile
 import time
+from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
@@ -252,6 +253,7 @@ class Run:
         self.quiet = quiet
         self.command_line = command_line if command_line is not None else sys.argv
         self.last_checkpoint = None  # step of the newest checkpoint this run folder holds
+        self._signals = None  # installed by start/resume, restored when execute ends
         self._energy = None  # (step, mechanical energy) at the last health check
 
     # -- setup ---------------------------------------------------------------------------------
@@ -296,12 +298,25 @@ class Run:
         little free space) fails before the folder is created or written to.
         """
         run = cls(case, run_dir, threads, quiet, command_line)
-        check_new_run_folder(run.dir)
-        run._prepare()
-        run._initialize()
-        run._check_space()
-        run._create()
+        with run._guard():
+            check_new_run_folder(run.dir)
+            run._prepare()
+            run._initialize()
+            run._check_space()
+            run._create()
         return run
+
+    @contextmanager
+    def _guard(self):
+        """SIGINT/SIGTERM from here on only set a flag: a signal during the set-up is acted on by
+        ``execute`` (a checkpoint, then exit), not lost in the middle of writing the folder."""
+        self._signals = _Signals().__enter__()
+        try:
+            yield
+        except BaseException:
+            self._signals.__exit__()
+            self._signals = None
+            raise
 
     def _initialize(self):
         """State at t = 0, in memory only (the seeded fill draws from the case's SeedSequence)."""
@@ -379,6 +394,12 @@ class Run:
         check_writable(run_dir, "the run folder")
         case = load_case(run_dir / "case.toml")
         run = cls(case, run_dir, threads, quiet, command_line)
+        with run._guard():
+            run._resume()
+        return run
+
+    def _resume(self):
+        run, run_dir, case, quiet = self, self.dir, self.case, self.quiet
         run._prepare()
         _remove_temporaries(run_dir)
         found = checkpoints.load_latest(run_dir)
@@ -389,7 +410,7 @@ class Run:
             run._say(f"{run_dir} has no checkpoint yet: starting it again from step 0")
             run._initialize()
             run._create(restart=True)
-            return run
+            return
         path, clock, state, history, extra = found
         hashes = [t.content_hash for t in run.templates]
         if list(extra.get("template_hashes", [])) != hashes:
@@ -414,12 +435,11 @@ class Run:
             run._say(f"{damage}; starting the run again from step 0")
             run._initialize()
             run._create(restart=True)
-            return run
+            return
         run._check_health(initial=True)
         if not quiet:
             print(f"lsdem: resuming {run_dir} at step {clock.step} (t = {clock.time:.4f} s) from {path.name}",
                   file=sys.stderr, flush=True)
-        return run
 
     def _open_writers(self, resume):
         records = [template_record(t, file=f"template_{k}.h5") for k, t in enumerate(self.templates)]
@@ -495,12 +515,15 @@ class Run:
             return "no checkpoint was written yet"
         return f"the last good checkpoint (step {self.last_checkpoint}) is kept"
 
-    def _time_step_cause(self, what="the stiffness"):
+    def _time_step_cause(self, what="the stiffness", more=""):
+        """The likely cause: "the time step ... is probably too large for <what>" + more + a hint."""
         m = self.case.material
         chosen = "the time step" if self.case.time.auto_dt else "the time step (time.dt)"
-        text = (f"{chosen} {self.dt:.3g} s (1/{self.t_hertz / self.dt:.3g} of the Hertz collision time "
-                f"{self.t_hertz:.3g} s, {self.dt / self.t_rayleigh:.3g} of the Rayleigh time) is probably too large "
-                f"for {what} (E = {m.youngs_modulus:.3g} Pa)")
+        ratio = self.t_hertz / self.dt
+        share = (f"1/{ratio:.3g} of the Hertz collision time" if ratio >= 1 else
+                 f"{1 / ratio:.3g} times the Hertz collision time")
+        text = (f"{chosen} {self.dt:.3g} s ({share} {self.t_hertz:.3g} s, {self.dt / self.t_rayleigh:.3g} of the "
+                f"Rayleigh time) is probably too large for {what} (E = {m.youngs_modulus:.3g} Pa){more}")
         if not self.case.time.auto_dt:
             text += '; try time.dt = "auto"'
         return text
@@ -510,7 +533,10 @@ class Run:
         return f", or a bad template ({', '.join(shaped)}: check its level set and nodes)" if shaped else ""
 
     def _diverged(self, initial, text, cause):
-        if initial:
+        if initial and self.clock.step:
+            where = f"at step {self.clock.step}, the state the run resumed from"
+            tail = self._kept()
+        elif initial:
             where = "at the start (t = 0)"
             tail = "nothing was written" if self.last_checkpoint is None else f"{self._kept()}"
         else:
@@ -535,7 +561,7 @@ class Run:
             for k in names:
                 bad |= ~np.all(np.isfinite(getattr(s, k)), axis=1)
             raise self._diverged(initial, f"non-finite {', '.join(names)} of particle(s) {ids(bad)}",
-                                 self._time_step_cause() + self._template_cause())
+                                 self._time_step_cause(more=self._template_cause()))
         speed = self._initial_speed_cause()
         if self.case.drum is not None:
             drum = self.case.drum
@@ -547,14 +573,14 @@ class Run:
                                      f"from the axis, z = {s.position[k, 2]:.4g} m; the drum has R = {drum.radius} m, "
                                      f"L = {drum.length} m)",
                                      ("the initial positions lie outside the drum" if initial else
-                                      self._time_step_cause("the speeds") + speed))
+                                      self._time_step_cause("the speeds", speed)))
         for w, wall in enumerate(self.case.walls):
             depth = (s.position - np.asarray(wall.point)) @ np.asarray(wall.normal)
             behind = depth < -p.bounding_radius
             if behind.any():
                 raise self._diverged(initial, f"particle(s) {ids(behind)} passed through the flat wall walls[{w}]",
                                      ("the initial positions lie behind it" if initial else
-                                      self._time_step_cause("the speeds") + speed))
+                                      self._time_step_cause("the speeds", speed)))
         contacts = self.sim.contacts()
         if len(contacts["i"]):
             i, j = contacts["i"], contacts["j"]
@@ -568,12 +594,12 @@ class Run:
                         f"radius (limit {100 * OVERLAP_LIMIT:g}%; {int(np.count_nonzero(deep))} contact(s) beyond it, "
                         f"particles {_first(np.unique(np.concatenate([i[deep], j[deep][j[deep] >= 0]])))})")
                 cause = ("the initial positions overlap" + self._template_cause() if initial else
-                         self._time_step_cause() + " or the stiffness too low for the impact speeds"
-                         + self._template_cause())
+                         self._time_step_cause(more=", or the stiffness too low for the impact speeds"
+                                               + speed + self._template_cause()))
                 raise self._diverged(initial, text, cause)
         energy = self._mechanical_energy(contacts)
         if not np.isfinite(energy):
-            raise self._diverged(initial, "non-finite energy", self._time_step_cause() + self._template_cause())
+            raise self._diverged(initial, "non-finite energy", self._time_step_cause(more=self._template_cause()))
         if self._energy is not None and not initial:
             step0, energy0, scale0 = self._energy
             seconds = (self.clock.step - step0) * self.dt
@@ -587,7 +613,7 @@ class Run:
                     f"the energy (kinetic + gravitational + elastic) rose from {energy0:.4g} J at step {step0} to "
                     f"{energy:.4g} J, {energy - energy0:.3g} J more than the drum can supply ({supply:.3g} J) plus "
                     f"{100 * ENERGY_TOLERANCE:g}% of the energy scale; fastest particle(s) {ids(fast)}",
-                    self._time_step_cause() + self._template_cause())
+                    self._time_step_cause(more=self._template_cause()))
         self._energy = (self.clock.step, energy, self._energy_scale(contacts))
 
     def _mechanical_energy(self, contacts):
@@ -635,7 +661,7 @@ class Run:
         for group in self.case.particles:
             if group.velocities is not None:
                 fastest = max(fastest, float(np.max(np.linalg.norm(np.asarray(group.velocities), axis=1))))
-        return f", or the initial velocities are too high (up to {fastest:.3g} m/s)" if fastest else ""
+        return f", or the initial velocities are too high (up to {fastest:.4g} m/s)" if fastest else ""
 
     def total_steps(self):
         if self.rotation_start is None:  # energy mode, not yet turning
@@ -682,8 +708,13 @@ class Run:
         recent_rate = None
         status = "completed"
         self._announce()
-        with _Signals() as signals:
-            while self.clock.step < self.total_steps():
+        signals = self._signals or _Signals().__enter__()
+        self._signals = None
+        with signals:
+            if signals.received:  # during the set-up
+                self._checkpoint()
+                status = "interrupted"
+            while status == "completed" and self.clock.step < self.total_steps():
                 step = self.clock.step
                 targets = [self.total_steps(), s.next_multiple(step, s.frame_every)]
                 if s.checkpoint_every:
