@@ -46,8 +46,10 @@ The schema (SI units; rpm is the only non-SI unit, at the user's edge)::
     point = [0.0, 0.0, 0.0]    # m, a point on the plane
     normal = [0.0, 1.0, 0.0]   # non-zero, normalised on reading; particles live on its + side
     [levelset]                 # optional
-    cells_per_diameter = 30    # grid cells per equivalent diameter, integer >= 4
-    nodes = 1000               # surface nodes per particle, integer >= 4
+    cells_per_diameter = 30    # grid cells per equivalent diameter, integer 4 .. 200 (the grid
+                               # grows as its cube: 200 is already ~8e6 values a template)
+    nodes = 1000               # surface nodes per particle, integer 4 .. 81920 (the faces of the
+                               # level-6 icosphere the nodes are drawn from)
     [time]                     # optional
     dt = "auto"                # "auto" (a fraction of the Rayleigh and Hertz times) or seconds > 0
     gravity = [0.0, -9.81, 0.0]  # m/s^2
@@ -119,6 +121,8 @@ TEMPLATE_SUFFIXES = (".h5", ".hdf5")
 SHAPE_SUFFIXES = ANM_SUFFIXES + SPEC_SUFFIXES + TEMPLATE_SUFFIXES
 
 _INT64_MAX = 2**63 - 1
+MAX_CELLS_PER_DIAMETER = 200
+MAX_NODES = 81920  # 20 * 4**6: the faces of shtools' node mesh (levelset.DISTANCE_MESH_LEVEL = 6)
 _NORM_TOL = 1e-12  # a vector this close to unit length is kept as is (idempotent normalisation)
 
 
@@ -462,11 +466,11 @@ def _number(ctx, path, value, *, gt=None, ge=None, lt=None, le=None):
     return x
 
 
-def _integer(ctx, path, value, *, ge, what):
+def _integer(ctx, path, value, *, ge, what, le=_INT64_MAX):
     if _is_bool(value) or not isinstance(value, numbers.Integral):
         raise ctx.error(path, f"must be {what}", value)
     n = int(value)
-    if n < ge or n > _INT64_MAX:
+    if n < ge or n > le:
         raise ctx.error(path, f"must be {what}", value)
     return n
 
@@ -591,9 +595,10 @@ def _read_levelset(ctx, data):
     return LevelSetOptions(
         cells_per_diameter=_integer(
             ctx, path + ("cells_per_diameter",), data.get("cells_per_diameter", d.cells_per_diameter),
-            ge=4, what="an integer >= 4",
+            ge=4, le=MAX_CELLS_PER_DIAMETER, what=f"an integer >= 4 (and <= {MAX_CELLS_PER_DIAMETER})",
         ),
-        nodes=_integer(ctx, path + ("nodes",), data.get("nodes", d.nodes), ge=4, what="an integer >= 4"),
+        nodes=_integer(ctx, path + ("nodes",), data.get("nodes", d.nodes), ge=4, le=MAX_NODES,
+                       what=f"an integer >= 4 (and <= {MAX_NODES})"),
     )
 
 
@@ -738,6 +743,7 @@ def _array_of_tables(ctx, data, key):
 
 def _check_fit(ctx, drum, groups):
     volume = 0.0
+    largest = (0.0, None)
     for i, group in enumerate(groups):
         d = group.equivalent_diameter
         if d is None:
@@ -747,14 +753,17 @@ def _check_fit(ctx, drum, groups):
             raise ctx.error(path, f"must be < [drum] radius = {drum.radius!r}: the particle cannot fit in the drum", d)
         if d >= drum.length:
             raise ctx.error(path, f"must be < [drum] length = {drum.length!r}: the particle cannot fit in the drum", d)
-        volume += group.count * group.particle_volume
+        share = group.count * group.particle_volume
+        volume += share
+        largest = max(largest, (share, i), key=lambda item: item[0])
     fraction = volume / drum.volume
     if fraction > LOOSE_PACKING:
+        share, i = largest
         raise ctx.error(
             ("particles",),
             f"(count x equivalent_diameter) fill {fraction:.3g} of the drum volume ({volume:.4g} of {drum.volume:.4g} m^3, "
             f"[drum] radius and length), above the random loose packing fraction {LOOSE_PACKING}: "
-            "the particles cannot fit",
+            f"the particles cannot fit (particles[{i}].count = {groups[i].count} takes {share / drum.volume:.3g} of it)",
         )
 
 
@@ -887,7 +896,13 @@ def _parse_toml(text, source):
     except tomllib.TOMLDecodeError as exc:
         match = re.search(r"line (\d+)", str(exc))
         line = int(match.group(1)) if match else None
-        raise CaseError(source, f"invalid TOML: {exc}", line=line) from None
+        message = str(exc)
+        if line is None:  # "(at end of document)": the last line
+            line = text.count("\n") + 1
+            message = message.replace("(at end of document)", f"(at the end of the document, line {line})")
+            if f"line {line}" not in message:
+                message += f" (line {line})"
+        raise CaseError(source, f"invalid TOML: {message}", line=line) from None
 
 
 def loads_case(text, source="<string>", *, base_dir=None, overrides=()):
@@ -908,7 +923,9 @@ def load_case(path, overrides=()):
     try:
         text = raw.decode("utf-8")
     except UnicodeDecodeError as exc:
-        raise CaseError(source, f"invalid TOML: not UTF-8 text ({exc.reason} at byte {exc.start})") from None
+        line = raw[: exc.start].count(b"\n") + 1
+        raise CaseError(source, f"invalid TOML: not UTF-8 text ({exc.reason} at line {line}, byte {exc.start})",
+                        line=line) from None
     data = _parse_toml(text, source)
     return case_from_dict(data, source, base_dir=path.parent, overrides=overrides)
 

@@ -71,6 +71,12 @@ class RunError(ValueError):
 
 
 # ----------------------------------------------------------------------------- building
+def _source(case):
+    """"case.toml: " for errors about a case read from a file (nothing for a case built in code)."""
+    source = getattr(case, "source", None)
+    return f"{source}: " if source and source not in ("<dict>", "<string>") else ""
+
+
 def build_templates(case):
     """One ParticleTemplate per particle group (groups with the same inputs share one)."""
     from shtools import template as templates
@@ -90,7 +96,7 @@ def build_templates(case):
                     template = templates.load(group.shape)
                     if group.equivalent_diameter and not math.isclose(
                             template.equivalent_diameter, group.equivalent_diameter, rel_tol=1e-9):
-                        raise RunError(f"particles[{number}].shape: template {group.shape} has equivalent diameter "
+                        raise RunError(f"{_source(case)}particles[{number}].shape: template {group.shape} has equivalent diameter "
                                        f"{template.equivalent_diameter:.6g} m, not {group.equivalent_diameter}")
                 else:
                     shape = load_shape(group.shape)
@@ -101,7 +107,7 @@ def build_templates(case):
             except RunError:
                 raise
             except ValueError as error:
-                raise RunError(f"particles[{number}].shape: {error}") from None
+                raise RunError(f"{_source(case)}particles[{number}].shape: {error}") from None
             keys[key] = len(built)
             built.append(template)
         index.append(keys[key])
@@ -131,7 +137,7 @@ def initial_conditions(case, templates, group_template, rng):
             orientations.append(None)
     if fill_groups:
         if case.drum is None:
-            raise RunError("particles: a group given by count needs a [drum] to be filled into "
+            raise RunError(f"{_source(case)}particles: a group given by count needs a [drum] to be filled into "
                            "(give explicit positions for free-space cases)")
         total = sum(g.count for _, g, _ in fill_groups)
         bound = max(templates[t].bounding_radius for _, _, t in fill_groups)
@@ -145,7 +151,7 @@ def initial_conditions(case, templates, group_template, rng):
                 template_of = np.array([fill_groups[k][2] for k in owner])
                 sites, turns = fill.shape_fill(templates, template_of, case.drum.radius, case.drum.length, rng)
         except fill.FillError as error:
-            raise RunError(f"particles: {error}") from None
+            raise RunError(f"{_source(case)}particles: {error}") from None
         for k, (number, group, t) in enumerate(fill_groups):
             positions[number] = sites[owner == k]
             orientations[number] = (fill.random_orientations(group.count, rng) if turns is None
@@ -313,9 +319,12 @@ class Run:
         self._signals = _Signals().__enter__()
         try:
             yield
-        except BaseException:
+        except BaseException as error:
             self._signals.__exit__()
             self._signals = None
+            if isinstance(error, MemoryError):
+                raise RunError(f"{self.dir}: not enough memory to set up the run ({error or 'MemoryError'}); "
+                               "check the particle count and [levelset] sizes") from None
             raise
 
     def _initialize(self):
@@ -537,7 +546,7 @@ class Run:
             where = f"at step {self.clock.step}, the state the run resumed from"
             tail = self._kept()
         elif initial:
-            where = "at the start (t = 0)"
+            where = f"{_source(self.case)}at the start (t = 0)"
             tail = "nothing was written" if self.last_checkpoint is None else f"{self._kept()}"
         else:
             where = f"at step {self.clock.step} (t = {self.clock.time:.6g} s)"
@@ -693,6 +702,9 @@ class Run:
         except RunError:
             self._stop("diverged")
             raise
+        except MemoryError:
+            self._stop("failed")
+            raise RunError(f"{self.dir}: out of memory at step {self.clock.step}; {self._kept()}") from None
         except OSError as error:
             self._stop("failed")
             where = error.filename or self.dir
