@@ -107,6 +107,7 @@ def run_deck(deck_dir, threads=1, quiet=False, timeout=None):
         try:
             for line in process.stdout:
                 log.write(line)
+                log.flush()
                 tail.append(line.rstrip("\n"))
                 del tail[:-40]
                 if not quiet:
