@@ -898,7 +898,7 @@ def _parse_toml(text, source):
         line = int(match.group(1)) if match else None
         message = str(exc)
         if line is None:  # "(at end of document)": the last line
-            line = text.count("\n") + 1
+            line = text.rstrip("\n").count("\n") + 1
             message = message.replace("(at end of document)", f"(at the end of the document, line {line})")
             if f"line {line}" not in message:
                 message += f" (line {line})"

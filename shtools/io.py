@@ -176,6 +176,8 @@ def read_spec(path):
         if line is None:  # tomllib before Python 3.14 gives the line only in its text
             found = re.search(r"\(at line (\d+)", str(error))
             line = int(found.group(1)) if found else None
+        if line is None and "end of document" in message:  # the error is at the last line
+            line = raw.rstrip(b"\n").count(b"\n") + 1
         raise ShapeFileError(path, f"not valid {path.suffix.lstrip('.').upper() or 'TOML'}: {message}", line) from None
     if not isinstance(spec, dict):
         raise ShapeFileError(path, "spec must be a table of keys")

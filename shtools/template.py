@@ -276,15 +276,21 @@ def save(template, path):
             tmp.unlink()
 
 
+def _one_line(error):
+    return " ".join(str(error).split())
+
+
 def load(path):
     """Read a template written by ``save``; checks the format and the content hash."""
     import h5py
 
     path = Path(path)
+    if not path.is_file():
+        raise ShapeFileError(path, "no such file" if not path.exists() else "not a file")
     try:
         h5 = h5py.File(path, "r")
     except (OSError, ValueError) as error:
-        raise ShapeFileError(path, f"not a readable HDF5 template ({error})") from None
+        raise ShapeFileError(path, f"not a readable HDF5 template ({_one_line(error)})") from None
     try:
         with h5:
             if h5.attrs.get("format") != "lsdem-particle-template":
@@ -322,8 +328,13 @@ def load(path):
                 build=json.loads(h5.attrs["build"]),
             )
             stored = str(h5.attrs["content_hash"])
+    except ShapeFileError:
+        raise
     except KeyError as error:
-        raise ShapeFileError(path, f"incomplete template: missing {error}") from None
+        raise ShapeFileError(path, f"incomplete template: missing {_one_line(error)}") from None
+    except (OSError, ValueError, TypeError, RuntimeError, AttributeError, IndexError) as error:
+        # a damaged file: unreadable chunks, wrong shapes or types where arrays should be
+        raise ShapeFileError(path, f"corrupt template ({type(error).__name__}: {_one_line(error)})") from None
     if template.content_hash != stored:
         raise ShapeFileError(path, "content hash mismatch: the template file is corrupted")
     return template
