@@ -48,6 +48,47 @@ def bed(template, count, rng, density=2500.0):
     return sim, radius
 
 
+def stage_shares(sim, steps, rebuild_rate, repeats=200):
+    """Seconds per step in each stage, timed by calling the stage kernels alone on the current state.
+
+    pair contacts (narrow phase + law + reduction, walls off), walls (the
+    difference with walls on), broad phase (a Verlet rebuild times the
+    measured rebuild rate), integration (kick, drift, rotation, kick).
+    The contact history moves a little; run this after the throughput figures.
+    """
+    from lsdem.kernels import cells, step
+    from lsdem.simulation import Walls
+
+    def per_call(function):
+        function()
+        start = time.perf_counter()
+        for _ in range(repeats):
+            function()
+        return (time.perf_counter() - start) / repeats
+
+    with_walls = per_call(sim.evaluate_forces)
+    walls = sim.walls
+    sim.walls = Walls()
+    try:
+        without_walls = per_call(sim.evaluate_forces)
+    finally:
+        sim.walls = walls
+    x, p = sim.state.position, sim.particles
+    broad = per_call(lambda: cells.pair_incidence(cells.build_pairs(x, p.bounding_radius + 0.5 * sim.skin), len(x)))
+    s = sim.state
+    no_force, no_torque = np.zeros_like(s.force), np.zeros_like(s.torque)
+
+    def integrate():  # the same kernels as a step, with no force and no time passing, so the state stays put
+        step._kick(sim.dt, s.position, s.velocity, s.quaternion, s.angular_momentum, no_force, no_torque, p.mass)
+        step._drift(0.0, s.position, s.velocity, s.quaternion, s.angular_momentum, p.inertia)
+        step.update_angular_velocity(s.quaternion, s.angular_momentum, p.inertia, sim.omega)
+        step._kick(sim.dt, s.position, s.velocity, s.quaternion, s.angular_momentum, no_force, no_torque, p.mass)
+
+    integration = per_call(integrate)
+    return {"pair contacts": without_walls, "walls": max(with_walls - without_walls, 0.0),
+            "broad phase": broad * rebuild_rate, "integration": integration}
+
+
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--particles", type=int, default=300)
@@ -55,6 +96,8 @@ def main():
     parser.add_argument("--threads", default="1,2")
     parser.add_argument("--settle", type=float, default=0.15)
     parser.add_argument("--steps", type=int, default=1000)
+    parser.add_argument("--shares", action="store_true",
+                        help="also time the stages (pair contacts, walls, broad phase, integration) alone")
     parser.add_argument("--record", metavar="JSON",
                         help="also write the figures where `lsdem run --dry-run` reads its time estimates "
                              "(lsdem/throughput.json)")
@@ -92,6 +135,15 @@ def main():
             print(f"{name:<28} {grid:>12} {threads:>7} {rate:17.4g} {len(sim.contacts()['i']):>8}", flush=True)
             entry = record["sphere"] if template.is_sphere else record["levelset"].setdefault(str(len(template.nodes)), {})
             entry[str(threads)] = 1.0 / rate
+            if args.shares:
+                rebuilds = sim.rebuilds
+                sim.advance(args.steps)
+                rate_rebuild = (sim.rebuilds - rebuilds) / args.steps
+                per_step = args.particles / rate
+                shares = stage_shares(sim, args.steps, rate_rebuild)
+                print("    shares of a step (%.3g ms): " % (1e3 * per_step) + ", ".join(
+                    f"{k} {100 * v / per_step:.0f} %" for k, v in shares.items())
+                    + f"; Verlet rebuild every {1 / max(rate_rebuild, 1e-9):.0f} steps", flush=True)
     if args.record:
         import json
 

@@ -6,8 +6,46 @@ division checks in the inner loops (a zero division gives inf/nan, which the
 divergence checks catch).
 """
 
+import hashlib
+import os
+from pathlib import Path
+
 import numba
 from numba import njit
+
+
+def _drop_stale_cache():
+    """Delete numba's cache of these kernels when any kernel source changed.
+
+    numba keys a cached function on its own file only: step.py's compiled
+    ``advance`` keeps the old narrow phase inlined after narrowphase.py
+    changes (seen: a stale cache silently ran the previous contact code).
+    A hash of every kernel source is kept beside the cache; a mismatch
+    clears the cache so everything recompiles together.
+    """
+    here = Path(__file__).resolve().parent
+    digest = hashlib.sha256()
+    for source in sorted(here.glob("*.py")):
+        digest.update(source.name.encode() + b"\0" + source.read_bytes())
+    cache = here / "__pycache__"
+    stamp = cache / "kernel-sources.sha256"
+    try:
+        if stamp.read_text() == digest.hexdigest():
+            return
+    except OSError:
+        pass
+    try:
+        cache.mkdir(exist_ok=True)
+        for stale in list(cache.glob("*.nbi")) + list(cache.glob("*.nbc")):
+            stale.unlink(missing_ok=True)
+        tmp = stamp.with_name(f"{stamp.name}.{os.getpid()}.tmp")
+        tmp.write_text(digest.hexdigest())
+        os.replace(tmp, stamp)
+    except OSError:  # a read-only install: numba then caches elsewhere or not at all
+        pass
+
+
+_drop_stale_cache()
 
 # OpenMP unless the user chose a layer (see lsdem/__init__.py for why not TBB)
 if numba.config.THREADING_LAYER == "default":
