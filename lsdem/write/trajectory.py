@@ -38,9 +38,9 @@ compressed chunk it rewrites and hands the old space to the next chunk it
 writes, so a run killed between those writes and the metadata flush (or a
 reader holding the old metadata) would find another chunk's bytes where a
 counted frame was. So compressed frame chunks hold one frame each (written
-once), and the contact arrays, whose chunks fill over several frames, are
-stored uncompressed (rewritten in place, with the same bytes for the rows
-already there). :meth:`TrajectoryWriter.open_existing` also checks that every
+once); frames of small runs share uncompressed chunks, and so do the contact
+arrays, whose chunks fill over several frames (a partly filled uncompressed
+chunk is rewritten in place, with the same bytes for the rows already there). :meth:`TrajectoryWriter.open_existing` also checks that every
 chunk of the frames it keeps is in the file.
 """
 
@@ -59,7 +59,7 @@ PARTICLE_FIELDS = ("species", "template", "radius", "mass")
 CONTACT_FIELDS = ("i", "j", "normal_force", "normal")
 DRUM_PARTS = (-1, -2, -3)  # lsdem.state.DRUM_CYLINDER, DRUM_PLATE_LOW, DRUM_PLATE_HIGH
 _COMPRESSION = {"compression": "gzip", "compression_opts": 4, "shuffle": True}
-_CONTACT_CHUNK = 4096
+_CONTACT_CHUNK = 1024  # rows: uncompressed chunks are allocated whole, keep the first one small
 _READ_ATTEMPTS = 3
 
 
@@ -105,9 +105,25 @@ def _particle_field(particles, name, required=True):
     return value
 
 
+_SMALL_FRAME_BYTES = 1 << 14  # a (particles, width) row below this is stored uncompressed, frames chunked together
+_SMALL_CHUNK_BYTES = 1 << 16
+
+
+def _frame_layout(n, width):
+    """(chunks, filter options) of a per-frame dataset; neither ever moves a counted frame (module notes).
+
+    Large rows: one frame a chunk, compressed (each chunk is written once).
+    Small rows: several frames a chunk, uncompressed (a partly filled chunk is
+    rewritten in place), which spares tiny runs a chunk index entry a frame.
+    """
+    row = n * width * 8
+    if row >= _SMALL_FRAME_BYTES:
+        return (1, n, width), _COMPRESSION
+    return (max(1, min(16, _SMALL_CHUNK_BYTES // row)), n, width), {}
+
+
 def _frame_chunk(n, width, frames_expected=None):
-    """One frame a chunk: each compressed chunk is written once and never moved (see the module notes)."""
-    return (1, n, width)
+    return _frame_layout(n, width)[0]
 
 
 def wall_to_output(j):
@@ -180,7 +196,7 @@ class TrajectoryWriter:
                 frames.create_dataset(key, shape=(0,), maxshape=(None,), dtype=np.float64, chunks=(1024,))
             for key, width in (("position", 3), ("quaternion", 4), ("velocity", 3), ("angular_velocity", 3)):
                 frames.create_dataset(key, shape=(0, n, width), maxshape=(None, n, width), dtype=np.float64,
-                                      chunks=_frame_chunk(n, width, frames_expected), **_COMPRESSION)
+                                      chunks=_frame_layout(n, width)[0], **_frame_layout(n, width)[1])
             frames.attrs["complete"] = 0
             contacts = h5.create_group("contacts")
             contacts.create_dataset("frame_offset", data=np.zeros(1, np.int64), maxshape=(None,), chunks=(1024,))
