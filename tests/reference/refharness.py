@@ -35,7 +35,7 @@ def run_engine(case_path, engine, out, model="sphere", threads=1):
     out = Path(out)
     deck, run = out / "deck", out / "run"
     write_deck(case_path, engine, model, deck)
-    run_deck(deck, threads=threads, quiet=True, timeout=600)
+    run_deck(deck, threads=threads, quiet=True)
     if engine == "liggghts":
         from reference.liggghts.parse import parse
     else:
