@@ -829,7 +829,7 @@ def check_new_run_folder(run_dir):
     check_writable(probe, "the folder" if probe == Path(os.path.abspath(run_dir)) else f"{probe}, where --out {run_dir} would be made")
 
 
-_TEMPORARY = (re.compile(r"^\.(case\.toml|thermo\.csv|trajectory\.pvd|provenance\.json)\..+\.tmp$"),
+_TEMPORARY = (re.compile(r"^\.(case\.toml|thermo\.csv|trajectory\.pvd|trajectory\.h5|provenance\.json)\..+\.tmp$"),
               re.compile(r"^\.template_\d+\.h5\.tmp$"), re.compile(r"^\.lsdem-probe-"))
 
 

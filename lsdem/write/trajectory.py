@@ -45,6 +45,7 @@ chunk of the frames it keeps is in the file.
 """
 
 import os
+import tempfile
 import time
 from pathlib import Path
 
@@ -64,10 +65,15 @@ _READ_ATTEMPTS = 3
 
 
 class TrajectoryError(ValueError):
-    """A file that is not a (readable) trajectory; the message names the file."""
+    """A file that is not a (readable) trajectory; the message names the file.
 
-    def __init__(self, path, message):
+    ``transient`` marks a failure that a live run's writer can cause for a moment
+    (the file caught in the middle of a flush); read_trajectory retries those.
+    """
+
+    def __init__(self, path, message, transient=False):
         self.path = str(path)
+        self.transient = transient
         super().__init__(f"{self.path}: {message}")
 
 
@@ -168,7 +174,10 @@ class TrajectoryWriter:
             raise ValueError(f"particle template indices must lie in [0, {len(records)}), "
                              f"got {arrays['template'].min()}..{arrays['template'].max()}")
 
-        self._h5 = h5py.File(self.path, "w")
+        # built under a temporary name and renamed: a reader never finds a half-made file
+        fd, tmp = tempfile.mkstemp(dir=self.path.parent, prefix=f".{self.path.name}.", suffix=".tmp")
+        os.close(fd)
+        self._h5 = h5py.File(tmp, "w")
         try:
             h5 = self._h5
             h5.attrs["format"] = FORMAT
@@ -205,9 +214,14 @@ class TrajectoryWriter:
                 contacts.create_dataset(key, shape=(0,), maxshape=(None,), dtype=dtype, chunks=(_CONTACT_CHUNK,))
             contacts.create_dataset("normal", shape=(0, 3), maxshape=(None, 3), dtype=np.float64,
                                     chunks=(_CONTACT_CHUNK, 3))
-            h5.flush()
+            h5.close()
+            os.chmod(tmp, 0o644)
+            os.replace(tmp, self.path)
+            self._h5 = h5py.File(self.path, "r+")
         except BaseException:
             self._h5.close()
+            if os.path.exists(tmp):
+                os.unlink(tmp)
             raise
         self.count = n
         self.frames = 0
@@ -407,7 +421,7 @@ def _open_read(path):
         except TypeError:  # h5py without the locking option
             return h5py.File(path, "r")
     except OSError as error:
-        raise TrajectoryError(path, f"not a readable HDF5 trajectory ({error})") from None
+        raise TrajectoryError(path, f"not a readable HDF5 trajectory ({error})", transient=True) from None
 
 
 def _check_layout(path, h5):
@@ -453,13 +467,16 @@ def read_trajectory(path, frames=None, contacts=True):
     for attempt in range(_READ_ATTEMPTS):
         try:
             return _read(path, frames, contacts)
-        except (TrajectoryError, FileNotFoundError):
+        except FileNotFoundError:
             raise
+        except TrajectoryError as error:
+            if not error.transient or attempt + 1 == _READ_ATTEMPTS:
+                raise
         except OSError as error:  # a live run's writer moved things under our feet: try again
             if attempt + 1 == _READ_ATTEMPTS:
                 raise TrajectoryError(path, f"cannot read the trajectory ({error}); if a run is writing it, "
                                             "try again") from None
-            time.sleep(0.2)
+        time.sleep(0.2)
 
 
 def _read(path, frames, contacts):
