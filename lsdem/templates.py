@@ -9,25 +9,6 @@ from dataclasses import dataclass
 import numpy as np
 
 
-def block_minima(values):
-    """(bx, by, bz) smallest grid value of each block of BLOCK^3 cells (corners included).
-
-    values : (nx, ny, nz) level-set grid. Block a along x covers the grid
-    points BLOCK*a .. BLOCK*a + BLOCK (clipped to the grid), the same mapping
-    as ``kernels.levelset.block_minimum``.
-    """
-    from .kernels.levelset import BLOCK
-
-    dims = [(n - 2) // BLOCK + 1 for n in values.shape]
-    out = np.empty(dims)
-    for a in range(dims[0]):
-        for b in range(dims[1]):
-            block = values[BLOCK * a: BLOCK * a + BLOCK + 1, BLOCK * b: BLOCK * b + BLOCK + 1]
-            for c in range(dims[2]):
-                out[a, b, c] = block[:, :, BLOCK * c: BLOCK * c + BLOCK + 1].min()
-    return out
-
-
 @dataclass(frozen=True)
 class TemplateTable:
     """Flat arrays over T templates (see the field comments for shapes and units)."""
@@ -41,7 +22,7 @@ class TemplateTable:
     grid_dims: np.ndarray       # (T, 3) int64
     grid_origin: np.ndarray     # (T, 3) m, body frame
     grid_spacing: np.ndarray    # (T,) m
-    grid_values: np.ndarray     # (G,) phi in m, C order within each grid, each followed by its cull table
+    grid_values: np.ndarray     # (G,) phi in m, C order within each grid
     node_offset: np.ndarray     # (T+1,) int64 into nodes
     nodes: np.ndarray           # (K, 3) body-frame surface nodes, m
     node_areas: np.ndarray      # (K,) area share of each node, m^2
@@ -60,9 +41,7 @@ class TemplateTable:
             origins.append(grid.origin)
             spacing.append(grid.spacing)
             values.append(grid.values.ravel(order="C"))
-            cull = block_minima(grid.values)
-            values.append(cull.ravel(order="C"))  # read by kernels.levelset.block_minimum
-            total += grid.values.size + cull.size
+            total += grid.values.size
             nodes.append(template.nodes)
             areas.append(template.node_areas)
             node_offset.append(node_offset[-1] + len(template.nodes))

@@ -4,37 +4,6 @@ import numpy as np
 
 from ._jit import kernel
 
-BLOCK = 4
-"""Cells per edge of a block of the cull table stored after each grid (see ``block_minimum``)."""
-
-
-@kernel
-def block_dims(nx, ny, nz):
-    """Blocks per axis of the cull table of an (nx, ny, nz) grid: cells 0 .. n-2 in blocks of BLOCK."""
-    return (nx - 2) // BLOCK + 1, (ny - 2) // BLOCK + 1, (nz - 2) // BLOCK + 1
-
-
-@kernel
-def block_minimum(values, offset, nx, ny, nz, ox, oy, oz, spacing, x, y, z):
-    """(inside_grid, lower bound of phi) at body-frame point (x, y, z), from the cull table.
-
-    Each template's grid in ``values`` is followed by a table holding, per block
-    of BLOCK^3 cells, the smallest grid value at the block's corners and inside
-    it. Trilinear phi in a cell is a convex combination of its corner values,
-    so it is never below the block's minimum: a point whose block minimum is
-    >= 0 cannot penetrate, and one table read replaces the 8 of a sample.
-    """
-    fx = (x - ox) / spacing
-    fy = (y - oy) / spacing
-    fz = (z - oz) / spacing
-    if fx < 0.0 or fy < 0.0 or fz < 0.0 or fx > nx - 1 or fy > ny - 1 or fz > nz - 1:
-        return False, 0.0
-    bx, by, bz = block_dims(nx, ny, nz)
-    i = min(int(fx), nx - 2) // BLOCK
-    j = min(int(fy), ny - 2) // BLOCK
-    k = min(int(fz), nz - 2) // BLOCK
-    return True, values[offset + nx * ny * nz + (i * by + j) * bz + k]
-
 
 @kernel
 def sample_phi(values, offset, nx, ny, nz, ox, oy, oz, spacing, x, y, z):

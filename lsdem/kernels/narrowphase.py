@@ -233,10 +233,6 @@ def levelset_pair(nodes, node_areas, node_start, node_stop, link, x_n, q_n, e_st
                 continue
             h0, h1, h2 = b0 / r, b1 / r, b2 / r
         else:
-            ok, bound_phi = levelset.block_minimum(grid_values, grid_offset, nx, ny, nz,
-                                                   origin[0], origin[1], origin[2], spacing, b0, b1, b2)
-            if not ok or bound_phi >= 0.0:
-                continue  # outside the grid, or in a block the body does not reach
             ok, phi = levelset.sample_phi(grid_values, grid_offset, nx, ny, nz,
                                           origin[0], origin[1], origin[2], spacing, b0, b1, b2)
             if not ok or phi >= 0.0:

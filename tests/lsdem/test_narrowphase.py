@@ -190,33 +190,6 @@ def test_sample_matches_numpy_interpolation_and_naive(table, rng):
                                 *tab.grid_origin[1], tab.grid_spacing[1], *outside)[0]
 
 
-def test_cull_table_bounds_phi_from_below_and_culls(table, rng):
-    """The block minimum never exceeds trilinear phi (else a penetrating node would be culled),
-    equals the smallest grid value of its block, and rejects most of the points outside the body."""
-    templates, tab = table
-    for t in (0, 1, 2):
-        grid = templates[t].grid
-        dims = tuple(int(d) for d in tab.grid_dims[t])
-        args = (tab.grid_values, tab.grid_offset[t], *dims, *tab.grid_origin[t], tab.grid_spacing[t])
-        points = grid.origin + rng.uniform(0, 1, (4000, 3)) * (np.array(grid.shape) - 1) * grid.spacing
-        culled = outside = 0
-        for p in points:
-            ok, bound = ls_kernel.block_minimum(*args, *p)
-            ok_phi, phi = ls_kernel.sample_phi(*args, *p)
-            assert ok and ok_phi
-            assert bound <= phi + 1e-15
-            f_n, _ = naive.trilinear(grid.values, grid.origin, grid.spacing, p)
-            assert phi == pytest.approx(f_n, abs=1e-15)
-            cell = np.minimum(((p - grid.origin) / grid.spacing).astype(int), np.array(grid.shape) - 2)
-            lo = (cell // ls_kernel.BLOCK) * ls_kernel.BLOCK
-            assert bound == grid.values[lo[0]:lo[0] + ls_kernel.BLOCK + 1, lo[1]:lo[1] + ls_kernel.BLOCK + 1,
-                                        lo[2]:lo[2] + ls_kernel.BLOCK + 1].min()
-            culled += bound >= 0.0
-            outside += phi >= 0.0
-        assert culled > 0.5 * outside, (t, culled, outside)
-        assert not ls_kernel.block_minimum(*args, *(grid.origin - grid.spacing))[0]
-
-
 # ---------------------------------------------------------------------------------------------
 # levelset_pair and wall_contacts against the naive distributed law
 # ---------------------------------------------------------------------------------------------
