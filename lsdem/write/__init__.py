@@ -4,6 +4,8 @@ trajectory : RUN/trajectory.h5 (TrajectoryWriter, read_trajectory)
 paraview   : RUN/trajectory.pvd + RUN/paraview/frame_XXXXXX.vtp (ParaviewWriter)
 table      : RUN/thermo.csv (ThermoWriter)
 checkpoint : RUN/checkpoints/step_XXXXXXXXXX.h5 (save_checkpoint, latest_checkpoint, load_checkpoint, load_latest)
+faults     : the LSDEM_FAULT hook the fault-injection tests use to kill, stall or fail a write at a
+             named point (inert unless the variable is set)
 """
 
 from .checkpoint import (CheckpointError, latest_checkpoint, list_checkpoints, load_checkpoint, load_latest,

@@ -42,7 +42,7 @@ def fault_rules(name, n, fresh):
     reached (run.start only on a fresh start, trajectory.truncate only on a resume)."""
     if (name == "run.start" and not fresh) or (name == "trajectory.truncate" and fresh):
         name, n = "trajectory.committed", 1
-    return f"{name}@{n}=kill,checkpoint.renamed@3=kill"
+    return f"{name}@{n}=kill,checkpoint.renamed@3=kill"  # the fallback
 
 
 def kill_and_resume(case_path, run_dir, plan, deadline):
@@ -51,7 +51,8 @@ def kill_and_resume(case_path, run_dir, plan, deadline):
     for kind, detail in plan + [(None, None)]:
         fresh = not (run_dir / "case.toml").exists()
         command = faultkit.start_command(case_path, run_dir) if fresh else faultkit.resume_command(run_dir)
-        fault = fault_rules(*detail, fresh) if kind == "point" else None
+        # a timer launch also dies at its third checkpoint at the latest: a late timer cannot let it finish
+        fault = fault_rules(*detail, fresh) if kind == "point" else ("checkpoint.renamed@3=kill" if kind else None)
         process = faultkit.popen(command, fault)
         if kind == "timer":
             try:

@@ -1,8 +1,8 @@
 """SIGINT and SIGTERM write a checkpoint and exit cleanly, saying how to resume (issue 6, point 2).
 
-Each signal is sent at three moments, held open by an LSDEM_FAULT sleep: while
-the run folder is being set up, in the middle of writing a trajectory frame,
-and while a checkpoint sits in its temporary file. Each time the run must
+Each signal is sent at moments held open by an LSDEM_FAULT sleep: while the
+run folder is being set up, in the middle of writing a trajectory frame, and
+while a checkpoint sits in its temporary file. Each time the run must
 finish the write it was in, checkpoint the step it reached, exit with status
 130 and one last line naming the signal, the step and the resume command;
 resuming must then give the uninterrupted run, bit for bit.
@@ -34,8 +34,17 @@ MOMENTS = {
 }
 
 
-@pytest.mark.parametrize("moment", sorted(MOMENTS))
-@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
+# both signals at the set-up, one each in the middle of a frame and of a checkpoint; the other two
+# pairings in the slow tier
+PAIRS = [pytest.param(signal.SIGINT, "setup", id="SIGINT-setup"),
+         pytest.param(signal.SIGTERM, "setup", id="SIGTERM-setup"),
+         pytest.param(signal.SIGINT, "frame", id="SIGINT-frame"),
+         pytest.param(signal.SIGTERM, "checkpoint", id="SIGTERM-checkpoint"),
+         pytest.param(signal.SIGTERM, "frame", id="SIGTERM-frame", marks=pytest.mark.slow),
+         pytest.param(signal.SIGINT, "checkpoint", id="SIGINT-checkpoint", marks=pytest.mark.slow)]
+
+
+@pytest.mark.parametrize("signum, moment", PAIRS)
 def test_signal_checkpoints_and_says_how_to_resume(signum, moment, tmp_path, tiny_reference):
     case_path, reference_dir = tiny_reference
     run_dir = tmp_path / "run"
