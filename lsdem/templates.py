@@ -9,6 +9,33 @@ from dataclasses import dataclass
 import numpy as np
 
 
+DIRECTION_BINS = 40
+"""Direction bins per template: a pair tests only the nodes of bins facing the partner."""
+
+
+def direction_bins(nodes, count=DIRECTION_BINS):
+    """Group body-frame nodes (K, 3) by direction about the centroid.
+
+    Axes are a Fibonacci set of `count` directions; each node joins the
+    nearest axis. Returns (order (K,) the node permutation grouping bins,
+    axis (b, 3) the non-empty bins' axes, angle (b, 3) each bin's largest
+    node angle from its axis (rad) with its cosine and sine, counts (b,)).
+    """
+    k = np.arange(count) + 0.5
+    z = 1.0 - 2.0 * k / count
+    r = np.sqrt(1.0 - z * z)
+    turn = np.pi * (3.0 - np.sqrt(5.0)) * k
+    axes = np.stack([r * np.cos(turn), r * np.sin(turn), z], axis=1)
+    directions = nodes / np.linalg.norm(nodes, axis=1, keepdims=True)
+    owner = np.argmax(directions @ axes.T, axis=1)
+    order = np.argsort(owner, kind="stable")
+    used = np.unique(owner)
+    counts = np.array([np.count_nonzero(owner == b) for b in used], dtype=np.int64)
+    alpha = np.array([np.arccos(np.clip(directions[owner == b] @ axes[b], -1.0, 1.0)).max() for b in used])
+    alpha = np.minimum(alpha + 1e-9, np.pi)  # a hair wider: the test in the kernel must never drop a node
+    return order, axes[used], np.stack([alpha, np.cos(alpha), np.sin(alpha)], axis=1), counts
+
+
 @dataclass(frozen=True)
 class TemplateTable:
     """Flat arrays over T templates (see the field comments for shapes and units)."""
@@ -27,12 +54,18 @@ class TemplateTable:
     nodes: np.ndarray           # (K, 3) body-frame surface nodes, m
     node_areas: np.ndarray      # (K,) area share of each node, m^2
     link: np.ndarray            # (T,) patch grouping distance, m
+    bins: np.ndarray            # (T+1,) int64: template t's direction bins are bins[t] .. bins[t+1]-1
+    bin_axis: np.ndarray        # (B, 3) unit axis of each bin, body frame
+    bin_angle: np.ndarray       # (B, 3) alpha (largest node angle from the axis, rad), cos, sin
+    bin_nodes: np.ndarray       # (B+1,) int64: bin b holds nodes bin_nodes[b] .. bin_nodes[b+1]-1
+    node_source: np.ndarray     # (K,) int64: each node's index in its template's own node list
 
     @classmethod
     def from_templates(cls, templates):
         """Flatten a list of shtools ParticleTemplate objects."""
         grid_offset, dims, origins, spacing, values = [], [], [], [], []
         node_offset, nodes, areas, links = [0], [], [], []
+        bins, axes, angles, bin_nodes, sources = [0], [], [], [0], []
         total = 0
         for template in templates:
             grid = template.grid
@@ -42,8 +75,14 @@ class TemplateTable:
             spacing.append(grid.spacing)
             values.append(grid.values.ravel(order="C"))
             total += grid.values.size
-            nodes.append(template.nodes)
-            areas.append(template.node_areas)
+            order, axis, angle, counts = direction_bins(template.nodes)
+            nodes.append(template.nodes[order])  # grouped by bin so that each bin is one range
+            sources.append(order)
+            areas.append(template.node_areas[order])
+            axes.append(axis)
+            angles.append(angle)
+            bins.append(bins[-1] + len(axis))
+            bin_nodes.extend(node_offset[-1] + np.cumsum(counts))
             node_offset.append(node_offset[-1] + len(template.nodes))
             # nodes are spread evenly: typical spacing h from the area per node;
             # 1.5 h joins neighbours but not patches a node row apart
@@ -64,8 +103,14 @@ class TemplateTable:
             nodes=np.ascontiguousarray(np.concatenate(nodes)),
             node_areas=np.ascontiguousarray(np.concatenate(areas)),
             link=np.array(links),
+            bins=np.array(bins, dtype=np.int64),
+            bin_axis=np.ascontiguousarray(np.concatenate(axes)),
+            bin_angle=np.ascontiguousarray(np.concatenate(angles)),
+            bin_nodes=np.array(bin_nodes, dtype=np.int64),
+            node_source=np.concatenate(sources).astype(np.int64),
         )
 
     def kernel_arguments(self):
         return (self.is_sphere, self.radius, self.grid_offset, self.grid_dims, self.grid_origin,
-                self.grid_spacing, self.grid_values, self.node_offset, self.nodes, self.node_areas, self.link)
+                self.grid_spacing, self.grid_values, self.node_offset, self.nodes, self.node_areas, self.link,
+                self.bins, self.bin_axis, self.bin_angle, self.bin_nodes)

@@ -176,21 +176,14 @@ def record_hit(m, k, phi, g0, g1, g2, p0, p1, p2, scratch_index, scratch_depth, 
 
 
 @kernel
-def levelset_pair(nodes, node_areas, node_start, node_stop, link, x_n, q_n, e_star, r_star,
-                  grid_is_sphere, sphere_radius, grid_values, grid_offset, nx, ny, nz, origin, spacing,
-                  bound_g, x_g, q_g, scratch_index, scratch_depth, scratch_normal, scratch_point,
-                  scratch_parent, scratch_label, scratch_patch, deepest, out_delta, out_normal, out_point,
-                  out_force, out_torque):
-    """Contacts between a node holder (nodes, pose x_n, q_n) and a grid holder (pose x_g, q_g).
-
-    The grid holder is an exact sphere (grid_is_sphere, sphere_radius) or a
-    template grid. Outputs per contact c < returned count: out_delta[c] the
-    equivalent overlap (m), out_normal[c] (3,) world unit normal out of the
-    grid holder, out_point[c] (3,) world contact point, out_force[c] (3,) the
-    elastic force on the node holder (N) and out_torque[c] (3,) its torque
-    about x_n (N m). Scratch arrays have room for len(scratch_index)
-    penetrating nodes; extra ones are ignored (and counted in the return).
-    Returns (count, overflow).
+def levelset_pair_binned(nodes, node_areas, bin_lo, bin_hi, bin_axis, bin_angle, bin_nodes, link, x_n, q_n,
+                         e_star, r_star, grid_is_sphere, sphere_radius, grid_values, grid_offset, nx, ny, nz, origin,
+                         spacing, bound_g, x_g, q_g, scratch_index, scratch_depth, scratch_normal, scratch_point,
+                         scratch_parent, scratch_label, scratch_patch, deepest, out_delta, out_normal, out_point,
+                         out_force, out_torque):
+    """``levelset_pair`` over the node holder's direction bins bin_lo .. bin_hi-1
+    (``lsdem.templates.direction_bins``): bins facing away from the grid holder
+    are skipped whole, most of the nodes of a pair at contact distance.
     """
     capacity = scratch_index.shape[0]
     m = 0
@@ -216,41 +209,60 @@ def levelset_pair(nodes, node_areas, node_start, node_stop, link, x_n, q_n, e_st
     t0 = g00 * e0 + g10 * e1 + g20 * e2
     t1 = g01 * e0 + g11 * e1 + g21 * e2
     t2 = g02 * e0 + g12 * e1 + g22 * e2
-    for k in range(node_start, node_stop):
-        v0 = nodes[k, 0]
-        v1 = nodes[k, 1]
-        v2 = nodes[k, 2]
-        b0 = m00 * v0 + m01 * v1 + m02 * v2 + t0
-        b1 = m10 * v0 + m11 * v1 + m12 * v2 + t1
-        b2 = m20 * v0 + m21 * v1 + m22 * v2 + t2
-        r2 = b0 * b0 + b1 * b1 + b2 * b2
-        if r2 >= bound2:
-            continue  # outside the grid holder's bounding sphere
-        if grid_is_sphere:
-            r = np.sqrt(r2)
-            phi = r - sphere_radius
-            if phi >= 0.0 or r == 0.0:
+    # Direction cull, in the node holder's frame: the grid holder's bounding sphere
+    # (centre c, radius rho) is seen from the centroid within a cone of half-angle
+    # beta = asin(rho / |c|); a node p can lie in it only if angle(p, c) <= beta, so
+    # a bin whose nodes are within alpha of its axis u is skipped when
+    # angle(u, c) > alpha + beta.
+    c0 = -(n00 * e0 + n10 * e1 + n20 * e2)
+    c1 = -(n01 * e0 + n11 * e1 + n21 * e2)
+    c2 = -(n02 * e0 + n12 * e1 + n22 * e2)
+    distance = np.sqrt(c0 * c0 + c1 * c1 + c2 * c2)
+    cull = distance > bound_g
+    sin_beta = bound_g / distance if cull else 1.0
+    cos_beta = np.sqrt(max(0.0, 1.0 - sin_beta * sin_beta))
+    beta = np.arcsin(min(sin_beta, 1.0))
+    for bb in range(bin_lo, bin_hi):
+        if cull and bin_angle[bb, 0] + beta < np.pi:
+            cos_limit = bin_angle[bb, 1] * cos_beta - bin_angle[bb, 2] * sin_beta
+            facing = bin_axis[bb, 0] * c0 + bin_axis[bb, 1] * c1 + bin_axis[bb, 2] * c2
+            if facing < (cos_limit - 1e-9) * distance:
                 continue
-            h0, h1, h2 = b0 / r, b1 / r, b2 / r
-        else:
-            ok, phi = levelset.sample_phi(grid_values, grid_offset, nx, ny, nz,
-                                          origin[0], origin[1], origin[2], spacing, b0, b1, b2)
-            if not ok or phi >= 0.0:
+        for k in range(bin_nodes[bb], bin_nodes[bb + 1]):
+            v0 = nodes[k, 0]
+            v1 = nodes[k, 1]
+            v2 = nodes[k, 2]
+            b0 = m00 * v0 + m01 * v1 + m02 * v2 + t0
+            b1 = m10 * v0 + m11 * v1 + m12 * v2 + t1
+            b2 = m20 * v0 + m21 * v1 + m22 * v2 + t2
+            r2 = b0 * b0 + b1 * b1 + b2 * b2
+            if r2 >= bound2:
+                continue  # outside the grid holder's bounding sphere
+            if grid_is_sphere:
+                r = np.sqrt(r2)
+                phi = r - sphere_radius
+                if phi >= 0.0 or r == 0.0:
+                    continue
+                h0, h1, h2 = b0 / r, b1 / r, b2 / r
+            else:
+                ok, phi = levelset.sample_phi(grid_values, grid_offset, nx, ny, nz,
+                                              origin[0], origin[1], origin[2], spacing, b0, b1, b2)
+                if not ok or phi >= 0.0:
+                    continue
+                ok, phi, h0, h1, h2 = levelset.sample(grid_values, grid_offset, nx, ny, nz,
+                                                      origin[0], origin[1], origin[2], spacing, b0, b1, b2)
+            if m == capacity:
+                overflow += 1
                 continue
-            ok, phi, h0, h1, h2 = levelset.sample(grid_values, grid_offset, nx, ny, nz,
-                                                  origin[0], origin[1], origin[2], spacing, b0, b1, b2)
-        if m == capacity:
-            overflow += 1
-            continue
-        # to the world: gradient by R_g (|grad phi| ~ 1, kept unnormalised), node by R_n
-        g0 = g00 * h0 + g01 * h1 + g02 * h2
-        g1 = g10 * h0 + g11 * h1 + g12 * h2
-        g2 = g20 * h0 + g21 * h1 + g22 * h2
-        p0 = x_n[0] + n00 * v0 + n01 * v1 + n02 * v2
-        p1 = x_n[1] + n10 * v0 + n11 * v1 + n12 * v2
-        p2 = x_n[2] + n20 * v0 + n21 * v1 + n22 * v2
-        record_hit(m, k, phi, g0, g1, g2, p0, p1, p2, scratch_index, scratch_depth, scratch_normal, scratch_point)
-        m += 1
+            # to the world: gradient by R_g (|grad phi| ~ 1, kept unnormalised), node by R_n
+            g0 = g00 * h0 + g01 * h1 + g02 * h2
+            g1 = g10 * h0 + g11 * h1 + g12 * h2
+            g2 = g20 * h0 + g21 * h1 + g22 * h2
+            p0 = x_n[0] + n00 * v0 + n01 * v1 + n02 * v2
+            p1 = x_n[1] + n10 * v0 + n11 * v1 + n12 * v2
+            p2 = x_n[2] + n20 * v0 + n21 * v1 + n22 * v2
+            record_hit(m, k, phi, g0, g1, g2, p0, p1, p2, scratch_index, scratch_depth, scratch_normal, scratch_point)
+            m += 1
     if m == 0:
         return 0, overflow
     count = group_patches(m, scratch_index, scratch_depth, nodes, link, scratch_parent, scratch_label,
@@ -258,6 +270,33 @@ def levelset_pair(nodes, node_areas, node_start, node_stop, link, x_n, q_n, e_st
     patch_contacts(m, count, scratch_label, scratch_index, scratch_depth, scratch_normal, scratch_point,
                    node_areas, x_n, e_star, r_star, out_delta, out_normal, out_point, out_force, out_torque)
     return count, overflow
+
+
+@kernel
+def levelset_pair(nodes, node_areas, node_start, node_stop, link, x_n, q_n, e_star, r_star,
+                  grid_is_sphere, sphere_radius, grid_values, grid_offset, nx, ny, nz, origin, spacing,
+                  bound_g, x_g, q_g, scratch_index, scratch_depth, scratch_normal, scratch_point,
+                  scratch_parent, scratch_label, scratch_patch, deepest, out_delta, out_normal, out_point,
+                  out_force, out_torque):
+    """Contacts between a node holder (nodes, pose x_n, q_n) and a grid holder (pose x_g, q_g).
+
+    The grid holder is an exact sphere (grid_is_sphere, sphere_radius) or a
+    template grid. Outputs per contact c < returned count: out_delta[c] the
+    equivalent overlap (m), out_normal[c] (3,) world unit normal out of the
+    grid holder, out_point[c] (3,) world contact point, out_force[c] (3,) the
+    elastic force on the node holder (N) and out_torque[c] (3,) its torque
+    about x_n (N m). Scratch arrays have room for len(scratch_index)
+    penetrating nodes; extra ones are ignored (and counted in the return).
+    Returns (count, overflow).
+    """
+    axis = np.zeros((1, 3))
+    angle = np.array([[np.pi, -1.0, 0.0]])  # one bin of every node, never culled
+    bin_nodes = np.array([node_start, node_stop], dtype=np.int64)
+    return levelset_pair_binned(nodes, node_areas, 0, 1, axis, angle, bin_nodes, link, x_n, q_n, e_star, r_star,
+                                grid_is_sphere, sphere_radius, grid_values, grid_offset, nx, ny, nz, origin, spacing,
+                                bound_g, x_g, q_g, scratch_index, scratch_depth, scratch_normal, scratch_point,
+                                scratch_parent, scratch_label, scratch_patch, deepest, out_delta, out_normal,
+                                out_point, out_force, out_torque)
 
 
 @kernel

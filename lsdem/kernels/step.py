@@ -46,7 +46,7 @@ def remap_slots(old_pairs, old_count, old_geometry, old_spring, new_pairs):
 @kernel
 def _pair_contact(k, tid, pairs, x, v, q, omega, template, mass, inertia, radius, bound,
                   t_sphere, t_radius, t_grid_offset, t_dims, t_origin, t_spacing, grid_values,
-                  t_node_offset, nodes, node_areas, t_link, material, dt,
+                  t_node_offset, nodes, node_areas, t_link, t_bins, bin_axis, bin_angle, bin_nodes, material, dt,
                   p_count, p_geometry, p_spring,
                   s_index, s_depth, s_normal, s_point, s_parent, s_label, s_patch, s_deepest,
                   c_delta, c_normal, c_point, c_force, c_torque, old_anchor, old_spring, used, accumulate,
@@ -82,8 +82,9 @@ def _pair_contact(k, tid, pairs, x, v, q, omega, template, mass, inertia, radius
         count = narrowphase.sphere_sphere(x[n], radius[n], x[g], radius[g], e_star, r_star, c_delta[tid],
                                           c_normal[tid], c_point[tid], c_force[tid], c_torque[tid])
     else:
-        count, overflow = narrowphase.levelset_pair(
-            nodes, node_areas, t_node_offset[tn], t_node_offset[tn + 1], t_link[tn], x[n], q[n], e_star, r_star,
+        count, overflow = narrowphase.levelset_pair_binned(
+            nodes, node_areas, t_bins[tn], t_bins[tn + 1], bin_axis, bin_angle, bin_nodes, t_link[tn], x[n], q[n],
+            e_star, r_star,
             t_sphere[tg], t_radius[tg], grid_values, t_grid_offset[tg],
             t_dims[tg, 0], t_dims[tg, 1], t_dims[tg, 2], t_origin[tg], t_spacing[tg],
             bound[g], x[g], q[g], s_index[tid], s_depth[tid], s_normal[tid], s_point[tid], s_parent[tid],
@@ -120,7 +121,7 @@ def forces_effective(a, b):
 
 @kernel
 def _particle_forces(p, tid, gravity, omega_drum, x, v, q, omega, F, T, template, mass, inertia, radius, bound,
-                     t_sphere, t_node_offset, nodes, node_areas, t_link, material, walls, dt,
+                     t_sphere, t_node_offset, nodes, node_areas, t_link, t_bins, bin_axis, bin_angle, bin_nodes, material, walls, dt,
                      inc_offset, inc_index, inc_side, pair_force, pair_torque,
                      w_count, w_geometry, w_spring,
                      s_index, s_depth, s_normal, s_point, s_parent, s_label, s_patch, s_deepest,
@@ -191,7 +192,7 @@ def _particle_forces(p, tid, gravity, omega_drum, x, v, q, omega, F, T, template
 @parallel_kernel
 def evaluate_forces(dt, gravity, omega_drum, x, v, q, omega, F, T, template, mass, inertia, radius, bound,
                     t_sphere, t_radius, t_grid_offset, t_dims, t_origin, t_spacing, grid_values,
-                    t_node_offset, nodes, node_areas, t_link, material, walls,
+                    t_node_offset, nodes, node_areas, t_link, t_bins, bin_axis, bin_angle, bin_nodes, material, walls,
                     pairs, p_count, p_geometry, p_spring, inc_offset, inc_index, inc_side,
                     w_count, w_geometry, w_spring, scratch, pair_force, pair_torque):
     """Stage 5 of the loop: all contact forces and torques for the current positions.
@@ -207,7 +208,7 @@ def evaluate_forces(dt, gravity, omega_drum, x, v, q, omega, F, T, template, mas
         deepest, extra = _pair_contact(
             k, tid, pairs, x, v, q, omega, template, mass, inertia, radius, bound,
             t_sphere, t_radius, t_grid_offset, t_dims, t_origin, t_spacing, grid_values,
-            t_node_offset, nodes, node_areas, t_link, material, dt, p_count, p_geometry, p_spring,
+            t_node_offset, nodes, node_areas, t_link, t_bins, bin_axis, bin_angle, bin_nodes, material, dt, p_count, p_geometry, p_spring,
             s_index, s_depth, s_normal, s_point, s_parent, s_label, s_patch, s_deepest,
             c_delta, c_normal, c_point, c_force, c_torque, old_anchor, old_spring, used, accumulate, pair_force, pair_torque)
         overflow += extra
@@ -215,7 +216,7 @@ def evaluate_forces(dt, gravity, omega_drum, x, v, q, omega, F, T, template, mas
         tid = numba.get_thread_id()
         extra = _particle_forces(
             p, tid, gravity, omega_drum, x, v, q, omega, F, T, template, mass, inertia, radius, bound,
-            t_sphere, t_node_offset, nodes, node_areas, t_link, material, walls, dt,
+            t_sphere, t_node_offset, nodes, node_areas, t_link, t_bins, bin_axis, bin_angle, bin_nodes, material, walls, dt,
             inc_offset, inc_index, inc_side, pair_force, pair_torque, w_count, w_geometry, w_spring,
             s_index, s_depth, s_normal, s_point, s_parent, s_label, s_patch, s_deepest,
             c_delta, c_normal, c_point, c_force, c_torque, old_anchor, old_spring, used, accumulate, wall_omega)
@@ -257,7 +258,7 @@ def _drift(dt, x, v, q, L, inertia):
 def advance(n_steps, dt, skin, gravity, omega_drum, drum_angle,
             x, v, q, L, F, T, omega, template, mass, inertia, radius, bound,
             t_sphere, t_radius, t_grid_offset, t_dims, t_origin, t_spacing, grid_values,
-            t_node_offset, nodes, node_areas, t_link, material, walls,
+            t_node_offset, nodes, node_areas, t_link, t_bins, bin_axis, bin_angle, bin_nodes, material, walls,
             pairs, p_count, p_geometry, p_spring, inc_offset, inc_index, inc_side, reference,
             w_count, w_geometry, w_spring, scratch, pair_force, pair_torque):
     """Advance the state by ``n_steps`` steps of ``dt`` (loop order in the module docstring).
@@ -287,7 +288,7 @@ def advance(n_steps, dt, skin, gravity, omega_drum, drum_angle,
         overflow += evaluate_forces(
             dt, gravity, omega_drum, x, v, q, omega, F, T, template, mass, inertia, radius, bound,
             t_sphere, t_radius, t_grid_offset, t_dims, t_origin, t_spacing, grid_values,
-            t_node_offset, nodes, node_areas, t_link, material, walls,
+            t_node_offset, nodes, node_areas, t_link, t_bins, bin_axis, bin_angle, bin_nodes, material, walls,
             pairs, p_count, p_geometry, p_spring, inc_offset, inc_index, inc_side,
             w_count, w_geometry, w_spring, scratch, pair_force, pair_torque)
         _kick(dt, x, v, q, L, F, T, mass)

@@ -79,10 +79,12 @@ def _scratch():
             np.zeros((MP, 3)))
 
 
-def _unpack(count, overflow, scratch, offset):
+def _unpack(count, overflow, scratch, source):
+    """source: the table's node_source (the table groups nodes by direction bin; the naive
+    twins number them as their template does)."""
     s_index, s_depth, s_grad, s_point, _, s_label, _, _, delta, normal, point, force, torque = scratch
     m = int(np.sum(s_index >= 0))
-    return dict(count=count, overflow=overflow, nodes=s_index[:m] - offset, depth=s_depth[:m].copy(),
+    return dict(count=count, overflow=overflow, nodes=source[s_index[:m]], depth=s_depth[:m].copy(),
                 grad=s_grad[:m].copy(), point=s_point[:m].copy(), label=s_label[:m].copy(),
                 delta=delta[:count].copy(), contact_normal=normal[:count].copy(), contact_point=point[:count].copy(),
                 force=force[:count].copy(), torque=torque[:count].copy())
@@ -101,7 +103,7 @@ def kernel_pair(tab, tn, tg, x_n, q_n, x_g, q_g, e_star=E_STAR, r_star=None):
         np.asarray(x_n, float), np.asarray(q_n, float), e_star, r_star, tab.is_sphere[tg], tab.radius[tg],
         tab.grid_values, tab.grid_offset[tg], *(int(d) for d in tab.grid_dims[tg]), tab.grid_origin[tg],
         tab.grid_spacing[tg], tab.bounding_radius[tg], np.asarray(x_g, float), np.asarray(q_g, float), *scratch)
-    return _unpack(count, overflow, scratch, tab.node_offset[tn])
+    return _unpack(count, overflow, scratch, tab.node_source)
 
 
 def kernel_wall(tab, tn, wall, x, q, e_star=E_STAR):
@@ -110,7 +112,7 @@ def kernel_wall(tab, tn, wall, x, q, e_star=E_STAR):
         np.asarray(wall, float), tab.is_sphere[tn], tab.radius[tn], tab.bounding_radius[tn], np.asarray(x, float),
         np.asarray(q, float), tab.nodes, tab.node_areas, tab.node_offset[tn], tab.node_offset[tn + 1], tab.link[tn],
         e_star, *scratch)
-    return _unpack(count, overflow, scratch, tab.node_offset[tn])
+    return _unpack(count, overflow, scratch, tab.node_source)
 
 
 def level_set(templates, tg, x_g, q_g):
@@ -157,16 +159,20 @@ def random_overlap(rng, tab, tn, tg, target, q_n=None, q_g=None, direction=None)
 
 
 def assert_contacts_match(got, contacts):
-    """Kernel contacts against naive.distributed_contacts, to round-off."""
+    """Kernel contacts against naive.distributed_contacts, to round-off. Contacts are
+    matched by their nodes (patch numbering follows the node order, which differs)."""
     assert got["count"] == len(contacts)
-    for c, want in enumerate(contacts):
+    for want in contacts:
+        matches = [c for c in range(got["count"])
+                   if sorted(got["nodes"][got["label"] == c].tolist()) == sorted(want["nodes"].tolist())]
+        assert len(matches) == 1, "a naive contact has no kernel contact with the same nodes"
+        c = matches[0]
         scale = np.linalg.norm(want["force"])
         assert got["force"][c] == pytest.approx(want["force"], rel=1e-12, abs=1e-12 * scale)
         assert got["torque"][c] == pytest.approx(want["torque"], rel=1e-12, abs=1e-12 * scale * R)
         assert got["delta"][c] == pytest.approx(want["delta"], rel=1e-12)
         assert got["contact_normal"][c] == pytest.approx(want["normal"], abs=1e-12)
         assert got["contact_point"][c] == pytest.approx(want["point"], abs=1e-12 * R)
-        assert sorted(got["nodes"][got["label"] == c].tolist()) == sorted(want["nodes"].tolist())
 
 
 # ---------------------------------------------------------------------------------------------
@@ -188,6 +194,51 @@ def test_sample_matches_numpy_interpolation_and_naive(table, rng):
     outside = grid.origin - grid.spacing * 0.01
     assert not ls_kernel.sample(tab.grid_values, tab.grid_offset[1], *(int(d) for d in tab.grid_dims[1]),
                                 *tab.grid_origin[1], tab.grid_spacing[1], *outside)[0]
+
+
+def test_direction_bins_skip_only_nodes_that_cannot_touch(table, rng):
+    """The binned pair kernel (what the solver runs) gives bit for bit the contacts of
+    the kernel that tests every node, over random poses from touching to just apart."""
+    from lsdem.templates import direction_bins
+
+    templates, tab = table
+    differing = contacts = 0
+    for tn, tg in ((0, 1), (1, 2), (2, 0), (1, 4), (3, 1)):
+        node_range = (tab.node_offset[tn], tab.node_offset[tn + 1])
+        grid = (tab.is_sphere[tg], tab.radius[tg], tab.grid_values, tab.grid_offset[tg],
+                *(int(d) for d in tab.grid_dims[tg]), tab.grid_origin[tg], tab.grid_spacing[tg],
+                tab.bounding_radius[tg])
+        reach = tab.bounding_radius[tn] + tab.bounding_radius[tg]
+        for _ in range(60):
+            q_n, q_g = (q / np.linalg.norm(q) for q in rng.normal(size=(2, 4)))
+            direction = rng.normal(size=3)
+            x_n = direction / np.linalg.norm(direction) * rng.uniform(0.3, 1.0) * reach
+            outputs = []
+            for binned in (False, True):
+                scratch = _scratch()
+                out = scratch[8:]
+                if binned:
+                    result = narrowphase.levelset_pair_binned(
+                        tab.nodes, tab.node_areas, tab.bins[tn], tab.bins[tn + 1], tab.bin_axis, tab.bin_angle,
+                        tab.bin_nodes, tab.link[tn], x_n, q_n, 1e7, 1e-3, *grid, np.zeros(3), q_g, *scratch)
+                else:
+                    result = narrowphase.levelset_pair(tab.nodes, tab.node_areas, *node_range, tab.link[tn], x_n, q_n,
+                                                       1e7, 1e-3, *grid, np.zeros(3), q_g, *scratch)
+                outputs.append((result, [a[:result[0]].copy() for a in out]))
+            (r0, o0), (r1, o1) = outputs
+            contacts += r0[0] > 0
+            differing += r0 != r1 or any(not np.array_equal(a, b) for a, b in zip(o0, o1))
+    assert differing == 0
+    assert contacts > 50  # the poses did touch
+    # every node is in exactly one bin, within its bin's angle of the axis
+    order, axis, angle, counts = direction_bins(templates[0].nodes)
+    assert sorted(order) == list(range(len(templates[0].nodes))) and counts.sum() == len(order)
+    grouped = templates[0].nodes[order]
+    start = 0
+    for b, n in enumerate(counts):
+        d = grouped[start:start + n] / np.linalg.norm(grouped[start:start + n], axis=1, keepdims=True)
+        assert np.all(np.arccos(np.clip(d @ axis[b], -1, 1)) <= angle[b, 0])
+        start += n
 
 
 # ---------------------------------------------------------------------------------------------
