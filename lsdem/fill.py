@@ -17,6 +17,15 @@ class FillError(ValueError):
     """The particles do not fit in the region asked for."""
 
 
+def _drum_sites(inner, half, pitch):
+    """Cubic lattice sites (m, 3) of spacing `pitch`, centred, with r <= inner and |z| <= half."""
+    ticks = np.arange(-inner, inner + 1e-12, pitch)
+    zs = np.arange(-half, half + 1e-12, pitch) if half > 0 else np.zeros(1)
+    gx, gy, gz = np.meshgrid(ticks - ticks.mean(), ticks - ticks.mean(), zs - zs.mean(), indexing="ij")
+    sites = np.stack([gx.ravel(), gy.ravel(), gz.ravel()], axis=1)
+    return sites[np.hypot(sites[:, 0], sites[:, 1]) <= inner]
+
+
 def lattice_fill(count, bounding_radius, drum_radius, drum_length, rng, gap=0.05, clearance=None):
     """Centres (count, 3) in the drum z in [-L/2, L/2], r < R, highest sites first.
 
@@ -29,12 +38,7 @@ def lattice_fill(count, bounding_radius, drum_radius, drum_length, rng, gap=0.05
     half = 0.5 * drum_length - clearance
     if inner <= 0 or half < 0:
         raise FillError(f"particles of bounding radius {bounding_radius:.3g} m do not fit in the drum")
-    ticks = np.arange(-inner, inner + 1e-12, pitch)
-    zs = np.arange(-half, half + 1e-12, pitch) if half > 0 else np.zeros(1)
-    zs = zs - zs.mean()
-    gx, gy, gz = np.meshgrid(ticks - ticks.mean(), ticks - ticks.mean(), zs, indexing="ij")
-    sites = np.stack([gx.ravel(), gy.ravel(), gz.ravel()], axis=1)
-    sites = sites[np.hypot(sites[:, 0], sites[:, 1]) <= inner]
+    sites = _drum_sites(inner, half, pitch)
     if len(sites) < count:
         raise FillError(f"only {len(sites)} particles of bounding radius {bounding_radius:.3g} m fit in the drum "
                         f"(R = {drum_radius} m, L = {drum_length} m); {count} asked for")
@@ -110,11 +114,7 @@ def shape_fill(templates, template_of, drum_radius, drum_length, rng, gap=0.05, 
     half = 0.5 * drum_length - r_eq
     if inner <= 0 or half < 0:
         raise FillError(f"particles of equivalent radius {r_eq:.3g} m do not fit in the drum")
-    ticks = np.arange(-inner, inner + 1e-12, pitch)
-    zs = np.arange(-half, half + 1e-12, pitch) if half > 0 else np.zeros(1)
-    gx, gy, gz = np.meshgrid(ticks - ticks.mean(), ticks - ticks.mean(), zs - zs.mean(), indexing="ij")
-    sites = np.stack([gx.ravel(), gy.ravel(), gz.ravel()], axis=1)
-    sites = sites[np.hypot(sites[:, 0], sites[:, 1]) <= inner]
+    sites = _drum_sites(inner, half, pitch)
     sites = sites[np.lexsort((rng.random(len(sites)), -sites[:, 1]))]
     centres = np.zeros((count, 3))
     orientations = np.zeros((count, 4))

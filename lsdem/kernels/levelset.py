@@ -6,32 +6,34 @@ from ._jit import kernel
 
 
 @kernel
+def _cell(values, offset, nx, ny, nz, ox, oy, oz, spacing, x, y, z):
+    """The cell of body-frame point (x, y, z): (inside_grid, fx, fy, fz, c000 ... c111), the
+    fractional position in the cell (Eq. 5) and its 8 corner values, x-major bits."""
+    fx = (x - ox) / spacing  # Eq. (5)
+    fy = (y - oy) / spacing
+    fz = (z - oz) / spacing
+    if fx < 0.0 or fy < 0.0 or fz < 0.0 or fx > nx - 1 or fy > ny - 1 or fz > nz - 1:
+        return False, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
+    i = min(int(fx), nx - 2)
+    j = min(int(fy), ny - 2)
+    k = min(int(fz), nz - 2)
+    base = offset + (i * ny + j) * nz + k
+    return (True, fx - i, fy - j, fz - k, values[base], values[base + 1], values[base + nz], values[base + nz + 1],
+            values[base + ny * nz], values[base + ny * nz + 1], values[base + ny * nz + nz],
+            values[base + ny * nz + nz + 1])
+
+
+@kernel
 def sample_phi(values, offset, nx, ny, nz, ox, oy, oz, spacing, x, y, z):
     """phi alone at body-frame point (x, y, z): (inside_grid, phi), the same value as ``sample``.
 
     Most nodes tested in a pair are outside the partner; the gradient is then
     not needed, and skipping it halves the cost of those samples.
     """
-    fx = (x - ox) / spacing
-    fy = (y - oy) / spacing
-    fz = (z - oz) / spacing
-    if fx < 0.0 or fy < 0.0 or fz < 0.0 or fx > nx - 1 or fy > ny - 1 or fz > nz - 1:
+    ok, fx, fy, fz, c000, c001, c010, c011, c100, c101, c110, c111 = _cell(
+        values, offset, nx, ny, nz, ox, oy, oz, spacing, x, y, z)
+    if not ok:
         return False, 0.0
-    i = min(int(fx), nx - 2)
-    j = min(int(fy), ny - 2)
-    k = min(int(fz), nz - 2)
-    fx -= i
-    fy -= j
-    fz -= k
-    base = offset + (i * ny + j) * nz + k
-    c000 = values[base]
-    c001 = values[base + 1]
-    c010 = values[base + nz]
-    c011 = values[base + nz + 1]
-    c100 = values[base + ny * nz]
-    c101 = values[base + ny * nz + 1]
-    c110 = values[base + ny * nz + nz]
-    c111 = values[base + ny * nz + nz + 1]
     c00 = c000 + (c001 - c000) * fz
     c01 = c010 + (c011 - c010) * fz
     c10 = c100 + (c101 - c100) * fz
@@ -48,26 +50,10 @@ def sample(values, offset, nx, ny, nz, ox, oy, oz, spacing, x, y, z):
     values[offset + (i * ny + j) * nz + k] is phi at origin + spacing (i, j, k).
     Returns (inside_grid, phi, gx, gy, gz); outside the grid inside_grid is False.
     """
-    fx = (x - ox) / spacing  # Eq. (5)
-    fy = (y - oy) / spacing
-    fz = (z - oz) / spacing
-    if fx < 0.0 or fy < 0.0 or fz < 0.0 or fx > nx - 1 or fy > ny - 1 or fz > nz - 1:
+    ok, fx, fy, fz, c000, c001, c010, c011, c100, c101, c110, c111 = _cell(
+        values, offset, nx, ny, nz, ox, oy, oz, spacing, x, y, z)
+    if not ok:
         return False, 0.0, 0.0, 0.0, 0.0
-    i = min(int(fx), nx - 2)
-    j = min(int(fy), ny - 2)
-    k = min(int(fz), nz - 2)
-    fx -= i
-    fy -= j
-    fz -= k
-    base = offset + (i * ny + j) * nz + k
-    c000 = values[base]
-    c001 = values[base + 1]
-    c010 = values[base + nz]
-    c011 = values[base + nz + 1]
-    c100 = values[base + ny * nz]
-    c101 = values[base + ny * nz + 1]
-    c110 = values[base + ny * nz + nz]
-    c111 = values[base + ny * nz + nz + 1]
     # Eq. (6) factored: interpolate along z, then y, then x
     c00 = c000 + (c001 - c000) * fz
     c01 = c010 + (c011 - c010) * fz
