@@ -204,3 +204,46 @@ def test_a_real_full_disk_keeps_the_last_checkpoint(tmp_path, tmpfs, tiny_refere
     assert status == 0, err
     faultkit.assert_complete_run(run_dir, case_path)
     faultkit.assert_same_run(reference_dir, run_dir)
+
+
+# ----------------------------------------------------------------------------- shtools convert
+def _convert_into_full_disk(tmpfs, capsys):
+    from shtools import cli
+
+    point = tmpfs("size=200k")  # room for the template and a mesh or two, not for every format
+    out = point / "out"
+    anm = faultkit.REPO / "cases" / "shapes" / "degree" / "N03_S0.85.anm"
+    capsys.readouterr()
+    status = cli.main(["convert", str(anm), "--out", str(out), "--mesh-level", "3", "--nodes", "50",
+                       "--cells-per-diameter", "6"])
+    captured = capsys.readouterr()
+    return status, captured, out
+
+
+def test_convert_into_a_full_disk_leaves_only_whole_files(tmpfs, capsys):
+    import trimesh
+
+    from shtools import template as templates
+
+    status, captured, out = _convert_into_full_disk(tmpfs, capsys)
+    assert status == 2 and "Traceback" not in captured.err, captured.err
+    lines = [line for line in captured.err.splitlines() if line.strip()]
+    assert len(lines) == 1 and "No space left on device" in lines[0], lines
+    left = sorted(out.iterdir()) if out.exists() else []
+    assert not [p.name for p in left if p.name.startswith(".")], "a temporary file was left"
+    for path in left:  # whatever was written is whole
+        if path.suffix == ".h5":
+            templates.load(path)
+        elif path.suffix in (".stl", ".ply", ".obj"):
+            assert len(trimesh.load(path, force="mesh").faces) > 0
+
+
+@pytest.mark.xfail(reason="shtools/cli.py cmd_convert writes its outputs one by one into --out and keeps those "
+                          "written before a failure, and trimesh's OSError carries no file name; the fix "
+                          "(stage the outputs, rename them at the end, name the file) belongs to cli.py's owner",
+                   strict=False)
+def test_convert_into_a_full_disk_leaves_nothing_and_names_the_file(tmpfs, capsys):
+    status, captured, out = _convert_into_full_disk(tmpfs, capsys)
+    assert status == 2
+    assert str(out) in captured.err, captured.err
+    assert not out.exists() or not list(out.iterdir()), sorted(p.name for p in out.iterdir())
