@@ -6,7 +6,10 @@ option; never a traceback.
 
 import argparse
 import json
+import os
+import shutil
 import sys
+import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -187,31 +190,43 @@ def cmd_convert(args):
         item, name=Path(args.file).stem, source=str(args.file), diameter=args.diameter,
         mesh_level=args.mesh_level, spacing=args.spacing,
         cells_per_diameter=args.cells_per_diameter, node_count=args.nodes)
+    created = not out.exists()
     out.mkdir(parents=True, exist_ok=True)
+    # Everything is written into a staging folder beside the outputs and moved into
+    # place at the end: a failure (a full disk) leaves --out as it was.
+    staging = Path(tempfile.mkdtemp(dir=out, prefix=f".{template.name}.staging."))
+    current = [None]
+
     def named(suffix):  # not Path.with_suffix: shape names such as N05_S0.85 contain dots
-        return out / f"{template.name}.{suffix}"
+        current[0] = out / f"{template.name}.{suffix}"
+        return staging / f"{template.name}.{suffix}"
 
-    written = []
-    if "h5" in formats:
-        templates.save(template, named("h5"))
-        written.append(named("h5"))
-    mesh = template.mesh()
-    for fmt in MESH_FORMATS:
-        if fmt in formats:
-            meshes.export(mesh, named(fmt))
-            written.append(named(fmt))
-    if "vtp" in formats:  # ParaView also gets the nodes and the level set
-        for data, path in ((node_cloud(template), out / f"{template.name}_nodes.vtp"),
-                           (levelset_image(template.grid), out / f"{template.name}_levelset.vti")):
-            tmp = path.with_name(f".{path.stem}.tmp{path.suffix}")
-            data.save(tmp)
-            tmp.replace(path)
-            written.append(path)
-    summary = template.summary()
-    from .io import atomic_write_text
+    try:
+        if "h5" in formats:
+            templates.save(template, named("h5"))
+        mesh = template.mesh()
+        for fmt in MESH_FORMATS:
+            if fmt in formats:
+                meshes.export(mesh, named(fmt))
+        if "vtp" in formats:  # ParaView also gets the nodes and the level set
+            for data, name in ((node_cloud(template), f"{template.name}_nodes.vtp"),
+                               (levelset_image(template.grid), f"{template.name}_levelset.vti")):
+                current[0] = out / name
+                data.save(staging / name)
+        from .io import atomic_write_text
 
-    atomic_write_text(named("json"), json.dumps(summary, indent=2) + "\n")
-    written.append(named("json"))
+        atomic_write_text(named("json"), json.dumps(template.summary(), indent=2) + "\n")
+        written = []
+        for path in sorted(staging.iterdir()):
+            current[0] = out / path.name
+            os.replace(path, out / path.name)
+            written.append(out / path.name)
+    except OSError as error:
+        raise UsageError(f"{current[0]}: cannot write: {error.strerror or error}") from None
+    finally:
+        shutil.rmtree(staging, ignore_errors=True)
+        if created and not any(out.iterdir()):
+            out.rmdir()
     print(f"{template.name}: volume {template.volume:.4e} m^3, sphericity {template.sphericity:.4f}, "
           f"grid {'x'.join(map(str, template.grid.shape))} at {template.grid.spacing:.3e} m, "
           f"{len(template.nodes)} nodes")

@@ -238,10 +238,6 @@ def test_convert_into_a_full_disk_leaves_only_whole_files(tmpfs, capsys):
             assert len(trimesh.load(path, force="mesh").faces) > 0
 
 
-@pytest.mark.xfail(reason="shtools/cli.py cmd_convert writes its outputs one by one into --out and keeps those "
-                          "written before a failure, and trimesh's OSError carries no file name; the fix "
-                          "(stage the outputs, rename them at the end, name the file) belongs to cli.py's owner",
-                   strict=False)
 def test_convert_into_a_full_disk_leaves_nothing_and_names_the_file(tmpfs, capsys):
     status, captured, out = _convert_into_full_disk(tmpfs, capsys)
     assert status == 2
