@@ -176,7 +176,7 @@ def main(argv=None):
     try:
         return args.handler(args)
     except KeyboardInterrupt:  # Ctrl-C before a run installs its own handler (while importing, say)
-        print(f"lsdem {args.command}: interrupted before anything was run", file=sys.stderr)
+        print(f"lsdem {args.command}: interrupted", file=sys.stderr)
         return 130
     except (CaseError, RunError, AnalysisError, StudyError, TrajectoryError, HarnessError) as error:
         command = args.command if args.command != "reference" else f"reference {args.reference_command}"
