@@ -14,7 +14,8 @@ The schema (SI units; rpm is the only non-SI unit, at the user's edge)::
     seed = 1                   # integer >= 0; left out -> drawn (secrets.randbits(32)) and
                                # recorded, so the resolved case carries it
     [run]                      # optional
-    deterministic = true       # reproducible reductions/ordering (bit-identical reruns)
+    deterministic = true       # bit-identical reruns for a seed; the kernels reduce forces per particle in a
+                               # fixed order, so every run is (for any thread count): false changes nothing today
     threads = 0                # worker threads, 0 = all cores
     [drum]                     # optional: leave out for free-space tests; all three keys required
     radius = 0.1               # m, > 0
