@@ -9,7 +9,6 @@ versions).
 """
 
 import json
-import math
 import os
 import tempfile
 from pathlib import Path
@@ -57,10 +56,6 @@ def _metrics(out, case_id):
         return None
 
 
-def _label(row):
-    return row["shape"] if row.get("degree", 0) in (0, -1) else f"{row['shape']}"
-
-
 def study_figures(out, table, sweep_keys):
     """Write OUT/figures/*.png; returns the paths written."""
     plt = _pyplot()
@@ -102,11 +97,13 @@ def study_figures(out, table, sweep_keys):
         if measure not in done or done[measure].isna().all():
             continue
         for x in ("sphericity", "degree"):
-            if done[x].nunique() < 2:
+            # against N only the SH particles (Fig. 12b): an exact sphere has no degree to compare
+            rows = done[done["degree"] > 0] if x == "degree" else done
+            if rows[x].nunique() < 2:
                 continue
             fig, ax = plt.subplots(figsize=(4.6, 3.4))
             for k, rpm in enumerate(rpms):
-                sub = done[done["rpm"] == rpm].sort_values(x)
+                sub = rows[rows["rpm"] == rpm].sort_values(x)
                 ax.plot(sub[x], sub[measure], "o-", color=colours[k % len(colours)], label=f"{rpm:g} rpm")
             ax.set_xlabel(X_LABELS[x])
             ax.set_ylabel(ylabel)

@@ -19,7 +19,8 @@ started (the end of settling); every time in metrics.json is **rotation time**,
 t - rotation_start_time, in s. The Lacey curve and the mixing-rate fit use
 all frames from the start of rotation on (Eq. 15 with M_0 = 0 at t = 0).
 The *window* (``--window T0 T1``, rotation time) is where the steady-flow
-measures are averaged: angle of repose, coordination number, kinetic
+measures are averaged: angle of repose (the free surface in columns of two
+particle diameters, one in drums smaller than 15 diameters), coordination number, kinetic
 energies, force PDF, velocity field. Left out, it is the second half of the
 rotation (the paper averages over 3-14 s of a 50 s run; a short demo has
 no such steady stretch, and its second half is the best stand-in).
@@ -45,6 +46,10 @@ from . import measures
 
 CHUNK_FRAMES = 32
 """Frames read at a time: a 10,000-particle run then needs ~40 MB, not the whole file."""
+
+
+SMALL_DRUM_DIAMETERS = 15.0
+"""Below this drum radius (in particle diameters) the free surface is found in 1-diameter columns."""
 
 
 class AnalysisError(ValueError):
@@ -132,6 +137,11 @@ def analyze_run(run_dir, window=None, plots=False, cube_factor=3.0, by="volume",
     drum = case.drum
     origin = None if drum is None else np.array([-drum.radius, -drum.radius, -0.5 * drum.length])
 
+    # Small drums (the demo: R = 6 diameters) leave too few surface columns of the measure's
+    # default 2-diameter width once the wall columns are dropped; one diameter keeps enough.
+    repose_options = {}
+    if drum is not None and drum.radius < SMALL_DRUM_DIAMETERS * diameter:
+        repose_options = {"column_width": diameter, "wall_margin": 0.5 * diameter}
     lacey = np.empty(len(rotating))
     coordination = np.empty(len(rotating))
     wall_coordination = np.empty(len(rotating))
@@ -168,7 +178,8 @@ def analyze_run(run_dir, window=None, plots=False, cube_factor=3.0, by="volume",
             if frame not in window_set:
                 continue
             if drum is not None:
-                repose.append(measures.repose_series(position[local:local + 1], radius, drum.radius)[0])
+                repose.append(measures.repose_series(position[local:local + 1], radius, drum.radius,
+                                                     **repose_options)[0])
                 field_positions.append(position[local])
                 field_velocities.append(data["frames/velocity"][local])
             lo, hi = int(offsets[local]), int(offsets[local + 1])
