@@ -178,3 +178,35 @@ def test_a_free_space_run_gets_the_measures_that_need_no_drum(tmp_path):
     np.testing.assert_allclose(metrics["kinetic_energy"]["translational"], [0.5 * 2e-5 * (0.1 * f) ** 2
                                                                             for f in range(4)], rtol=1e-12)
     assert metrics["mixing_rate"] is None  # one particle per cube: the Lacey index is undefined
+
+
+def test_repose_in_a_small_drum_uses_narrow_columns(tmp_path):
+    """R = 6 diameters (the demo's drum): the default 2-diameter columns leave too few
+    surface points; analyze switches to 1-diameter columns and recovers the angle."""
+    rng = np.random.default_rng(5)
+    radius, drum_r, n = 1.5e-3, 0.018, 1500
+    slope = math.tan(math.radians(35.0))
+    points = []
+    while len(points) < n:
+        x, y = rng.uniform(-drum_r, drum_r, 2)
+        if math.hypot(x, y) < drum_r - radius and y + radius < slope * x - 0.002:
+            points.append((x, y, rng.uniform(-0.004, 0.004)))
+    base = np.array(points)
+    case = loads_case(f"seed = 1\n[drum]\nradius = {drum_r}\nlength = 0.012\nrpm = 30.0\n[[particles]]\n"
+                      f"shape = \"sphere\"\ncount = 40\nequivalent_diameter = {2 * radius}\n")
+    (tmp_path / "case.toml").write_text(case_to_toml(case))
+    mesh = trimesh.creation.icosphere(subdivisions=1, radius=radius)
+    species = (base[:, 0] >= 0).astype(np.int64)
+    particles = {"species": species, "template": np.zeros(n, np.int64), "radius": np.full(n, radius),
+                 "mass": np.full(n, 1e-5)}
+    with TrajectoryWriter(tmp_path / "trajectory.h5", particles,
+                          [("s", "0" * 64, np.asarray(mesh.vertices), np.asarray(mesh.faces))]) as writer:
+        writer.set_species(species, rotation_start_time=0.0)
+        for f in range(3):
+            writer.append_frame(0.1 * f, base, np.tile([1.0, 0, 0, 0], (n, 1)), np.zeros((n, 3)), np.zeros((n, 3)),
+                                0.0)
+    from lsdem.analysis import measures
+
+    with pytest.raises(ValueError):  # the measure's defaults cannot fit this bed
+        measures.repose_angle(base, np.full(n, radius), drum_r)
+    assert analyze_run(tmp_path, window=(0.0, 0.2))["repose_angle_deg"] == pytest.approx(35.0, abs=1.5)
