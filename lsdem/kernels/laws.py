@@ -9,8 +9,8 @@ radius and mass, so R* = R_i and m* = m_i).
 
 The normal force is clipped at zero: a damped contact never pulls (as YADE
 does; LIGGGHTS' default ``limitForce off`` lets it turn slightly attractive,
-see ENGINES.md). For the paper's C_n = 0.3 this gives a restitution of ~0.35
-instead of ~0.33.
+see ENGINES.md). For the paper's C_n = 0.3 the clipped law gives a restitution
+of 0.4231 (the Table 1 ODE, tests/lsdem/test_impact.py) instead of 0.3352 unclipped.
 """
 
 import numpy as np
