@@ -39,7 +39,9 @@ def write(case, out, model, packing, records, command_line=""):
         raise ReferenceError("--model multisphere: not available for YADE in this build of the harness "
                              "(use --engine liggghts, or --model sphere/levelset)")
     if model == "levelset":
-        raise ReferenceError("--model levelset: not available in this build of the harness yet")
+        from .levelset import write as write_levelset
+
+        return write_levelset(case, out, packing, records, command_line=command_line)
     out = Path(out)
     dt = packing.dt
     steps = schedule(case, dt)
