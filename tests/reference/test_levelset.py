@@ -23,9 +23,13 @@ Tolerances, from the discretisation (tests/lsdem/test_impact.py gives the causes
 
 Measured here (1000 nodes): lsdem e = 0.4257 (+0.6 %), t_c = 5.21e-4 s (-2.7 %);
 YADE e = 0.4207 (-0.6 %), t_c = 5.35e-4 s (-0.1 %).
+
+Slow: a settling bed of 12 level-set spheres in a box of five ``Wall``s
+(cases/reference/levelset_bed.toml): final bed height and coordination number per engine.
 """
 
 import math
+from pathlib import Path
 
 import pytest
 
@@ -113,3 +117,53 @@ def test_yade_and_lsdem_level_set_spheres_agree(tmp_path_factory, engines_instal
     ours, theirs = measured("lsdem", tmp_path_factory), measured("yade", tmp_path_factory)
     assert theirs["e"] == pytest.approx(ours["e"], rel=0.02)
     assert theirs["duration"] == pytest.approx(ours["duration"], rel=0.05)
+
+
+# ---------------------------------------------------------------------------------------------
+# a small settling bed (slow)
+# ---------------------------------------------------------------------------------------------
+
+BED = CASES / "levelset_bed.toml"
+BED_D = 4e-3
+
+
+def bed_measures(run_dir):
+    """Last frame of a bed run: mean centre height (m), heights (m), coordination number
+    (2 x distinct touching particle pairs / N), distinct wall contacts, kinetic energy per particle (J)."""
+    import numpy as np
+
+    from lsdem.write.trajectory import read_trajectory
+
+    data = read_trajectory(Path(run_dir) / "trajectory.h5")
+    y = data["frames/position"][-1][:, 1]
+    v = data["frames/velocity"][-1]
+    mass = data["particles/mass"]
+    offsets = data["contacts/frame_offset"]
+    last = slice(int(offsets[-2]), int(offsets[-1]))
+    i, j, force = data["contacts/i"][last], data["contacts/j"][last], data["contacts/normal_force"][last]
+    pairs = {(min(a, b), max(a, b)) for a, b, f in zip(i.tolist(), j.tolist(), force.tolist()) if b >= 0 and f > 0}
+    walls = {(a, b) for a, b, f in zip(i.tolist(), j.tolist(), force.tolist()) if b < 0 and f > 0}
+    return {"mean_height": float(y.mean()), "heights": np.sort(y), "coordination": 2.0 * len(pairs) / len(y),
+            "wall_contacts": len(walls), "kinetic": float(0.5 * np.sum(mass * np.sum(v * v, axis=1)) / len(y))}
+
+
+@pytest.mark.slow
+def test_level_set_bed_settles_alike_in_yade_and_lsdem(tmp_path, engines_installed):
+    """12 level-set spheres (200 nodes, 20 cells per diameter) dropped into a 2.5 d x 2.5 d box.
+
+    The box fits a 2 x 2 floor layer, so both engines must put 4 spheres on the floor (centre
+    within 5 % of r: overlap under the bed's weight); the 8 above find their seats by a chaotic
+    path, so the mean centre height is held to 0.1 d (one sphere seated a diameter lower moves it
+    by d / 12) and the coordination number to 0.5 (3 of ~12 contacts). Both must be settled
+    (kinetic energy below lsdem's default settle_energy, 1e-9 J per particle).
+    Measured: mean height lsdem 5.25 mm, YADE 5.28 mm; Z 2.00 vs 1.83 (12 vs 11 pairs).
+    """
+    ours = bed_measures(run_lsdem(BED, tmp_path / "lsdem"))
+    theirs = bed_measures(run_engine(BED, "yade", tmp_path / "yade", model="levelset")[1])
+    for name, got in (("lsdem", ours), ("yade", theirs)):
+        print(f"\nbed {name:5s}: mean centre height {got['mean_height'] * 1e3:.3f} mm, coordination "
+              f"{got['coordination']:.3f}, wall contacts {got['wall_contacts']}, KE {got['kinetic']:.3g} J/particle")
+        assert got["kinetic"] < 1e-9
+        assert sum(abs(h - BED_D / 2) < 0.05 * BED_D / 2 for h in got["heights"]) == 4
+    assert theirs["mean_height"] == pytest.approx(ours["mean_height"], abs=0.1 * BED_D)
+    assert theirs["coordination"] == pytest.approx(ours["coordination"], abs=0.5)
