@@ -1,7 +1,7 @@
 """``lsdem reference ...``: decks, runs, parsing and comparisons with LIGGGHTS and YADE.
 
     lsdem reference deck CASE --engine liggghts|yade --model sphere|multisphere|levelset --out DIR
-                         [--set section.key=value ...]
+                         [--set section.key=value ...] [--spheres K] [--clump-method edt|surface]
     lsdem reference run DIR [--threads N]
     lsdem reference parse DIR --out RUN
     lsdem reference compare RUN_A RUN_B [...] --out DIR [--labels A,B,...]
@@ -34,10 +34,14 @@ def _command_line():
 
 
 def cmd_deck(args):
+    from .deck import clump_options
     from .engines import write_deck
 
-    record = write_deck(args.case, args.engine, args.model, args.out, overrides=args.set or (),
-                        command_line=_command_line())
+    if args.spheres < 1:
+        raise ReferenceError(f"--spheres {args.spheres}: expected an integer >= 1")
+    with clump_options(spheres=args.spheres, method=args.clump_method):
+        record = write_deck(args.case, args.engine, args.model, args.out, overrides=args.set or (),
+                            command_line=_command_line())
     print(f"{args.out}: {record['engine']} deck ({record['model']}), {record['n_particles']} particles, dt "
           f"{record['dt']:.4g} s, {record['settle_steps']} + {record['rotation_steps']} steps, a frame every "
           f"{record['frame_every']}; run it with `lsdem reference run {args.out}`")
@@ -90,6 +94,10 @@ def register(subparsers):
     deck.add_argument("--model", default="sphere", choices=("sphere", "multisphere", "levelset"))
     deck.add_argument("--out", required=True, help="the deck folder to write")
     deck.add_argument("--set", action="append", metavar="section.key=value", help="override a case value")
+    deck.add_argument("--spheres", type=_threads, default=10,
+                      help="--model multisphere: spheres per clump (default 10)")
+    deck.add_argument("--clump-method", default="edt", choices=("edt", "surface"),
+                      help="--model multisphere: the clump fit (shtools.multisphere.fit_clump; default edt)")
     deck.set_defaults(handler=cmd_deck)
 
     run = sub.add_parser("run", help="run the engine on a deck folder")

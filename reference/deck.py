@@ -9,6 +9,9 @@ A deck folder (``lsdem reference deck CASE --engine E --model M --out DIR``)::
                          quaternion0 (N, 4), radius, mass (N,), inertia (N, 3), template (N,),
                          and a drawing mesh per template (template_<k>_vertices/_faces)
     DIR/in.liggghts | DIR/script.py, data files, drum.stl   the engine's input
+    DIR/clump_<k>.txt    --model multisphere: the clump fitted to template k (shtools.multisphere,
+                         K spheres in its principal frame; the fit figures are in deck.json's
+                         "clumps" and in the engine input's header)
     DIR/dumps/           what the engine writes (parse reads it)
     DIR/*.log            what `run` stores
 
@@ -174,3 +177,126 @@ def particle_extent(packing, case, margin_factor=4.0):
         else:
             high[axis] = offset + 2 * r
     return low, high
+
+
+# --------------------------------------------------------------------------
+# multisphere (clump) decks
+# --------------------------------------------------------------------------
+
+CLUMP_DEFAULTS = {"spheres": 10, "method": "edt"}
+CLUMP_METHODS = ("edt", "surface")
+_clump_options = dict(CLUMP_DEFAULTS)
+
+
+class clump_options:
+    """``with clump_options(spheres=K, method=M): write_deck(...)``: the clump fit of
+    ``--model multisphere`` decks (``lsdem reference deck --spheres K --clump-method M``)."""
+
+    def __init__(self, spheres=None, method=None):
+        self.new = {"spheres": spheres if spheres is not None else CLUMP_DEFAULTS["spheres"],
+                    "method": method if method is not None else CLUMP_DEFAULTS["method"]}
+
+    def __enter__(self):
+        self.old = dict(_clump_options)
+        _clump_options.update(self.new)
+        return self
+
+    def __exit__(self, *exc):
+        _clump_options.clear()
+        _clump_options.update(self.old)
+        return False
+
+
+def fit_clumps(packing, out):
+    """Fit a clump to every template of ``packing`` (its principal frame about the centroid);
+    write DIR/clump_<k>.txt (shtools' clump file). Returns a list of dicts: file, clump
+    (shtools Clump), centers, radii, density_scale, report (the fit figures)."""
+    from shtools.multisphere import fit_clump, write_clump
+
+    spheres, method = int(_clump_options["spheres"]), _clump_options["method"]
+    if spheres < 1:
+        raise ReferenceError(f"--spheres {spheres}: expected an integer >= 1")
+    if method not in CLUMP_METHODS:
+        raise ReferenceError(f"--clump-method {method!r}: expected one of {', '.join(CLUMP_METHODS)}")
+    fits = []
+    for k, template in enumerate(packing.templates):
+        try:
+            clump = fit_clump(template, spheres, method=method)
+        except ValueError as error:
+            raise ReferenceError(f"template {k} ({getattr(template, 'name', '')}): clump fit failed ({error})") \
+                from None
+        name = f"clump_{k}.txt"
+        write_clump(Path(out) / name, clump)
+        report = {key: value for key, value in clump.report.items() if not isinstance(value, dict)}
+        fits.append({"file": name, "clump": clump, "centers": np.asarray(clump.centers, float),
+                     "radii": np.asarray(clump.radii, float), "density_scale": float(clump.density_scale),
+                     "report": report})
+    return fits
+
+
+def clump_header(fits, comment="#"):
+    """Deck header lines with each clump fit's figures."""
+    lines = []
+    for k, fit in enumerate(fits):
+        r = fit["report"]
+        lines.append(f"{comment} clump {k} ({fit['file']}): {len(fit['radii'])} spheres by {r.get('method')}, "
+                     f"union volume error {r.get('volume_error', float('nan')):+.4f}, Dice "
+                     f"{r.get('dice', float('nan')):.4f}, surface deviation mean/max "
+                     f"{r.get('surface_deviation_mean', float('nan')):.4f}/{r.get('surface_deviation_max', float('nan')):.4f} D, "
+                     f"inertia error {r.get('inertia_error', float('nan')):.4f}")
+        lines.append(f"{comment}   density_scale {fit['density_scale']:.10g}: the clump material is that much denser "
+                     "so that its mass is the particle's")
+    return lines
+
+
+def clump_record(fits):
+    """The JSON-ready clump part of deck.json."""
+    return [{"file": f["file"], "spheres": int(len(f["radii"])), "density_scale": f["density_scale"],
+             "centers": f["centers"].tolist(), "radii": f["radii"].tolist(), "report": f["report"]} for f in fits]
+
+
+def quaternion_to_matrix(q):
+    """(N, 3, 3) rotation matrices of unit quaternions (N, 4) w x y z (body -> world)."""
+    q = np.asarray(q, float)
+    q = q / np.linalg.norm(q, axis=-1, keepdims=True)
+    w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
+    return np.stack([
+        np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
+        np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
+        np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1)], -2)
+
+
+def matrix_to_quaternion(m):
+    """Unit quaternion w x y z (w >= 0) of a rotation matrix (3, 3)."""
+    m = np.asarray(m, float)
+    t = np.trace(m)
+    if t > 0:
+        s = 2.0 * math.sqrt(t + 1.0)
+        q = [0.25 * s, (m[2, 1] - m[1, 2]) / s, (m[0, 2] - m[2, 0]) / s, (m[1, 0] - m[0, 1]) / s]
+    elif m[0, 0] > m[1, 1] and m[0, 0] > m[2, 2]:
+        s = 2.0 * math.sqrt(1.0 + m[0, 0] - m[1, 1] - m[2, 2])
+        q = [(m[2, 1] - m[1, 2]) / s, 0.25 * s, (m[0, 1] + m[1, 0]) / s, (m[0, 2] + m[2, 0]) / s]
+    elif m[1, 1] > m[2, 2]:
+        s = 2.0 * math.sqrt(1.0 + m[1, 1] - m[0, 0] - m[2, 2])
+        q = [(m[0, 2] - m[2, 0]) / s, (m[0, 1] + m[1, 0]) / s, 0.25 * s, (m[1, 2] + m[2, 1]) / s]
+    else:
+        s = 2.0 * math.sqrt(1.0 + m[2, 2] - m[0, 0] - m[1, 1])
+        q = [(m[1, 0] - m[0, 1]) / s, (m[0, 2] + m[2, 0]) / s, (m[1, 2] + m[2, 1]) / s, 0.25 * s]
+    q = np.asarray(q)
+    q /= np.linalg.norm(q)
+    return -q if q[0] < 0 else q
+
+
+def kabsch_pose(body, world, previous, weight=1e-8):
+    """(origin (3,), rotation (3, 3)) with world ~ origin + R @ body for member centres
+    ``body`` (K, 3) and ``world`` (K, 3). ``previous`` (3, 3): the last pose, which picks the
+    rotation a degenerate set (collinear centres: a spin about their line is not seen) leaves
+    free; its pull is ``weight`` of the members' spread (no bias otherwise)."""
+    cb, cw = body.mean(axis=0), world.mean(axis=0)
+    a, b = body - cb, world - cw
+    m = b.T @ a
+    m = m + weight * max(float(np.sum(a * a)), 1e-300) * previous
+    u, _, vt = np.linalg.svd(m)
+    d = np.sign(np.linalg.det(u @ vt)) or 1.0
+    r = u @ np.diag([1.0, 1.0, d]) @ vt
+    return cw - r @ cb, r

@@ -12,6 +12,16 @@ vx vy vz omegax omegay omegaz, sorted by id), contacts.dump (``compute pair/gran
 force_normal``), walls.dump (``compute wall/gran/local id force_normal``) and start.dump
 (one snapshot when the drum starts turning: species are assigned from it).
 
+Model ``multisphere``: no particles.data; each template's clump (shtools.multisphere.fit_clump,
+``--spheres``/``--clump-method``) is written as clump_<k>.txt (shtools' clump file) and
+clump_<k>.liggghts (plain x y z r for ``fix particletemplate/multisphere``, density x
+density_scale, mass and inertia_tensor the particle's). Each particle is inserted by its own
+``fix insert/pack`` (``insert_every once``, ``orientation constant`` lsdem's quaternion, lsdem's
+velocities) into a 2e-7 m box about lsdem's position; ``fix multisphere`` integrates. The
+insertions act during a first step, after which the step counter is reset to 0 (the clumps
+start one step, dt, ahead of lsdem's packing). particles.dump/start.dump then hold the member
+spheres (id mol x y z ...); reference.liggghts.parse recovers each clump's pose.
+
 Plane walls of the case (axis-aligned only) become meshed rectangles (planeK.stl) spanning the box:
 ``compute wall/gran/local`` works with mesh walls only. The wall dump's mesh index m is the m-th
 entry of deck.json's ``wall_ids`` (-1 the drum, -10-k the case's plane k, as in lsdem's trajectories).
@@ -23,10 +33,12 @@ from pathlib import Path
 import numpy as np
 
 from .. import geometry, mapping as maps
-from ..deck import axis_plane, drum_record, particle_extent, schedule, write_deck_json, write_particles
+from ..deck import (axis_plane, clump_header, clump_record, drum_record, fit_clumps, particle_extent, schedule,
+                    write_deck_json, write_particles)
 from ..errors import ReferenceError
 
 PARTICLE_COLUMNS = ("id", "x", "y", "z", "vx", "vy", "vz", "omegax", "omegay", "omegaz")
+MS_PARTICLE_COLUMNS = ("id", "mol", "x", "y", "z", "vx", "vy", "vz", "omegax", "omegay", "omegaz")
 CONTACT_COLUMNS = ("c_pairs[1]", "c_pairs[2]", "c_pairs[4]", "c_pairs[5]", "c_pairs[6]")
 WALL_COLUMNS = tuple(f"c_wallforces[{k}]" for k in range(1, 7))
 FILES = {"input": "in.liggghts", "data": "particles.data", "mesh": "drum.stl",
@@ -39,7 +51,7 @@ def write(case, out, model, packing, records, command_line=""):
     if model == "levelset":
         raise ReferenceError("--model levelset: LIGGGHTS has no level-set bodies (superquadrics are not compiled "
                              "into Debian's LIGGGHTS 3.8 either); use --engine yade, or --model sphere/multisphere")
-    if model != "sphere":
+    if model not in ("sphere", "multisphere"):
         raise ReferenceError(f"--model {model}: not available for LIGGGHTS in this build of the harness")
     out = Path(out)
     dt = packing.dt
@@ -47,6 +59,15 @@ def write(case, out, model, packing, records, command_line=""):
     mapping = maps.liggghts_mapping(case, dt)
     v = mapping.values
     r_min = float(packing.radius.min())
+    fits = None
+    if model == "multisphere":
+        fits = fit_clumps(packing, out)
+        for k, fit in enumerate(fits):
+            name = f"clump_{k}.liggghts"
+            geometry.atomic_write(out / name, "\n".join(" ".join(f"{x:.17g}" for x in row) for row in np.column_stack(
+                [fit["centers"], fit["radii"]])) + "\n")
+            fit["liggghts_file"] = name
+        r_min = min(float(np.min(f["radii"])) for f in fits)
     low, high = particle_extent(packing, case)
 
     drum = None
@@ -57,18 +78,30 @@ def write(case, out, model, packing, records, command_line=""):
         drum = drum_record(case, segments, geometry.polygon_radius(case.drum.radius, segments))
         drum["triangles"] = int(len(faces))
 
-    _write_data(out / FILES["data"], packing, low, high, case)
+    files = dict(FILES)
+    if fits is None:
+        _write_data(out / FILES["data"], packing, low, high, case)
+    else:
+        del files["data"]
 
     lines = _header(case, model, packing, mapping, steps, command_line)
-    lines += _script(case, packing, v, steps, low, high, drum, r_min, out)
+    if fits is not None:
+        lines[3] = (f"# {packing.count} clumps (one per particle, fitted to its template: clump_<k>.txt), inserted "
+                    "one by one at lsdem's seeded positions and orientations")
+        lines[4:4] = clump_header(fits)
+    lines += _script(case, packing, v, steps, low, high, drum, r_min, out, fits)
     wall_ids = ([-1] if drum is not None else []) + [-10 - k for k in range(len(case.walls))]
     geometry.atomic_write(out / FILES["input"], "\n".join(lines) + "\n")
 
     record = {"engine": "liggghts", "model": model, "case": "case.toml", "case_source": str(case.source),
               "n_particles": packing.count, "dt": dt, **steps, "settle_mode": case.time.settle_mode,
-              "settle_energy": case.time.settle_energy, "drum": drum, "wall_ids": wall_ids, "files": FILES,
-              "columns": {"particles": PARTICLE_COLUMNS, "contacts": CONTACT_COLUMNS, "walls": WALL_COLUMNS},
+              "settle_energy": case.time.settle_energy, "drum": drum, "wall_ids": wall_ids, "files": files,
+              "columns": {"particles": PARTICLE_COLUMNS if fits is None else MS_PARTICLE_COLUMNS,
+                          "contacts": CONTACT_COLUMNS, "walls": WALL_COLUMNS},
               "mapping": mapping.to_dict(), "command_line": command_line}
+    if fits is not None:
+        record["clumps"] = clump_record(fits)
+        record["n_atoms"] = int(sum(len(fits[t]["radii"]) for t in packing.template))
     write_particles(out / "particles.npz", packing, records)
     write_deck_json(out, record)
     return record
@@ -92,7 +125,7 @@ def _header(case, model, packing, mapping, steps, command_line):
     return lines
 
 
-def _script(case, packing, v, steps, low, high, drum, r_min, out):
+def _script(case, packing, v, steps, low, high, drum, r_min, out, fits=None):
     g = np.asarray(case.time.gravity, float)
     e = v["restitution"]
     lines = [
@@ -104,7 +137,9 @@ def _script(case, packing, v, steps, low, high, drum, r_min, out):
         "units si",
         "processors * 1 1  # MPI ranks split along x",
         "",
-        f"read_data {FILES['data']}",
+        f"read_data {FILES['data']}" if fits is None else
+        f"region domain block {low[0]:.12g} {high[0]:.12g} {low[1]:.12g} {high[1]:.12g} {low[2]:.12g} {high[2]:.12g} "
+        "units box\ncreate_box 2 domain",
         f"neighbor {0.2 * r_min:.6g} bin  # skin 0.1 d",
         "neigh_modify delay 0",
         "",
@@ -143,9 +178,13 @@ def _script(case, packing, v, steps, low, high, drum, r_min, out):
     if meshes:
         lines.append(f"fix walls all wall/gran {wall_model} mesh n_meshes {len(meshes)} meshes {' '.join(meshes)} "
                      "limitForce on")
+    columns = PARTICLE_COLUMNS
+    if fits is None:
+        lines += ["", "fix integr all nve/sphere"]
+    else:
+        lines += [""] + _clump_lines(case, packing, fits)
+        columns = MS_PARTICLE_COLUMNS
     lines += [
-        "",
-        "fix integr all nve/sphere",
         "compute ket all ke",
         "compute ker all erotate/sphere",
         "variable kpp equal (c_ket+c_ker)/atoms",
@@ -161,8 +200,9 @@ def _script(case, packing, v, steps, low, high, drum, r_min, out):
     if has_walls:
         lines.append("compute wallforces all wall/gran/local id force_normal")
     fe = steps["frame_every"]
-    lines += [f"dump dp all custom {fe} {FILES['particles']} {' '.join(PARTICLE_COLUMNS)}",
-              "dump_modify dp sort id format \"%d" + " %.12e" * (len(PARTICLE_COLUMNS) - 1) + "\"",
+    integer = "%d %d" if fits is not None else "%d"
+    lines += [f"dump dp all custom {fe} {FILES['particles']} {' '.join(columns)}",
+              f"dump_modify dp sort id format \"{integer}" + " %.12e" * (len(columns) - len(integer.split())) + "\"",
               f"dump dc all local {fe} {FILES['contacts']} {' '.join(CONTACT_COLUMNS)}",
               "dump_modify dc format \"%.0f %.0f %.10e %.10e %.10e\""]
     if has_walls:
@@ -183,8 +223,8 @@ def _script(case, packing, v, steps, low, high, drum, r_min, out):
     lines += ["",
               "# the drum starts: a snapshot for the species (x < 0 blue), then turn",
               f"print \"${{st}}\" file {FILES['rotation']}",
-              f"dump ds all custom 1 {FILES['start']} {' '.join(PARTICLE_COLUMNS)}",
-              "dump_modify ds sort id format \"%d" + " %.12e" * (len(PARTICLE_COLUMNS) - 1) + "\"",
+              f"dump ds all custom 1 {FILES['start']} {' '.join(columns)}",
+              f"dump_modify ds sort id format \"{integer}" + " %.12e" * (len(columns) - len(integer.split())) + "\"",
               "run 0",
               "undump ds"]
     if drum is not None and drum["rpm"] != 0:
@@ -194,6 +234,58 @@ def _script(case, packing, v, steps, low, high, drum, r_min, out):
     rotation = steps["rotation_steps"]
     if rotation > 0:
         lines.append(f"run {rotation}")
+    return lines
+
+
+def _primes(count, start=10007):
+    """``count`` primes above ``start`` (LIGGGHTS' seeds must be primes > 10000)."""
+    found, n = [], start
+    while len(found) < count:
+        if all(n % d for d in range(2, int(n ** 0.5) + 1)):
+            found.append(n)
+        n += 2
+    return found
+
+
+def _clump_lines(case, packing, fits):
+    """Templates, distributions and one insertion per particle (at lsdem's pose), then fix multisphere."""
+    density = case.material.density
+    seeds = _primes(2 * len(fits) + 1)
+    lines = ["# clumps: one particletemplate/multisphere per lsdem template; the material is density_scale times",
+             "# denser (the union's mass is the particle's); mass and inertia_tensor are given as the particle's",
+             "# (principal frame: the clump file's frame), so LIGGGHTS' Monte Carlo only places the centre of mass"]
+    for k, fit in enumerate(fits):
+        n_k = int(np.count_nonzero(packing.template == k))
+        if n_k == 0:
+            continue
+        first = int(np.flatnonzero(packing.template == k)[0])
+        mass, inertia = float(packing.mass[first]), packing.inertia[first]
+        lines += [f"fix pts{k} all particletemplate/multisphere {seeds[2 * k]} atom_type 1 density constant "
+                  f"{density * fit['density_scale']:.12g} nspheres {len(fit['radii'])} ntry 1000000 spheres file "
+                  f"{fit['liggghts_file']} scale 1.0 type 1 mass {mass:.12g} inertia_tensor {inertia[0]:.12g} 0 0 "
+                  f"{inertia[1]:.12g} 0 {inertia[2]:.12g} use_density",
+                  f"fix pdd{k} all particledistribution/discrete {seeds[2 * k + 1]} 1 pts{k} 1.0"]
+    half = 1e-7
+    lines.append(f"# particle k is inserted alone into a {2 * half:g} m box about lsdem's position, with lsdem's "
+                 "orientation (orientation constant) and velocities")
+    for i in range(packing.count):
+        x, q = packing.position[i], packing.quaternion[i]
+        u, w = packing.velocity[i], packing.angular_velocity[i]
+        lines.append(f"region r{i} block {x[0] - half:.12g} {x[0] + half:.12g} {x[1] - half:.12g} {x[1] + half:.12g} "
+                     f"{x[2] - half:.12g} {x[2] + half:.12g} units box volume_limit 1e-30")
+        extra = ""
+        if np.any(u != 0):
+            extra += f" vel constant {u[0]:.12g} {u[1]:.12g} {u[2]:.12g}"
+        if np.any(w != 0):
+            extra += f" omega constant {w[0]:.12g} {w[1]:.12g} {w[2]:.12g}"
+        lines.append(f"fix ins{i} all insert/pack seed {seeds[-1]} distributiontemplate pdd{packing.template[i]} "
+                     f"insert_every once overlapcheck no orientation constant {q[0]:.12g} {q[1]:.12g} {q[2]:.12g} "
+                     f"{q[3]:.12g}{extra} all_in no particles_in_region 1 region r{i}")
+    lines += ["fix integr all multisphere",
+              "# the insertions act on the first step: take it, then count lsdem's steps from the clumps' start",
+              "run 1",
+              "reset_timestep 0"]
+    lines += [f"unfix ins{i}" for i in range(packing.count)]
     return lines
 
 

@@ -6,6 +6,9 @@ is the force on the first particle) and start.dump (the snapshot at the start of
 rotation), checks them against deck.json (columns, particle count and ids, frame
 steps; every error names the file and line), and yields :class:`reference.runfolder.Frame`
 objects in lsdem's particle order (atom id k+1 is lsdem's particle k).
+Multisphere decks dump member spheres (id mol x y z ...): each clump's pose is recovered by
+a Kabsch fit of its members to the clump's body-frame centres (:class:`_Clumps`), contacts
+are mapped from member atoms to their clumps.
 Frames written twice at a run boundary (same timestep) are kept once.
 """
 
@@ -13,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..deck import read_deck, read_particles
+from ..deck import kabsch_pose, matrix_to_quaternion, quaternion_to_matrix, read_deck, read_particles
 from ..dumps import DumpError, read_lammps
 from ..errors import ReferenceError
 from ..runfolder import Frame, species_from
@@ -65,6 +68,8 @@ def frames(deck_dir, record=None):
     """(species, rotation start time s or None, iterator of Frame) from a LIGGGHTS deck folder."""
     deck_dir = Path(deck_dir)
     record = record or read_deck(deck_dir)
+    if record.get("model") == "multisphere":
+        return _clump_frames(deck_dir, record)
     files, columns = record["files"], record["columns"]
     n, dt = int(record["n_particles"]), float(record["dt"])
     omega = record["drum"]["omega"] if record.get("drum") else 0.0
@@ -106,6 +111,132 @@ def frames(deck_dir, record=None):
                         angle, contacts)
 
     return species, start_time, generate()
+
+
+class _Clumps:
+    """Member atoms -> clump poses. Atoms are grouped by ``mol`` (LIGGGHTS' body id); body b is
+    matched to lsdem's particle by its centre at the first frame (nearest initial position).
+    The pose is a Kabsch fit of the member positions (atom id order = the clump file's order)
+    to the clump's body-frame centres, pulled (1e-8) towards the last pose so that collinear
+    centres (a spin about their line is invisible) keep their last orientation about that line.
+    Angular velocity: the members' mean omega (fix multisphere gives each member the body's);
+    velocity: the members' v - omega x (x - centre), averaged."""
+
+    def __init__(self, record, arrays, path):
+        self.path = path
+        self.template = np.asarray(arrays["template"], np.int64)
+        self.n = len(self.template)
+        self.centers = [np.asarray(c["centers"], float) for c in record["clumps"]]
+        self.d = 2.0 * float(np.max(arrays["radius"]))
+        self.position0 = np.asarray(arrays["position0"], float)
+        self.rotation = quaternion_to_matrix(np.asarray(arrays["quaternion0"], float))
+        self.mol_to_k = None  # LIGGGHTS body (mol) id -> lsdem's particle index
+        self.members = None   # per particle: row indices into the frame (sorted by id)
+        self.atom_owner = None
+
+    def _match(self, rows, step, line):
+        """mol id -> lsdem's particle, from a frame at lsdem's initial positions (the first one)."""
+        mol = rows[:, 1].astype(np.int64)
+        bodies = np.unique(mol)
+        if len(bodies) != self.n:
+            raise DumpError(self.path, line, f"timestep {step}: {len(bodies)} clumps (mol ids), the deck {self.n}")
+        self.mol_to_k = {}
+        for b in bodies:
+            centre = rows[mol == b, 2:5].mean(axis=0)
+            k = int(np.argmin(np.linalg.norm(self.position0 - centre, axis=1)))
+            if k in self.mol_to_k.values():
+                raise DumpError(self.path, line, f"timestep {step}: two clumps nearest lsdem's particle {k}")
+            self.mol_to_k[int(b)] = k
+
+    def _members(self, rows, step, line):
+        mol = rows[:, 1].astype(np.int64)
+        members, owner = [None] * self.n, np.full(len(rows), -1, np.int64)
+        for b, k in self.mol_to_k.items():
+            index = np.flatnonzero(mol == b)
+            if len(index) != len(self.centers[self.template[k]]):
+                raise DumpError(self.path, line, f"timestep {step}: clump mol {b} has {len(index)} spheres, "
+                                f"particle {k}'s clump {len(self.centers[self.template[k]])}")
+            members[k] = index
+            owner[index] = k
+        self.members, self.atom_owner = members, owner
+
+    def pose(self, rows, step, line):
+        if self.mol_to_k is None:
+            self._match(rows, step, line)
+        self._members(rows, step, line)
+        n = self.n
+        position, velocity, omega = np.zeros((n, 3)), np.zeros((n, 3)), np.zeros((n, 3))
+        quaternion = np.zeros((n, 4))
+        for k, index in enumerate(self.members):
+            body = self.centers[self.template[k]]
+            world = rows[index, 2:5]
+            origin, r = kabsch_pose(body, world, self.rotation[k])
+            residual = float(np.max(np.linalg.norm(world - (origin + body @ r.T), axis=1)))
+            if residual > 1e-3 * self.d:
+                raise DumpError(self.path, line, f"timestep {step}: particle {k}'s spheres are {residual:.3g} m off "
+                                "a rigid copy of its clump (member order or clump file mismatch)")
+            self.rotation[k] = r
+            w = rows[index, 8:11].mean(axis=0)
+            v = rows[index, 5:8] - np.cross(w, world - origin)
+            position[k], velocity[k], omega[k] = origin, v.mean(axis=0), w
+            quaternion[k] = matrix_to_quaternion(r)
+        return position, quaternion, velocity, omega
+
+
+def _clump_frames(deck_dir, record):
+    files, columns = record["files"], record["columns"]
+    n, dt = int(record["n_particles"]), float(record["dt"])
+    atoms = int(record["n_atoms"])
+    omega = record["drum"]["omega"] if record.get("drum") else 0.0
+    arrays, _ = read_particles(deck_dir)
+    particles_path = deck_dir / files["particles"]
+    if not particles_path.exists():
+        raise ReferenceError(f"{particles_path}: missing; run the deck first (`lsdem reference run {deck_dir}`)")
+    start_path = deck_dir / files["start"]
+    if not start_path.exists():
+        raise ReferenceError(f"{start_path}: missing: the run did not reach the start of rotation "
+                             f"(see {deck_dir / 'stdout.log'})")
+    snapshots = list(_particle_frames(start_path, columns["particles"], atoms))
+    if not snapshots:
+        raise DumpError(start_path, 0, "holds no frame")
+    start_step, start_rows, start_line = snapshots[0]
+    first = next(iter(_particle_frames(particles_path, columns["particles"], atoms)), None)
+    if first is None:
+        raise DumpError(particles_path, 0, "holds no frame")
+    matcher = _Clumps(record, arrays, particles_path)
+    matcher._match(first[1], first[0], first[2])
+    start_clumps = _Clumps(record, arrays, start_path)
+    start_clumps.mol_to_k = matcher.mol_to_k
+    species = species_from(start_clumps.pose(start_rows, start_step, start_line)[0])
+    contacts_path = deck_dir / files["contacts"]
+    wall_ids = np.asarray(record.get("wall_ids", []), np.int64)
+    walls_path = deck_dir / files["walls"] if len(wall_ids) else None
+    if not contacts_path.exists():
+        raise ReferenceError(f"{contacts_path}: missing; the run wrote no contact dump")
+
+    def generate():
+        clumps = _Clumps(record, arrays, particles_path)
+        clumps.mol_to_k = matcher.mol_to_k
+        pair_stream = _local_frames(contacts_path, columns["contacts"])
+        wall_stream = _local_frames(walls_path, columns["walls"]) if walls_path is not None else None
+        pair_state, wall_state = {}, {}
+        last = None
+        for step, rows, line in _particle_frames(particles_path, columns["particles"], atoms):
+            if step == last:
+                continue
+            last = step
+            pairs = _contacts_at(pair_stream, step, contacts_path, pair_state)
+            walls = _contacts_at(wall_stream, step, walls_path, wall_state) if wall_stream is not None else None
+            position, quaternion, velocity, spin = clumps.pose(rows, step, line)
+            contacts = _contacts(pairs, walls, atoms, contacts_path, walls_path, step, wall_ids)
+            owner = clumps.atom_owner
+            contacts["i"] = owner[contacts["i"]]
+            j = contacts["j"]
+            contacts["j"] = np.where(j >= 0, owner[np.maximum(j, 0)], j)
+            angle = omega * max(0, step - start_step) * dt
+            yield Frame(step, step * dt, position, quaternion, velocity, spin, angle, contacts)
+
+    return species, start_step * dt, generate()
 
 
 def _contacts(pairs, walls, n, pairs_path, walls_path, step, wall_ids):

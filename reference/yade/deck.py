@@ -10,7 +10,10 @@ Files written into DIR (besides deck.json, case.toml, particles.npz; see referen
                     turned by a RotationEngine once settled (end plates included: a spinning
                     ``Wall`` does not drag spheres, ENGINES.md)
 
-Models: ``sphere`` (Hertz-Mindlin spheres). Plane walls of the case (axis-aligned) are
+Models: ``sphere`` (Hertz-Mindlin spheres), ``multisphere`` (one YADE clump per particle,
+fitted by shtools.multisphere and written as clump_<k>.txt; members are placed at lsdem's
+position and orientation; frames give the pose of lsdem's body frame, recovered from the
+clump's state and the constant offset of YADE's principal frame found at creation). Plane walls of the case (axis-aligned) are
 ``Wall`` bodies with the ``Wall`` material of the mapping.
 
 The script writes DIR/dumps/frames.txt (every frame_every steps) and
@@ -25,19 +28,18 @@ from pathlib import Path
 import numpy as np
 
 from .. import geometry, mapping as maps
-from ..deck import axis_plane, drum_record, schedule, write_deck_json, write_particles
+from ..deck import (axis_plane, clump_header, clump_record, drum_record, fit_clumps, schedule, write_deck_json,
+                    write_particles)
 from ..dumps import YADE_MAGIC
 from ..errors import ReferenceError
 
+CLUMP_DISCRETIZATION = 30
 FILES = {"input": "script.py", "data": "particles.txt", "mesh": "drum.stl", "frames": "dumps/frames.txt",
          "start": "dumps/start.txt", "log": "stdout.log"}
 
 
 def write(case, out, model, packing, records, command_line=""):
     """Write the YADE deck for ``case`` into ``out`` (a prepared folder). Returns deck.json's dict."""
-    if model == "multisphere":
-        raise ReferenceError("--model multisphere: not available for YADE in this build of the harness "
-                             "(use --engine liggghts, or --model sphere/levelset)")
     if model == "levelset":
         from .levelset import write as write_levelset
 
@@ -49,6 +51,9 @@ def write(case, out, model, packing, records, command_line=""):
     mapping = maps.yade_mapping(case, dt, wall_kind="facet" if case.drum is not None else "wall", inertia=inertia)
     v = mapping.values
     r_min = float(packing.radius.min())
+    fits = fit_clumps(packing, out) if model == "multisphere" else None
+    if fits is not None:
+        r_min = min(float(np.min(f["radii"])) for f in fits)
     drum = None
     if case.drum is not None:
         segments = geometry.segments_for(case.drum.radius, r_min)
@@ -72,16 +77,31 @@ def write(case, out, model, packing, records, command_line=""):
                           "frictionAngle": v["friction_angle"]},
         "BETAN": v["betan"], "BETAS": v["betas"], "ETA": v["eta"], "KROT": v.get("krot", 0.0),
         "FRAMES": FILES["frames"], "START": FILES["start"], "MAGIC": YADE_MAGIC,
+        "MODEL": model,
     }
+    if fits is not None:
+        constants.update({
+            "CLUMPS": [np.column_stack([f["centers"], f["radii"]]).tolist() for f in fits],
+            "DENSITY_SCALE": [f["density_scale"] for f in fits],
+            "TEMPLATE": [int(t) for t in packing.template], "MASS": [float(m) for m in packing.mass],
+            "DISCRETIZATION": CLUMP_DISCRETIZATION})
     lines = [f"# YADE 2023.02a script written by `lsdem reference deck` (reference/yade/deck.py)",
              f"# run: yade -n -x script.py   (in this folder; -jN for N OpenMP threads)",
              f"# case: {case.source} (resolved copy: case.toml), seed {case.seed}, model {model}",
              f"# command: {command_line}" if command_line else "#",
-             f"# {packing.count} spheres (volume-equivalent radius), lsdem's seeded initial packing in particles.txt",
+             f"# {packing.count} spheres (volume-equivalent radius), lsdem's seeded initial packing in particles.txt"
+             if fits is None else
+             f"# {packing.count} clumps (one per particle: clump_<k>.txt fitted to its template), at lsdem's seeded "
+             "positions and orientations (particles.txt)",
              f"# time step {dt:.6g} s = {dt / packing.t_rayleigh:.3f} Rayleigh time, 1/{packing.t_hertz / dt:.1f} "
              "Hertz time (lsdem's choice for the case)",
              f"# protocol: settle {steps['settle_steps']} steps ({case.time.settle_mode} mode), then turn "
              f"{steps['rotation_steps']} steps; a frame every {steps['frame_every']} steps", "#"]
+    if fits is not None:
+        lines += clump_header(fits)
+        lines += [f"# clumps: O.bodies.appendClumped(members, discretization={CLUMP_DISCRETIZATION}) (YADE integrates "
+                  "the union on a grid), member density = density x density_scale; the clump's mass is then set to "
+                  "the particle's and its inertia scaled by the same factor (YADE's principal frame kept)", "#"]
     lines += mapping.header("#")
     if drum:
         lines += [f"# drum: {drum['triangles']} facets, {drum['segments']} segments around, vertex radius "
@@ -97,6 +117,8 @@ def write(case, out, model, packing, records, command_line=""):
               "n_particles": packing.count, "dt": dt, **steps, "settle_mode": case.time.settle_mode,
               "settle_energy": case.time.settle_energy, "drum": drum, "planes": planes, "files": FILES,
               "mapping": mapping.to_dict(), "command_line": command_line}
+    if fits is not None:
+        record["clumps"] = clump_record(fits)
     write_particles(out / "particles.npz", packing, records)
     write_deck_json(out, record)
     return record
@@ -126,11 +148,69 @@ assert data.shape == (N, 14), f"particles.txt holds {data.shape}, expected ({N},
 particle_mat = O.materials.append(FrictMat(label="particles", **PARTICLE_MATERIAL))
 facet_mat = O.materials.append(FrictMat(label="facets", **FACET_MATERIAL))
 wall_mat = O.materials.append(FrictMat(label="walls", **WALL_MATERIAL))
+
+
+def qmul(a, b):
+    return (a[0] * b[0] - a[1] * b[1] - a[2] * b[2] - a[3] * b[3], a[0] * b[1] + a[1] * b[0] + a[2] * b[3] - a[3] * b[2],
+            a[0] * b[2] - a[1] * b[3] + a[2] * b[0] + a[3] * b[1], a[0] * b[3] + a[1] * b[2] - a[2] * b[1] + a[3] * b[0])
+
+
+def qconj(a):
+    return (a[0], -a[1], -a[2], -a[3])
+
+
+def qrot(a, v):
+    r = qmul(qmul(a, (0.0, v[0], v[1], v[2])), qconj(a))
+    return (r[1], r[2], r[3])
+
+
+def qtuple(ori):
+    axis, angle = ori.toAxisAngle()
+    s = math.sin(0.5 * angle)
+    return (math.cos(0.5 * angle), axis[0] * s, axis[1] * s, axis[2] * s)
+
+
+PARTICLE_IDS = []  # YADE body id of lsdem's particle k (the sphere, or the clump)
+OWNER = {}  # YADE body id (sphere or clump member) -> lsdem's particle index
+OFFSET = []  # clumps: (lsdem's centre in YADE's clump frame, lsdem's body frame in YADE's clump frame)
+if MODEL == "multisphere":
+    clump_mats = [O.materials.append(FrictMat(label="clump%d" % t, **dict(PARTICLE_MATERIAL, density=PARTICLE_MATERIAL["density"] * s)))
+                  for t, s in enumerate(DENSITY_SCALE)]
 for k, row in enumerate(data):
-    body = utils.sphere(tuple(row[0:3]), float(row[3]), material=particle_mat)
-    body.state.vel = tuple(row[4:7])
-    body.state.angVel = tuple(row[7:10])
-    assert O.bodies.append(body) == k  # YADE id k is lsdem's particle k
+    if MODEL != "multisphere":
+        body = utils.sphere(tuple(row[0:3]), float(row[3]), material=particle_mat)
+        body.state.vel = tuple(row[4:7])
+        body.state.angVel = tuple(row[7:10])
+        assert O.bodies.append(body) == k  # YADE id k is lsdem's particle k
+        PARTICLE_IDS.append(k)
+        OWNER[k] = k
+        OFFSET.append(None)
+        continue
+    t = TEMPLATE[k]
+    q0 = tuple(float(x) for x in row[10:14])
+    norm = math.sqrt(sum(x * x for x in q0))
+    q0 = tuple(x / norm for x in q0)
+    members = []
+    for x, y, z, r in CLUMPS[t]:
+        c = qrot(q0, (x, y, z))
+        members.append(utils.sphere((row[0] + c[0], row[1] + c[1], row[2] + c[2]), r, material=clump_mats[t]))
+    cid, mids = O.bodies.appendClumped(members, discretization=DISCRETIZATION)
+    st = O.bodies[cid].state
+    yade_mass = st.mass
+    factor = MASS[k] / yade_mass
+    st.mass = MASS[k]
+    st.inertia = st.inertia * factor
+    qy = qtuple(st.ori)
+    d = (row[0] - st.pos[0], row[1] - st.pos[1], row[2] - st.pos[2])
+    OFFSET.append((qrot(qconj(qy), d), qmul(qconj(qy), q0)))
+    st.vel = tuple(row[4:7])
+    st.angVel = tuple(row[7:10])
+    PARTICLE_IDS.append(cid)
+    OWNER[cid] = k
+    OWNER.update({m: k for m in mids})
+    print("yade: clump %d: %d spheres, mass of the union (discretization %d, density x %.6g) %.10e kg, set to the "
+          "particle's %.10e kg (ratio %.6f)" % (k, len(mids), DISCRETIZATION, DENSITY_SCALE[t], yade_mass, MASS[k],
+                                                yade_mass / MASS[k]), flush=True)
 WALL_ID = {}  # YADE body id -> lsdem wall id (-1 drum, -10-k plane k)
 drum_ids = []
 if DRUM_STL:
@@ -166,9 +246,14 @@ def quaternion(body):
 def write_frame(handle, step):
     rows = []
     for k in range(N):
-        st = O.bodies[k].state
+        st = O.bodies[PARTICLE_IDS[k]].state
         p, v, w = st.pos, st.vel, st.angVel
-        q = quaternion(O.bodies[k])
+        q = quaternion(O.bodies[PARTICLE_IDS[k]])
+        if OFFSET[k] is not None:  # a clump: lsdem's centre and body frame from YADE's clump frame
+            d = qrot(q, OFFSET[k][0])
+            p = (p[0] + d[0], p[1] + d[1], p[2] + d[2])
+            v = (v[0] + w[1] * d[2] - w[2] * d[1], v[1] + w[2] * d[0] - w[0] * d[2], v[2] + w[0] * d[1] - w[1] * d[0])
+            q = qmul(q, OFFSET[k][1])
         rows.append("P %d %.12e %.12e %.12e %.15e %.15e %.15e %.15e %.12e %.12e %.12e %.12e %.12e %.12e"
                     % (k, p[0], p[1], p[2], q[0], q[1], q[2], q[3], v[0], v[1], v[2], w[0], w[1], w[2]))
     contacts = []
@@ -179,12 +264,12 @@ def write_frame(handle, step):
         force = inter.phys.normalForce  # F_n times the normal from a to b; the force on a is -normalForce
         n = inter.geom.normal
         magnitude = force.norm()
-        if a < N and b < N:
-            contacts.append((a, b, magnitude, -n[0], -n[1], -n[2]))
-        elif a < N:
-            contacts.append((a, WALL_ID.get(b, -1), magnitude, -n[0], -n[1], -n[2]))
-        elif b < N:
-            contacts.append((b, WALL_ID.get(a, -1), magnitude, n[0], n[1], n[2]))
+        if a in OWNER and b in OWNER:
+            contacts.append((OWNER[a], OWNER[b], magnitude, -n[0], -n[1], -n[2]))
+        elif a in OWNER:
+            contacts.append((OWNER[a], WALL_ID.get(b, -1), magnitude, -n[0], -n[1], -n[2]))
+        elif b in OWNER:
+            contacts.append((OWNER[b], WALL_ID.get(a, -1), magnitude, n[0], n[1], n[2]))
     handle.write("FRAME %d %.12e %d %d\n" % (step, step * DT, N, len(contacts)))
     handle.write("\n".join(rows) + "\n")
     if contacts:
@@ -196,8 +281,8 @@ def write_frame(handle, step):
 def kinetic_energy_spheres():
     total = 0.0
     for k in range(N):
-        st = O.bodies[k].state
-        w = st.angVel
+        st = O.bodies[PARTICLE_IDS[k]].state
+        w = qrot(qconj(qtuple(st.ori)), st.angVel)  # body frame (clumps: YADE's principal frame)
         total += 0.5 * st.mass * st.vel.squaredNorm() + 0.5 * (st.inertia[0] * w[0] ** 2 + st.inertia[1] * w[1] ** 2
                                                                + st.inertia[2] * w[2] ** 2)
     return total / N
