@@ -130,7 +130,8 @@ def shape_fill(templates, template_of, drum_radius, drum_length, rng, gap=0.05, 
                                 f"L = {drum_length} m) without touching; use a larger drum or fewer particles")
             centre = sites[site] + rng.uniform(-0.5, 0.5, 3) * (pitch - 2.0 * r_eq)
             site += 1
-            near = [j for j in range(k) if np.linalg.norm(centres[j] - centre) < bound[j] + bound[k] + margin]
+            gap_to = np.sqrt(np.sum((centres[:k] - centre) ** 2, axis=1)) - bound[:k]
+            near = np.flatnonzero(gap_to < bound[k] + margin)
             for q in random_orientations(tries, rng):
                 rotation = _rotation_matrices(q[None])[0]
                 nodes = template.nodes @ rotation.T + centre
