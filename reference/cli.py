@@ -34,14 +34,12 @@ def _command_line():
 
 
 def cmd_deck(args):
-    from .deck import clump_options
     from .engines import write_deck
 
     if args.spheres < 1:
         raise ReferenceError(f"--spheres {args.spheres}: expected an integer >= 1")
-    with clump_options(spheres=args.spheres, method=args.clump_method):
-        record = write_deck(args.case, args.engine, args.model, args.out, overrides=args.set or (),
-                            command_line=_command_line())
+    record = write_deck(args.case, args.engine, args.model, args.out, overrides=args.set or (),
+                        command_line=_command_line(), spheres=args.spheres, clump_method=args.clump_method)
     print(f"{args.out}: {record['engine']} deck ({record['model']}), {record['n_particles']} particles, dt "
           f"{record['dt']:.4g} s, {record['settle_steps']} + {record['rotation_steps']} steps, a frame every "
           f"{record['frame_every']}; run it with `lsdem reference run {args.out}`")

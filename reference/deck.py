@@ -185,35 +185,14 @@ def particle_extent(packing, case, margin_factor=4.0):
 
 CLUMP_DEFAULTS = {"spheres": 10, "method": "edt"}
 CLUMP_METHODS = ("edt", "surface")
-_clump_options = dict(CLUMP_DEFAULTS)
-
-
-class clump_options:
-    """``with clump_options(spheres=K, method=M): write_deck(...)``: the clump fit of
-    ``--model multisphere`` decks (``lsdem reference deck --spheres K --clump-method M``)."""
-
-    def __init__(self, spheres=None, method=None):
-        self.new = {"spheres": spheres if spheres is not None else CLUMP_DEFAULTS["spheres"],
-                    "method": method if method is not None else CLUMP_DEFAULTS["method"]}
-
-    def __enter__(self):
-        self.old = dict(_clump_options)
-        _clump_options.update(self.new)
-        return self
-
-    def __exit__(self, *exc):
-        _clump_options.clear()
-        _clump_options.update(self.old)
-        return False
-
-
-def fit_clumps(packing, out):
-    """Fit a clump to every template of ``packing`` (its principal frame about the centroid);
-    write DIR/clump_<k>.txt (shtools' clump file). Returns a list of dicts: file, clump
-    (shtools Clump), centers, radii, density_scale, report (the fit figures)."""
+def fit_clumps(packing, out, spheres=CLUMP_DEFAULTS["spheres"], method=CLUMP_DEFAULTS["method"]):
+    """Fit a clump of ``spheres`` spheres by ``method`` ("edt" or "surface") to every template
+    of ``packing`` (its principal frame about the centroid); write DIR/clump_<k>.txt (shtools'
+    clump file). Returns a list of dicts: file, clump (shtools Clump), centers, radii,
+    density_scale, report (the fit figures)."""
     from shtools.multisphere import fit_clump, write_clump
 
-    spheres, method = int(_clump_options["spheres"]), _clump_options["method"]
+    spheres = int(spheres)
     if spheres < 1:
         raise ReferenceError(f"--spheres {spheres}: expected an integer >= 1")
     if method not in CLUMP_METHODS:

@@ -13,15 +13,19 @@ import sys
 import time
 from pathlib import Path
 
-from .deck import ENGINES, MODELS, prepare_folder, read_deck
+from .deck import CLUMP_DEFAULTS, ENGINES, MODELS, prepare_folder, read_deck
 from .errors import ReferenceError
 
 INSTALL = "apt-get install -y liggghts yade"
 BINARIES = {"liggghts": "liggghts", "yade": "yade"}
 
 
-def write_deck(case_path, engine, model, out, overrides=(), command_line=""):
-    """Write the deck for the case file ``case_path``; returns deck.json's dict."""
+def write_deck(case_path, engine, model, out, overrides=(), command_line="", spheres=CLUMP_DEFAULTS["spheres"],
+               clump_method=CLUMP_DEFAULTS["method"]):
+    """Write the deck for the case file ``case_path``; returns deck.json's dict.
+
+    spheres, clump_method : the clump fit of ``model = "multisphere"`` decks.
+    """
     from lsdem.case import CaseError, case_to_toml, load_case
     from lsdem.write.trajectory import template_record
 
@@ -44,7 +48,8 @@ def write_deck(case_path, engine, model, out, overrides=(), command_line=""):
         from .liggghts import deck
     else:
         from .yade import deck
-    return deck.write(case, out, model, packing, records, command_line=command_line)
+    return deck.write(case, out, model, packing, records, command_line=command_line, spheres=spheres,
+                      clump_method=clump_method)
 
 
 def find_engine(engine):

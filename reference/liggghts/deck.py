@@ -33,7 +33,7 @@ from pathlib import Path
 import numpy as np
 
 from .. import geometry, mapping as maps
-from ..deck import (axis_plane, clump_header, clump_record, drum_record, fit_clumps, particle_extent, schedule,
+from ..deck import (CLUMP_DEFAULTS, axis_plane, clump_header, clump_record, drum_record, fit_clumps, particle_extent, schedule,
                     write_deck_json, write_particles)
 from ..errors import ReferenceError
 
@@ -46,7 +46,8 @@ FILES = {"input": "in.liggghts", "data": "particles.data", "mesh": "drum.stl",
          "start": "dumps/start.dump", "rotation": "dumps/rotation_start.txt", "log": "log.liggghts"}
 
 
-def write(case, out, model, packing, records, command_line=""):
+def write(case, out, model, packing, records, command_line="", spheres=CLUMP_DEFAULTS["spheres"],
+          clump_method=CLUMP_DEFAULTS["method"]):
     """Write the LIGGGHTS deck for ``case`` into ``out`` (a prepared folder). Returns deck.json's dict."""
     if model == "levelset":
         raise ReferenceError("--model levelset: LIGGGHTS has no level-set bodies (superquadrics are not compiled "
@@ -61,7 +62,7 @@ def write(case, out, model, packing, records, command_line=""):
     r_min = float(packing.radius.min())
     fits = None
     if model == "multisphere":
-        fits = fit_clumps(packing, out)
+        fits = fit_clumps(packing, out, spheres, clump_method)
         for k, fit in enumerate(fits):
             name = f"clump_{k}.liggghts"
             geometry.atomic_write(out / name, "\n".join(" ".join(f"{x:.17g}" for x in row) for row in np.column_stack(

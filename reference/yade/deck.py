@@ -28,7 +28,7 @@ from pathlib import Path
 import numpy as np
 
 from .. import geometry, mapping as maps
-from ..deck import (axis_plane, clump_header, clump_record, drum_record, fit_clumps, schedule, write_deck_json,
+from ..deck import (CLUMP_DEFAULTS, axis_plane, clump_header, clump_record, drum_record, fit_clumps, schedule, write_deck_json,
                     write_particles)
 from ..dumps import YADE_MAGIC
 from ..errors import ReferenceError
@@ -38,7 +38,8 @@ FILES = {"input": "script.py", "data": "particles.txt", "mesh": "drum.stl", "fra
          "start": "dumps/start.txt", "log": "stdout.log"}
 
 
-def write(case, out, model, packing, records, command_line=""):
+def write(case, out, model, packing, records, command_line="", spheres=CLUMP_DEFAULTS["spheres"],
+          clump_method=CLUMP_DEFAULTS["method"]):
     """Write the YADE deck for ``case`` into ``out`` (a prepared folder). Returns deck.json's dict."""
     if model == "levelset":
         from .levelset import write as write_levelset
@@ -51,7 +52,7 @@ def write(case, out, model, packing, records, command_line=""):
     mapping = maps.yade_mapping(case, dt, wall_kind="facet" if case.drum is not None else "wall", inertia=inertia)
     v = mapping.values
     r_min = float(packing.radius.min())
-    fits = fit_clumps(packing, out) if model == "multisphere" else None
+    fits = fit_clumps(packing, out, spheres, clump_method) if model == "multisphere" else None
     if fits is not None:
         r_min = min(float(np.min(f["radii"])) for f in fits)
     drum = None

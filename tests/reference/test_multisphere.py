@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 from refharness import REPO
-from reference.deck import clump_options, read_deck
+from reference.deck import read_deck
 from reference.engines import run_deck, write_deck
 
 SHAPE = REPO / "cases" / "shapes" / "ellipsoid_2.5_2.5_5.toml"
@@ -68,8 +68,7 @@ def _deck_run_parse(case_text, engine, tmp, spheres=10):
     case = tmp / "case.toml"
     case.write_text(case_text)
     deck, run = tmp / "deck", tmp / "run"
-    with clump_options(spheres=spheres, method="edt"):
-        write_deck(case, engine, "multisphere", deck)
+    write_deck(case, engine, "multisphere", deck, spheres=spheres, clump_method="edt")
     run_deck(deck, quiet=True, timeout=120)
     if engine == "liggghts":
         from reference.liggghts.parse import parse
