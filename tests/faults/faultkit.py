@@ -198,3 +198,12 @@ def finite_float(text):
         return math.isfinite(float(text))
     except ValueError:
         return False
+
+
+def run_cli(capfd, *argv):
+    """``lsdem ARGV --threads 1`` in-process: (exit status, what it wrote to stderr)."""
+    from lsdem.cli import main
+
+    capfd.readouterr()
+    status = main([*map(str, argv), "--threads", "1"])
+    return status, capfd.readouterr().err

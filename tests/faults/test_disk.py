@@ -21,26 +21,12 @@ from pathlib import Path
 import pytest
 
 import faultkit
-from lsdem.cli import main as lsdem_main
+from faultkit import run_cli
 from lsdem.write import faults
 from lsdem.write.checkpoint import list_checkpoints, load_checkpoint
 from lsdem.write.trajectory import read_trajectory
 
-
-@pytest.fixture(scope="module", autouse=True)
-def one_thread():
-    import numba
-
-    previous = numba.get_num_threads()
-    numba.set_num_threads(1)
-    yield
-    numba.set_num_threads(previous)
-
-
-def run_cli(capfd, *argv):
-    capfd.readouterr()
-    status = lsdem_main([*map(str, argv), "--threads", "1"])
-    return status, capfd.readouterr().err
+pytestmark = pytest.mark.usefixtures("one_thread")
 
 
 def final_error(status, err):

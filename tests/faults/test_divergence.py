@@ -18,7 +18,7 @@ import pandas as pd
 import pytest
 
 import faultkit
-from lsdem.cli import main as lsdem_main
+from faultkit import run_cli
 from lsdem.run import OVERLAP_LIMIT
 from lsdem.write.checkpoint import list_checkpoints, load_checkpoint
 from lsdem.write.trajectory import read_trajectory
@@ -26,22 +26,7 @@ from lsdem.write.trajectory import read_trajectory
 STEP = re.compile(r"at step (\d+) \(t = ")
 KEPT = re.compile(r"the last good checkpoint \(step (\d+)\) is kept and this step's frame was not written")
 
-
-@pytest.fixture(scope="module", autouse=True)
-def one_thread():
-    import numba
-
-    previous = numba.get_num_threads()
-    numba.set_num_threads(1)
-    yield
-    numba.set_num_threads(previous)
-
-
-def run_cli(capfd, *argv):
-    capfd.readouterr()
-    status = lsdem_main([*map(str, argv), "--threads", "1"])
-    err = capfd.readouterr().err
-    return status, err
+pytestmark = pytest.mark.usefixtures("one_thread")
 
 
 def error_line(status, err):
