@@ -131,6 +131,7 @@ class Simulation:
             self.pair_geometry = np.zeros((len(self.pairs), narrowphase.MAX_PATCHES, GEOMETRY))
             self.pair_spring = np.zeros((len(self.pairs), narrowphase.MAX_PATCHES, 3))
         self.incidence = cells.pair_incidence(self.pairs, self.particles.count)
+        self.bin_cache = step.empty_bin_cache(len(self.pairs))
         self.pair_force = np.zeros((len(self.pairs), 3))
         self.pair_torque = np.zeros((len(self.pairs), 2, 3))
         self.reference = x.copy()
@@ -149,17 +150,19 @@ class Simulation:
             self.dt, self.gravity, self.omega_drum, s.position, s.velocity, s.quaternion, self.omega,
             s.force, s.torque, p.template, p.mass, p.inertia, p.radius, p.bounding_radius,
             *self.table.kernel_arguments(), self.material.vector(), self.walls.rows,
-            self.pairs, self.pair_count, self.pair_geometry, self.pair_spring, *self.incidence,
+            self.pairs, self.pair_count, self.pair_geometry, self.pair_spring, *self.bin_cache, *self.incidence,
             self.wall_count, self.wall_geometry, self.wall_spring, self._scratch, self.pair_force, self.pair_torque)
 
     def advance(self, n_steps):
         """Run ``n_steps`` time steps inside numba."""
         result = step.advance(
             int(n_steps), self.dt, self.skin, self.gravity, self.omega_drum, self.drum_angle, *self._common(),
-            self.pairs, self.pair_count, self.pair_geometry, self.pair_spring, *self.incidence, self.reference,
-            self.wall_count, self.wall_geometry, self.wall_spring, self._scratch, self.pair_force, self.pair_torque)
-        (self.drum_angle, self.pairs, self.pair_count, self.pair_geometry, self.pair_spring, off, idx, side,
-         self.pair_force, self.pair_torque, rebuilds, overflow) = result
+            self.pairs, self.pair_count, self.pair_geometry, self.pair_spring, *self.bin_cache, *self.incidence,
+            self.reference, self.wall_count, self.wall_geometry, self.wall_spring, self._scratch, self.pair_force,
+            self.pair_torque)
+        (self.drum_angle, self.pairs, self.pair_count, self.pair_geometry, self.pair_spring, pose, bins, count,
+         off, idx, side, self.pair_force, self.pair_torque, rebuilds, overflow) = result
+        self.bin_cache = (pose, bins, count)
         self.incidence = (off, idx, side)
         self.rebuilds += rebuilds
         self.overflow += overflow
@@ -176,6 +179,7 @@ class Simulation:
         for name in self.CONTACT_ARRAYS:
             setattr(self, name, np.ascontiguousarray(arrays[name]))
         self.incidence = cells.pair_incidence(self.pairs, self.particles.count)
+        self.bin_cache = step.empty_bin_cache(len(self.pairs))  # a cache: results do not depend on it
 
     # -- observables -------------------------------------------------------------------------
     def angular_velocity(self):

@@ -10,7 +10,39 @@ import numpy as np
 
 
 DIRECTION_BINS = 40
-"""Direction bins per template: a pair tests only the nodes of bins facing the partner."""
+"""Fewest direction bins per template: a pair tests only the nodes of bins near the partner."""
+
+NODES_PER_BIN = 3
+"""Nodes per direction bin beyond DIRECTION_BINS bins: small bins make the per-pair bin
+cache (``narrowphase.select_bins``) tight, at one phi sample per bin when it is chosen again."""
+
+
+def bin_count(node_count):
+    return max(DIRECTION_BINS, node_count // NODES_PER_BIN)
+
+
+def lipschitz_bound(values, spacing):
+    """A bound L on |grad phi| of the trilinear interpolant of a grid (m/m).
+
+    In a cell, d phi/dx is a convex combination of the cell's four x-edge
+    differences over the spacing, and likewise for y and z, so |grad phi| is at
+    most the norm of the three largest edge slopes; L is its largest value over
+    the cells. Then |phi(a) - phi(b)| <= L |a - b| for a and b in the grid, the
+    bound ``narrowphase.select_bins`` relies on. For a signed-distance grid L is
+    about 1 away from kinks and up to sqrt(3) at the medial axis.
+    """
+    v = np.asarray(values, dtype=float)
+    slopes = []
+    for axis in range(3):
+        d = np.abs(np.diff(v, axis=axis)) / spacing
+        others = [a for a in range(3) if a != axis]
+        for a in others:  # the largest of each cell's four parallel edges
+            lo = [slice(None)] * 3
+            hi = [slice(None)] * 3
+            lo[a], hi[a] = slice(None, -1), slice(1, None)
+            d = np.maximum(d[tuple(lo)], d[tuple(hi)])
+        slopes.append(d)
+    return float(np.sqrt(slopes[0] ** 2 + slopes[1] ** 2 + slopes[2] ** 2).max())
 
 
 def direction_bins(nodes, count=DIRECTION_BINS):
@@ -59,6 +91,9 @@ class TemplateTable:
     bin_angle: np.ndarray       # (B, 3) alpha (largest node angle from the axis, rad), cos, sin
     bin_nodes: np.ndarray       # (B+1,) int64: bin b holds nodes bin_nodes[b] .. bin_nodes[b+1]-1
     node_source: np.ndarray     # (K,) int64: each node's index in its template's own node list
+    bin_centre: np.ndarray      # (B, 3) mean of each bin's nodes, body frame, m
+    bin_radius: np.ndarray      # (B,) largest distance of a bin's node from its centre, m
+    lipschitz: np.ndarray       # (T,) bound on |grad phi| of the template's level set (1: exact sphere)
 
     @classmethod
     def from_templates(cls, templates):
@@ -66,6 +101,7 @@ class TemplateTable:
         grid_offset, dims, origins, spacing, values = [], [], [], [], []
         node_offset, nodes, areas, links = [0], [], [], []
         bins, axes, angles, bin_nodes, sources = [0], [], [], [0], []
+        centres, radii, lipschitz = [], [], []
         total = 0
         for template in templates:
             grid = template.grid
@@ -75,8 +111,15 @@ class TemplateTable:
             spacing.append(grid.spacing)
             values.append(grid.values.ravel(order="C"))
             total += grid.values.size
-            order, axis, angle, counts = direction_bins(template.nodes)
-            nodes.append(template.nodes[order])  # grouped by bin so that each bin is one range
+            order, axis, angle, counts = direction_bins(template.nodes, bin_count(len(template.nodes)))
+            grouped = template.nodes[order]
+            nodes.append(grouped)  # grouped by bin so that each bin is one range
+            for members in np.split(grouped, np.cumsum(counts)[:-1]):
+                centre = members.mean(axis=0)
+                centres.append(centre)
+                # a hair wider, like the bin angles: the cull must never drop a node
+                radii.append(np.linalg.norm(members - centre, axis=1).max() * (1.0 + 1e-9) + 1e-15)
+            lipschitz.append(1.0 if template.is_sphere else lipschitz_bound(grid.values, grid.spacing))
             sources.append(order)
             areas.append(template.node_areas[order])
             axes.append(axis)
@@ -108,9 +151,13 @@ class TemplateTable:
             bin_angle=np.ascontiguousarray(np.concatenate(angles)),
             bin_nodes=np.array(bin_nodes, dtype=np.int64),
             node_source=np.concatenate(sources).astype(np.int64),
+            bin_centre=np.ascontiguousarray(np.array(centres, dtype=float).reshape(-1, 3)),
+            bin_radius=np.array(radii, dtype=float),
+            lipschitz=np.array(lipschitz, dtype=float),
         )
 
     def kernel_arguments(self):
         return (self.is_sphere, self.radius, self.grid_offset, self.grid_dims, self.grid_origin,
                 self.grid_spacing, self.grid_values, self.node_offset, self.nodes, self.node_areas, self.link,
-                self.bins, self.bin_axis, self.bin_angle, self.bin_nodes)
+                self.bins, self.bin_axis, self.bin_angle, self.bin_nodes, self.bin_centre, self.bin_radius,
+                self.lipschitz)

@@ -59,5 +59,16 @@ def kernel(function):
     return njit(**FLAGS)(function)
 
 
+def inline_kernel(function):
+    """A kernel inlined into its callers at numba's IR level.
+
+    For small helpers called per bin or per node: a plain call passes each array
+    argument with a reference-count increment and decrement (atomic, so worse
+    when threads share the arrays), measured at ~0.3 us for a call with ~20
+    arrays, more than the work of the helper.
+    """
+    return njit(inline="always", **FLAGS)(function)
+
+
 def parallel_kernel(function):
     return njit(**PARALLEL_FLAGS)(function)

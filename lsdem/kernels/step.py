@@ -23,6 +23,16 @@ from . import cells, forces, narrowphase, quaternion, walls as wallkernels
 from ._jit import kernel, parallel_kernel
 
 MAX_PATCHES = narrowphase.MAX_PATCHES
+CACHE_MARGIN = 0.05
+"""How far (in node-holder equivalent radii) a pair's nodes may move relative to the partner
+before its cached candidate nodes (narrowphase.levelset_pair_cached) are chosen again."""
+
+
+@kernel
+def empty_bin_cache(pair_count):
+    """A pair list's node caches (pose, nodes, count), all to be chosen at first use."""
+    return (np.full((pair_count, 12), np.nan), np.zeros((pair_count, narrowphase.CACHE_NODES), dtype=np.int16),
+            np.zeros(pair_count, dtype=np.int64))
 
 
 @kernel
@@ -46,8 +56,9 @@ def remap_slots(old_pairs, old_count, old_geometry, old_spring, new_pairs):
 @kernel
 def _pair_contact(k, tid, pairs, x, v, q, omega, template, mass, inertia, radius, bound,
                   t_sphere, t_radius, t_grid_offset, t_dims, t_origin, t_spacing, grid_values,
-                  t_node_offset, nodes, node_areas, t_link, t_bins, bin_axis, bin_angle, bin_nodes, material, dt,
-                  p_count, p_geometry, p_spring,
+                  t_node_offset, nodes, node_areas, t_link, t_bins, bin_axis, bin_angle, bin_nodes,
+                  bin_centre, bin_radius, t_lipschitz, material, dt,
+                  p_count, p_geometry, p_spring, p_cache_pose, p_cache_nodes, p_cache_count,
                   s_index, s_depth, s_normal, s_point, s_parent, s_label, s_patch, s_deepest,
                   c_delta, c_normal, c_point, c_force, c_torque, old_anchor, old_spring, used, accumulate,
                   pair_force, pair_torque):
@@ -82,12 +93,13 @@ def _pair_contact(k, tid, pairs, x, v, q, omega, template, mass, inertia, radius
         count = narrowphase.sphere_sphere(x[n], radius[n], x[g], radius[g], e_star, r_star, c_delta[tid],
                                           c_normal[tid], c_point[tid], c_force[tid], c_torque[tid])
     else:
-        count, overflow = narrowphase.levelset_pair_binned(
-            nodes, node_areas, t_bins[tn], t_bins[tn + 1], bin_axis, bin_angle, bin_nodes, t_link[tn], x[n], q[n],
-            e_star, r_star,
-            t_sphere[tg], t_radius[tg], grid_values, t_grid_offset[tg],
+        count, overflow = narrowphase.levelset_pair_cached(
+            nodes, node_areas, t_bins[tn], t_bins[tn + 1], bin_axis, bin_angle, bin_nodes, bin_centre, bin_radius,
+            t_link[tn], x[n], q[n], bound[n], CACHE_MARGIN * radius[n], e_star, r_star,
+            t_sphere[tg], t_radius[tg], t_lipschitz[tg], grid_values, t_grid_offset[tg],
             t_dims[tg, 0], t_dims[tg, 1], t_dims[tg, 2], t_origin[tg], t_spacing[tg],
-            bound[g], x[g], q[g], s_index[tid], s_depth[tid], s_normal[tid], s_point[tid], s_parent[tid],
+            bound[g], x[g], q[g], p_cache_pose[k], p_cache_nodes[k], p_cache_count[k:k + 1],
+            s_index[tid], s_depth[tid], s_normal[tid], s_point[tid], s_parent[tid],
             s_label[tid], s_patch[tid], s_deepest[tid], c_delta[tid], c_normal[tid], c_point[tid],
             c_force[tid], c_torque[tid])
     acc = accumulate[tid]
@@ -121,7 +133,8 @@ def forces_effective(a, b):
 
 @kernel
 def _particle_forces(p, tid, gravity, omega_drum, x, v, q, omega, F, T, template, mass, inertia, radius, bound,
-                     t_sphere, t_node_offset, nodes, node_areas, t_link, t_bins, bin_axis, bin_angle, bin_nodes, material, walls, dt,
+                     t_sphere, t_node_offset, nodes, node_areas, t_link, t_bins, bin_axis, bin_angle, bin_nodes,
+                     bin_centre, bin_radius, t_lipschitz, material, walls, dt,
                      inc_offset, inc_index, inc_side, pair_force, pair_torque,
                      w_count, w_geometry, w_spring,
                      s_index, s_depth, s_normal, s_point, s_parent, s_label, s_patch, s_deepest,
@@ -192,9 +205,10 @@ def _particle_forces(p, tid, gravity, omega_drum, x, v, q, omega, F, T, template
 @parallel_kernel
 def evaluate_forces(dt, gravity, omega_drum, x, v, q, omega, F, T, template, mass, inertia, radius, bound,
                     t_sphere, t_radius, t_grid_offset, t_dims, t_origin, t_spacing, grid_values,
-                    t_node_offset, nodes, node_areas, t_link, t_bins, bin_axis, bin_angle, bin_nodes, material, walls,
-                    pairs, p_count, p_geometry, p_spring, inc_offset, inc_index, inc_side,
-                    w_count, w_geometry, w_spring, scratch, pair_force, pair_torque):
+                    t_node_offset, nodes, node_areas, t_link, t_bins, bin_axis, bin_angle, bin_nodes,
+                    bin_centre, bin_radius, t_lipschitz, material, walls,
+                    pairs, p_count, p_geometry, p_spring, p_cache_pose, p_cache_nodes, p_cache_count,
+                    inc_offset, inc_index, inc_side, w_count, w_geometry, w_spring, scratch, pair_force, pair_torque):
     """Stage 5 of the loop: all contact forces and torques for the current positions.
 
     Returns the number of penetrating nodes that did not fit the scratch space
@@ -208,7 +222,8 @@ def evaluate_forces(dt, gravity, omega_drum, x, v, q, omega, F, T, template, mas
         deepest, extra = _pair_contact(
             k, tid, pairs, x, v, q, omega, template, mass, inertia, radius, bound,
             t_sphere, t_radius, t_grid_offset, t_dims, t_origin, t_spacing, grid_values,
-            t_node_offset, nodes, node_areas, t_link, t_bins, bin_axis, bin_angle, bin_nodes, material, dt, p_count, p_geometry, p_spring,
+            t_node_offset, nodes, node_areas, t_link, t_bins, bin_axis, bin_angle, bin_nodes, bin_centre, bin_radius,
+            t_lipschitz, material, dt, p_count, p_geometry, p_spring, p_cache_pose, p_cache_nodes, p_cache_count,
             s_index, s_depth, s_normal, s_point, s_parent, s_label, s_patch, s_deepest,
             c_delta, c_normal, c_point, c_force, c_torque, old_anchor, old_spring, used, accumulate, pair_force, pair_torque)
         overflow += extra
@@ -216,7 +231,8 @@ def evaluate_forces(dt, gravity, omega_drum, x, v, q, omega, F, T, template, mas
         tid = numba.get_thread_id()
         extra = _particle_forces(
             p, tid, gravity, omega_drum, x, v, q, omega, F, T, template, mass, inertia, radius, bound,
-            t_sphere, t_node_offset, nodes, node_areas, t_link, t_bins, bin_axis, bin_angle, bin_nodes, material, walls, dt,
+            t_sphere, t_node_offset, nodes, node_areas, t_link, t_bins, bin_axis, bin_angle, bin_nodes,
+            bin_centre, bin_radius, t_lipschitz, material, walls, dt,
             inc_offset, inc_index, inc_side, pair_force, pair_torque, w_count, w_geometry, w_spring,
             s_index, s_depth, s_normal, s_point, s_parent, s_label, s_patch, s_deepest,
             c_delta, c_normal, c_point, c_force, c_torque, old_anchor, old_spring, used, accumulate, wall_omega)
@@ -258,15 +274,19 @@ def _drift(dt, x, v, q, L, inertia):
 def advance(n_steps, dt, skin, gravity, omega_drum, drum_angle,
             x, v, q, L, F, T, omega, template, mass, inertia, radius, bound,
             t_sphere, t_radius, t_grid_offset, t_dims, t_origin, t_spacing, grid_values,
-            t_node_offset, nodes, node_areas, t_link, t_bins, bin_axis, bin_angle, bin_nodes, material, walls,
-            pairs, p_count, p_geometry, p_spring, inc_offset, inc_index, inc_side, reference,
-            w_count, w_geometry, w_spring, scratch, pair_force, pair_torque):
+            t_node_offset, nodes, node_areas, t_link, t_bins, bin_axis, bin_angle, bin_nodes,
+            bin_centre, bin_radius, t_lipschitz, material, walls,
+            pairs, p_count, p_geometry, p_spring, p_cache_pose, p_cache_nodes, p_cache_count,
+            inc_offset, inc_index, inc_side, reference, w_count, w_geometry, w_spring, scratch, pair_force,
+            pair_torque):
     """Advance the state by ``n_steps`` steps of ``dt`` (loop order in the module docstring).
 
     Arrays are updated in place where their size cannot change; the pair list
     and everything sized by it may be rebuilt, so they are returned:
-    (drum_angle, pairs, p_count, p_geometry, p_spring, inc_offset, inc_index,
-    inc_side, pair_force, pair_torque, rebuilds, overflow).
+    (drum_angle, pairs, p_count, p_geometry, p_spring, p_cache_pose, p_cache_nodes,
+    p_cache_count, inc_offset, inc_index, inc_side, pair_force, pair_torque, rebuilds, overflow).
+    The node caches of a rebuilt pair list start empty: they only speed up the narrow
+    phase and never change its result.
     """
     rebuilds = 0
     overflow = 0
@@ -280,6 +300,7 @@ def advance(n_steps, dt, skin, gravity, omega_drum, drum_angle,
             new_pairs = cells.build_pairs(x, bound + 0.5 * skin)
             p_count, p_geometry, p_spring = remap_slots(pairs, p_count, p_geometry, p_spring, new_pairs)
             pairs = new_pairs
+            p_cache_pose, p_cache_nodes, p_cache_count = empty_bin_cache(pairs.shape[0])
             inc_offset, inc_index, inc_side = cells.pair_incidence(pairs, x.shape[0])
             pair_force = np.zeros((pairs.shape[0], 3))
             pair_torque = np.zeros((pairs.shape[0], 2, 3))
@@ -288,9 +309,10 @@ def advance(n_steps, dt, skin, gravity, omega_drum, drum_angle,
         overflow += evaluate_forces(
             dt, gravity, omega_drum, x, v, q, omega, F, T, template, mass, inertia, radius, bound,
             t_sphere, t_radius, t_grid_offset, t_dims, t_origin, t_spacing, grid_values,
-            t_node_offset, nodes, node_areas, t_link, t_bins, bin_axis, bin_angle, bin_nodes, material, walls,
-            pairs, p_count, p_geometry, p_spring, inc_offset, inc_index, inc_side,
-            w_count, w_geometry, w_spring, scratch, pair_force, pair_torque)
+            t_node_offset, nodes, node_areas, t_link, t_bins, bin_axis, bin_angle, bin_nodes,
+            bin_centre, bin_radius, t_lipschitz, material, walls,
+            pairs, p_count, p_geometry, p_spring, p_cache_pose, p_cache_nodes, p_cache_count,
+            inc_offset, inc_index, inc_side, w_count, w_geometry, w_spring, scratch, pair_force, pair_torque)
         _kick(dt, x, v, q, L, F, T, mass)
-    return (drum_angle, pairs, p_count, p_geometry, p_spring, inc_offset, inc_index, inc_side,
-            pair_force, pair_torque, rebuilds, overflow)
+    return (drum_angle, pairs, p_count, p_geometry, p_spring, p_cache_pose, p_cache_nodes, p_cache_count,
+            inc_offset, inc_index, inc_side, pair_force, pair_torque, rebuilds, overflow)

@@ -241,6 +241,152 @@ def test_direction_bins_skip_only_nodes_that_cannot_touch(table, rng):
         start += n
 
 
+def _cached_pair(tab, tn, tg, x_n, q_n, q_g, cache, margin):
+    grid = (tab.is_sphere[tg], tab.radius[tg], tab.lipschitz[tg], tab.grid_values, tab.grid_offset[tg],
+            *(int(d) for d in tab.grid_dims[tg]), tab.grid_origin[tg], tab.grid_spacing[tg], tab.bounding_radius[tg])
+    scratch = _scratch()
+    result = narrowphase.levelset_pair_cached(
+        tab.nodes, tab.node_areas, tab.bins[tn], tab.bins[tn + 1], tab.bin_axis, tab.bin_angle, tab.bin_nodes,
+        tab.bin_centre, tab.bin_radius, tab.link[tn], x_n, q_n, tab.bounding_radius[tn], margin, 1e7, 1e-3, *grid,
+        np.zeros(3), q_g, *cache, *scratch)
+    return result, [a[:result[0]].copy() for a in scratch[8:]]
+
+
+def _binned_pair(tab, tn, tg, x_n, q_n, q_g):
+    grid = (tab.is_sphere[tg], tab.radius[tg], tab.grid_values, tab.grid_offset[tg],
+            *(int(d) for d in tab.grid_dims[tg]), tab.grid_origin[tg], tab.grid_spacing[tg], tab.bounding_radius[tg])
+    scratch = _scratch()
+    result = narrowphase.levelset_pair_binned(
+        tab.nodes, tab.node_areas, tab.bins[tn], tab.bins[tn + 1], tab.bin_axis, tab.bin_angle, tab.bin_nodes,
+        tab.link[tn], x_n, q_n, 1e7, 1e-3, *grid, np.zeros(3), q_g, *scratch)
+    return result, [a[:result[0]].copy() for a in scratch[8:]]
+
+
+@pytest.mark.parametrize("capacity", [narrowphase.CACHE_NODES, 3])
+def test_cached_candidates_give_the_full_result_along_a_trajectory(table, rng, capacity):
+    """A pair that moves a little each step (and now and then jumps) keeps a cache of the
+    nodes that may penetrate; every step it gives bit for bit what testing every facing
+    bin gives. With room for only 3 candidates the cache overflows and the kernel falls
+    back to the direction cull, still exactly."""
+    templates, tab = table
+    reused = chosen = overflowed = touching = 0
+    for tn, tg in ((0, 1), (1, 2), (2, 0), (1, 4), (3, 1), (2, 2)):
+        margin = 0.05 * tab.radius[tn]
+        cache = (np.full(12, np.nan), np.zeros(capacity, np.int16), np.zeros(1, np.int64))
+        reach = tab.bounding_radius[tn] + tab.bounding_radius[tg]
+        x_n, q_n, x_g, q_g = random_overlap(rng, tab, tn, tg, 1e-4)
+        x_n = x_n - x_g  # the helpers put the grid holder at the origin
+        velocity = rng.normal(size=3) * 1e-2 * margin
+        spin = rng.normal(size=3) * 1e-2 * margin / tab.bounding_radius[tn]
+        for step in range(150):
+            if step % 50 == 49:  # a jump: the cache must be chosen again
+                x_n = x_n + rng.normal(size=3) * 0.3 * margin
+            x_n = x_n + velocity - 2e-3 * x_n * (np.linalg.norm(x_n) > 0.9 * reach)  # stay in reach
+            q_n = _turn(q_n, spin / np.linalg.norm(spin), np.linalg.norm(spin))
+            before = cache[0].copy()
+            got = _cached_pair(tab, tn, tg, x_n, q_n, q_g, cache, margin)
+            want = _binned_pair(tab, tn, tg, x_n, q_n, q_g)
+            assert got[0] == want[0] and all(np.array_equal(a, b) for a, b in zip(got[1], want[1])), (tn, tg, step)
+            touching += want[0][0] > 0
+            if np.array_equal(before, cache[0]):
+                reused += 1
+            else:
+                chosen += 1
+            overflowed += cache[2][0] < 0
+    print(f"\ncache: reused {reused}, chosen {chosen}, overflowed {overflowed}, touching {touching}")
+    assert touching > 300 and reused > 3 * chosen and chosen >= 18  # it was used, and renewed at the jumps
+    if capacity == 3:
+        assert overflowed > 100
+    else:  # overlaps of 0.1 mm keep at most ~45 candidates
+        assert overflowed == 0
+
+
+def test_cached_candidates_give_the_same_trajectory_as_no_cache(table):
+    """A turning drum of concave peanuts and SH bodies: the run with the pair caches kept
+    from step to step and the run that empties them before every step end bit for bit
+    equal."""
+    from lsdem import drum, fill
+    from lsdem.kernels import step as step_kernels
+    from lsdem.simulation import Walls
+
+    templates, tab = table
+    use = [templates[0], templates[2]]
+    n = 30
+    rng = np.random.default_rng(3)
+    bound = max(t.bounding_radius for t in use)
+    radius, length = 7.0 * bound, 4.5 * bound
+    x = fill.lattice_fill(n, bound, radius, length, rng)
+    kind = np.arange(n) % 2
+    rho = 2500.0
+    particles = Particles(template=kind, species=kind, mass=rho * np.array([use[k].volume for k in kind]),
+                          inertia=rho * np.array([use[k].principal_moments for k in kind]),
+                          radius=np.array([use[k].equivalent_radius for k in kind]),
+                          bounding_radius=np.array([use[k].bounding_radius for k in kind]))
+
+    state = State(x, np.zeros((n, 3)), fill.random_orientations(n, np.random.default_rng(4)), np.zeros((n, 3)),
+                  np.zeros((n, 3)), np.zeros((n, 3)))
+    law = MaterialLaw(1e7, 0.3, 0.3, 0.002, 0.3, 0.3)
+    settling = Simulation(use, particles, state, law, Walls.drum(radius, length), gravity=(0.0, -9.81, 0.0), dt=2e-5)
+    settling.advance(8000)  # a heap at the bottom
+    start = (State(*(getattr(state, name).copy() for name in
+                     ("position", "velocity", "quaternion", "angular_momentum", "force", "torque"))),
+             {k: v.copy() for k, v in settling.contact_arrays().items()})
+
+    def run(empty_each_step):
+        sim = Simulation(use, particles, State(*(a.copy() for a in (
+            start[0].position, start[0].velocity, start[0].quaternion, start[0].angular_momentum, start[0].force,
+            start[0].torque))), law, Walls.drum(radius, length), gravity=(0.0, -9.81, 0.0), dt=2e-5,
+            omega_drum=drum.omega_from_rpm(60.0), initialize=False)
+        sim.restore_contacts({k: v.copy() for k, v in start[1].items()})  # restore keeps the arrays it is given
+        for _ in range(300):
+            if empty_each_step:
+                sim.bin_cache = step_kernels.empty_bin_cache(len(sim.pairs))
+            sim.advance(1)
+        return sim
+
+    kept, emptied = run(False), run(True)
+    for name in ("position", "velocity", "quaternion", "angular_momentum", "force", "torque"):
+        assert np.array_equal(getattr(kept.state, name), getattr(emptied.state, name)), name
+    contacts = kept.contacts()
+    print(f"\n{np.count_nonzero(contacts['j'] >= 0)} particle contacts, {np.count_nonzero(contacts['j'] < 0)} at walls")
+    assert np.count_nonzero(contacts["j"] >= 0) >= 20  # particles touching particles, not only the walls
+
+
+def test_lipschitz_bound_holds_for_the_interpolated_level_set(table, rng):
+    """|phi(a) - phi(b)| <= L |a - b| for the kernel's trilinear phi over random pairs of
+    nearby points, and L is close to 1 for signed-distance grids (at most sqrt(3))."""
+    from lsdem.templates import lipschitz_bound
+
+    templates, tab = table
+    for t in (0, 1, 2, 3):
+        grid = templates[t].grid
+        L = lipschitz_bound(grid.values, grid.spacing)
+        assert L == tab.lipschitz[t]
+        assert 1.0 <= L <= np.sqrt(3.0) + 1e-9
+        extent = (np.array(grid.shape) - 1) * grid.spacing
+        worst = 0.0
+        for _ in range(3000):
+            a = grid.origin + rng.uniform(0.05, 0.95, 3) * extent
+            b = a + rng.normal(size=3) * grid.spacing * rng.choice([0.1, 1.0, 4.0])
+            args = (tab.grid_values, tab.grid_offset[t], *(int(d) for d in tab.grid_dims[t]), *tab.grid_origin[t],
+                    tab.grid_spacing[t])
+            ok_a, fa = ls_kernel.sample_phi(*args, *a)
+            ok_b, fb = ls_kernel.sample_phi(*args, *b)
+            if ok_a and ok_b:
+                worst = max(worst, abs(fa - fb) / np.linalg.norm(a - b))
+        print(f"template {t}: L = {L:.4f}, largest measured slope {worst:.4f}")
+        assert worst <= L * (1 + 1e-9)
+        assert worst > 0.9  # the bound is not vacuous: the slope of a distance field is ~1
+    assert tab.lipschitz[4] == 1.0  # the exact sphere's analytic level set
+
+
+def test_bin_centres_and_radii_cover_their_nodes(table):
+    _, tab = table
+    for b in range(len(tab.bin_radius)):
+        members = tab.nodes[tab.bin_nodes[b]:tab.bin_nodes[b + 1]]
+        assert np.all(np.linalg.norm(members - tab.bin_centre[b], axis=1) <= tab.bin_radius[b])
+
+
 # ---------------------------------------------------------------------------------------------
 # levelset_pair and wall_contacts against the naive distributed law
 # ---------------------------------------------------------------------------------------------
