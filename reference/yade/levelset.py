@@ -1,26 +1,49 @@
-"""YADE 2023.02a level-set deck (``--engine yade --model levelset``): spheres as level-set bodies.
+"""YADE 2023.02a level-set deck (``--engine yade --model levelset``): every particle a YADE level-set body.
 
-Written for cases whose particles are spheres (``shape = "sphere"``, or a shape whose
-surface is a sphere, e.g. an ellipsoid spec with equal semi-axes, which lsdem runs on its
-level-set path) and whose walls are axis-aligned planes. Each particle is
-``levelSetBody("sphere", center, radius, spacing, nSurfNodes, nodesPath=2)``: the same
-surface-node count as the case's ``[levelset] nodes`` (YADE's spiral path takes any count)
-and a grid spacing of d / ``[levelset] cells_per_diameter``, d the equivalent diameter.
-Its mass and inertia are set to lsdem's (YADE's own, from its grid, differ by ~0.03 %).
+Written for cases with axis-aligned plane walls (no drum) and any star-shaped template:
 
-Contacts (ENGINES.md): ``Ig2_LevelSet_LevelSet_ScGeom`` (YADE tests the smaller body's
-nodes against the larger's grid; one contact point, the deepest node) and
-``Ig2_Wall_LevelSet_ScGeom`` against ``Wall`` bodies, with the Hertz-Mindlin law
-and the sphere decks' material mapping (reference.mapping.yade_mapping). A level-set
-body at a ``Wall`` has refR1 = refR2 = r, i.e. R* = r/2, as a sphere at a ``Wall``
-(measured), so the ``Wall`` material of the mapping restores lsdem's wall stiffness.
-The collider needs ``verletDist = 0``. Drums are not written (YADE has no facet-level-set
-contact; a hollow-cylinder level-set drum body is not implemented here), nor non-sphere
-shapes (that needs lsdem's own grid passed as ``distField``).
+* **Sphere templates** (``shape = "sphere"``, or a shape whose surface is a sphere, e.g. an
+  ellipsoid spec with equal semi-axes, which lsdem runs on its level-set path) become
+  ``levelSetBody("sphere", center, radius, spacing, nSurfNodes, nodesPath=2)``: YADE's own grid
+  and nodes, the same surface-node count as the case's ``[levelset] nodes`` (YADE's spiral path
+  takes any count) and a grid spacing of d / ``[levelset] cells_per_diameter``, d the equivalent
+  diameter (YADE's mass and inertia from its grid differ from lsdem's by ~0.03 %).
+* **Any other template** (ellipsoids, SH particles) becomes a ``LevelSet`` built from lsdem's own
+  template data, written to levelset_templates.npz: its signed-distance grid as YADE's
+  ``distField`` on a ``RegularGrid`` (``min`` = the grid origin, ``spacing``, ``nGP`` = (nx, ny, nz);
+  lsdem's C-order ``values[i, j, k]`` is YADE's ``distField[i][j][k]`` at ``gridPoint(i, j, k)``, the
+  same trilinear interpolant) and its surface nodes as ``surfNodes`` (given before YADE's
+  ``init()``, so YADE ray-traces none of its own: same count, same body-frame positions). lsdem's
+  body frame (principal frame, centroid at the origin, metres) is YADE's local frame, so the
+  body's ``state.ori`` is lsdem's quaternion (body -> world) and ``aspherical`` is set (YADE
+  integrates the rotation with the principal moments; the initial spin enters as ``angMom``).
+  YADE's voxel volume and inertia of that grid differ from lsdem's by ~0.1-0.2 %; they are
+  written to dumps/shapes.json (below) and then replaced by lsdem's.
 
-Files: script.py, particles.txt (x y z r vx vy vz wx wy wz qw qx qy qz mass Ixx Iyy Izz);
-the script writes dumps/frames.txt and dumps/start.txt like the sphere deck
-(reference.dumps.read_yade).
+Every body gets lsdem's mass and principal inertia. Contacts (ENGINES.md):
+``Ig2_LevelSet_LevelSet_ScGeom`` (YADE tests the smaller body's nodes, by YADE's voxel volume,
+against the larger's grid -- one direction only, where lsdem tests both -- and makes one contact
+point, the deepest node, where lsdem distributes the force over the penetrating patch) and
+``Ig2_Wall_LevelSet_ScGeom`` against ``Wall`` bodies, with the Hertz-Mindlin law and the sphere
+decks' material mapping (reference.mapping.yade_mapping). A level-set body at a ``Wall`` has
+refR1 = refR2 = rho, rho the distance from its centre to the contact node (R* = rho/2; for a
+sphere rho = r, measured), so the ``Wall`` material of the mapping restores lsdem's wall stiffness
+for spheres; for other shapes YADE's R* follows rho where lsdem's is the equivalent radius
+(e.g. an ellipsoid 2.5 x 2.5 x 5 mm lying flat: YADE's wall stiffness is sqrt(2.5 / 3.15) = 0.89
+of lsdem's). The collider needs ``verletDist = 0``.
+
+Not written: drums (YADE has no facet-level-set contact; a hollow-cylinder level-set drum body
+is not implemented here), walls that are not axis-aligned planes.
+
+Files: script.py; particles.txt (x y z r vx vy vz wx wy wz qw qx qy qz mass Ixx Iyy Izz, r the
+volume-equivalent radius); levelset_templates.npz (``template`` (N,) each particle's template
+index; for each grid template k: ``t<k>_values`` (nx, ny, nz) m, ``t<k>_origin`` (3,) m,
+``t<k>_spacing`` m, ``t<k>_nodes`` (K, 3) m, ``t<k>_probe`` (P, 3) m, points where the script samples
+YADE's ``distance``). The script writes dumps/frames.txt and dumps/start.txt like the sphere
+deck (reference.dumps.read_yade) and dumps/shapes.json: for the first body of each grid
+template what YADE built (voxel volume, centre, geometric inertia, mass, inertia, aspherical,
+orientation, its surfNodes and ``distance`` at the probe points), for the tests to compare with
+lsdem's template.
 """
 
 from pathlib import Path
@@ -32,9 +55,11 @@ from ..deck import axis_plane, schedule, write_deck_json, write_particles
 from ..dumps import YADE_MAGIC
 from ..errors import ReferenceError
 
-FILES = {"input": "script.py", "data": "particles.txt", "frames": "dumps/frames.txt", "start": "dumps/start.txt",
-         "log": "stdout.log"}
+FILES = {"input": "script.py", "data": "particles.txt", "templates": "levelset_templates.npz",
+         "frames": "dumps/frames.txt", "start": "dumps/start.txt", "shapes": "dumps/shapes.json", "log": "stdout.log"}
 SPHERE_TOLERANCE = 1e-6  # relative spread of the drawing mesh's vertex radii of a sphere template
+NODES_PATH = 2  # YADE's spiral node path (sphere bodies; recorded on grid bodies, whose nodes are lsdem's)
+PROBE_POINTS = 24  # points per grid template where the script samples YADE's distance (dumps/shapes.json)
 
 
 def sphere_radius(template):
@@ -48,16 +73,42 @@ def sphere_radius(template):
     return None
 
 
+def body_kind(template):
+    """How a template is written: "sphere" (YADE's own levelSetBody sphere) or "grid" (lsdem's grid and nodes)."""
+    return "sphere" if sphere_radius(template) is not None else "grid"
+
+
 def check(case, packing):
     """ReferenceError (one line) for what this deck cannot write."""
     if case.drum is not None:
         raise ReferenceError("--engine yade --model levelset: drums are not written yet (YADE has no facet-level-set "
                              "contact; a level-set drum body is missing); use a case with plane walls")
     for k, template in enumerate(packing.templates):
-        if sphere_radius(template) is None:
-            raise ReferenceError(f"--engine yade --model levelset: template {k} ({template.name}) is not a sphere; "
-                                 "only level-set spheres are written (passing lsdem's grid as YADE's distField is "
-                                 "missing)")
+        if body_kind(template) == "grid":
+            _check_grid(k, template)
+
+
+def _check_grid(k, template):
+    """What YADE's LevelSet needs of lsdem's grid and nodes (one-line errors naming the template)."""
+    name = f"--engine yade --model levelset: template {k} ({template.name})"
+    values = np.asarray(template.grid.values)
+    if values.ndim != 3 or min(values.shape) < 2:
+        raise ReferenceError(f"{name}: grid.values has shape {values.shape}; YADE's distField needs (nx, ny, nz), "
+                             "each >= 2")
+    if not np.all(np.isfinite(values)):
+        raise ReferenceError(f"{name}: grid.values holds non-finite values; YADE's distField needs finite distances")
+    nodes = np.asarray(template.nodes, float)
+    if nodes.ndim != 2 or nodes.shape[1] != 3 or len(nodes) < 4:
+        raise ReferenceError(f"{name}: {len(nodes)} surface nodes; YADE's surfNodes needs at least 4")
+    low = np.asarray(template.grid.origin, float)
+    high = low + template.grid.spacing * (np.array(values.shape) - 1)
+    if np.any(nodes <= low) or np.any(nodes >= high):
+        raise ReferenceError(f"{name}: surface nodes reach outside the grid [{low.tolist()}, {high.tolist()}] m; "
+                             "YADE samples the partner's grid at them")
+    phi = template.grid.interpolate(np.zeros((1, 3)))[0][0]
+    if not phi < 0:
+        raise ReferenceError(f"{name}: phi at the body origin is {phi:.3g} m, not inside; YADE's local frame is "
+                             "centred on the body")
 
 
 def write(case, out, packing, records, command_line=""):
@@ -70,40 +121,53 @@ def write(case, out, packing, records, command_line=""):
     v = mapping.values
     planes = [axis_plane(w, k) for k, w in enumerate(case.walls)]
     exact = [bool(t.is_sphere) for t in packing.templates]
-    diameters = sorted({round(2.0 * float(t.equivalent_radius), 15) for t in packing.templates})
+    kinds = [body_kind(t) for t in packing.templates]
+    used = sorted({int(t) for t in packing.template})
+    diameters = sorted({round(2.0 * float(packing.templates[t].equivalent_radius), 15) for t in used
+                        if kinds[t] == "sphere"})
     cells = int(case.levelset.cells_per_diameter)
     nodes = int(case.levelset.nodes)
     _write_particles_txt(out / FILES["data"], packing)
+    described = _write_templates(out / FILES["templates"], packing, kinds)
     constants = {
         "N": packing.count, "DT": dt, "SETTLE_STEPS": steps["settle_steps"],
         "ROTATION_STEPS": steps["rotation_steps"], "FRAME_EVERY": steps["frame_every"],
         "SETTLE_MODE": case.time.settle_mode, "SETTLE_ENERGY": case.time.settle_energy,
         "GRAVITY": list(case.time.gravity), "PLANES": planes,
-        "NODES": nodes, "CELLS_PER_DIAMETER": cells,
+        "NODES": nodes, "CELLS_PER_DIAMETER": cells, "NODES_PATH": NODES_PATH, "KINDS": kinds,
         "PARTICLE_MATERIAL": {"young": v["youngs_modulus"], "poisson": v["poisson_ratio"], "density": v["density"],
                               "frictionAngle": v["friction_angle"]},
         "WALL_MATERIAL": {"young": v["wall_young"], "poisson": v["wall_poisson"], "density": v["density"],
                           "frictionAngle": v["friction_angle"]},
         "BETAN": v["betan"], "BETAS": v["betas"], "ETA": v["eta"], "KROT": v.get("krot", 0.0),
-        "FRAMES": FILES["frames"], "START": FILES["start"], "MAGIC": YADE_MAGIC,
+        "TEMPLATES": FILES["templates"], "FRAMES": FILES["frames"], "START": FILES["start"],
+        "SHAPES": FILES["shapes"], "MAGIC": YADE_MAGIC,
     }
+    counts = np.bincount(packing.template, minlength=len(kinds))
+    n_spheres = int(sum(counts[t] for t in range(len(kinds)) if kinds[t] == "sphere"))
     lines = ["# YADE 2023.02a level-set script written by `lsdem reference deck` (reference/yade/levelset.py)",
              "# run: yade -n -x script.py   (in this folder; -jN for N OpenMP threads)",
              f"# case: {case.source} (resolved copy: case.toml), seed {case.seed}, model levelset",
-             f"# command: {command_line}" if command_line else "#",
-             f"# {packing.count} level-set spheres (levelSetBody 'sphere', {nodes} surface nodes on the spiral path, "
-             f"grid spacing d/{cells}; d = {', '.join(f'{d:.6g}' for d in diameters)} m); lsdem's initial packing "
-             "in particles.txt, lsdem's mass and inertia",
-             "# lsdem runs these particles " + ("as exact spheres (shape = \"sphere\")" if all(exact) else
-                                                "on its level-set path" if not any(exact) else
-                                                "partly as exact spheres, partly on its level-set path"),
-             f"# time step {dt:.6g} s = {dt / packing.t_rayleigh:.3f} Rayleigh time, 1/{packing.t_hertz / dt:.1f} "
-             "Hertz time (lsdem's choice for the case)",
-             f"# protocol: settle {steps['settle_steps']} steps ({case.time.settle_mode} mode), then "
-             f"{steps['rotation_steps']} steps more; a frame every {steps['frame_every']} steps", "#"]
+             f"# command: {command_line}" if command_line else "#"]
+    if n_spheres:
+        lines.append(f"# {n_spheres} level-set spheres (levelSetBody 'sphere', {nodes} surface nodes on the spiral "
+                     f"path, grid spacing d/{cells}; d = {', '.join(f'{d:.6g}' for d in diameters)} m)")
+    for item in described:
+        lines.append(f"# {int(counts[item['index']])} level-set bodies of template {item['index']} ({item['name']}): "
+                     f"lsdem's grid {'x'.join(str(s) for s in item['grid_shape'])} at spacing "
+                     f"{item['spacing']:.6g} m as distField, its {item['nodes']} surface nodes as surfNodes")
+    lines += ["# lsdem's initial packing in particles.txt (template of each particle in " + FILES["templates"]
+              + "), lsdem's mass and inertia",
+              "# lsdem runs these particles " + ("as exact spheres (shape = \"sphere\")" if all(exact) else
+                                                 "on its level-set path" if not any(exact) else
+                                                 "partly as exact spheres, partly on its level-set path"),
+              f"# time step {dt:.6g} s = {dt / packing.t_rayleigh:.3f} Rayleigh time, 1/{packing.t_hertz / dt:.1f} "
+              "Hertz time (lsdem's choice for the case)",
+              f"# protocol: settle {steps['settle_steps']} steps ({case.time.settle_mode} mode), then "
+              f"{steps['rotation_steps']} steps more; a frame every {steps['frame_every']} steps", "#"]
     lines += mapping.header("#")
-    lines += ["# Walls: axis-aligned `Wall` bodies; a level-set body at a Wall has R* = r/2 as a sphere has, "
-              "hence the Wall material above.",
+    lines += ["# Walls: axis-aligned `Wall` bodies; a level-set body at a Wall has R* = rho/2, rho its centre-to-"
+              "contact-node distance (r for a sphere, as a sphere has), hence the Wall material above.",
               "# Normal law: Hertz with viscous damping, clipped at zero (Law2_ScGeom_MindlinPhys_Mindlin).",
               "", "# ---- the mapped values (reference/mapping.py) ----"]
     for key, value in constants.items():
@@ -113,12 +177,52 @@ def write(case, out, packing, records, command_line=""):
     record = {"engine": "yade", "model": "levelset", "case": "case.toml", "case_source": str(case.source),
               "n_particles": packing.count, "dt": dt, **steps, "settle_mode": case.time.settle_mode,
               "settle_energy": case.time.settle_energy, "drum": None, "planes": planes, "files": FILES,
-              "levelset": {"nodes": nodes, "cells_per_diameter": cells, "nodes_path": 2,
+              "levelset": {"nodes": nodes, "cells_per_diameter": cells, "nodes_path": NODES_PATH,
                            "lsdem_exact_spheres": all(exact)},
+              "levelset_templates": [{"index": k, "name": t.name, "body": kinds[k], "count": int(counts[k])}
+                                     | (next((d for d in described if d["index"] == k), {}))
+                                     for k, t in enumerate(packing.templates)],
               "mapping": mapping.to_dict(), "command_line": command_line}
     write_particles(out / "particles.npz", packing, records)
     write_deck_json(out, record)
     return record
+
+
+def probe_points(template, count=PROBE_POINTS, seed=0):
+    """(count, 3) body-frame points where YADE's distance is compared with lsdem's phi: the
+    origin, nodes pulled in to 0.5 and 0.97 and pushed out to 1.03 of their radius, and
+    seeded points inside the grid (one spacing clear of its faces)."""
+    nodes = np.asarray(template.nodes, float)
+    pick = nodes[np.linspace(0, len(nodes) - 1, max(1, (count - 1) // 4), dtype=np.int64)]
+    rng = np.random.default_rng(seed)
+    low = np.asarray(template.grid.origin, float) + template.grid.spacing
+    high = np.asarray(template.grid.origin, float) + template.grid.spacing * (np.array(template.grid.shape) - 2)
+    inside = low + (high - low) * rng.random((count - 1 - 3 * len(pick), 3))
+    return np.concatenate([np.zeros((1, 3)), 0.5 * pick, 0.97 * pick, 1.03 * pick, inside])
+
+
+def _write_templates(path, packing, kinds):
+    """levelset_templates.npz (atomically); returns a description of each grid template."""
+    arrays = {"template": np.asarray(packing.template, np.int64)}
+    described = []
+    for k, template in enumerate(packing.templates):
+        if kinds[k] != "grid":
+            continue
+        grid = template.grid
+        arrays[f"t{k}_values"] = np.ascontiguousarray(grid.values, float)
+        arrays[f"t{k}_origin"] = np.asarray(grid.origin, float)
+        arrays[f"t{k}_spacing"] = np.array(float(grid.spacing))
+        arrays[f"t{k}_nodes"] = np.asarray(template.nodes, float)
+        arrays[f"t{k}_probe"] = probe_points(template)
+        described.append({"index": k, "name": template.name, "grid_shape": list(grid.shape),
+                          "grid_origin": np.asarray(grid.origin, float).tolist(), "spacing": float(grid.spacing),
+                          "nodes": len(template.nodes), "volume": float(template.volume),
+                          "principal_moments": np.asarray(template.principal_moments, float).tolist()})
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.tmp.npz")
+    np.savez(tmp, **arrays)
+    tmp.replace(path)
+    return described
 
 
 def _write_particles_txt(path, packing):
@@ -131,31 +235,89 @@ def _write_particles_txt(path, packing):
 
 
 SCRIPT = r'''# ---- the simulation ----
+import json
 import math
 import time
 
 import numpy as np
 from yade import O, utils
-from yade.minieigenHP import Quaternion, Vector3
-from yade.wrapper import (FrictMat, ForceResetter, InsertionSortCollider, Bo1_LevelSet_Aabb, Bo1_Wall_Aabb,
-                          InteractionLoop, Ig2_LevelSet_LevelSet_ScGeom, Ig2_Wall_LevelSet_ScGeom,
+from yade.minieigenHP import Quaternion, Vector3, Vector3i
+from yade.wrapper import (Body, FrictMat, ForceResetter, InsertionSortCollider, Bo1_LevelSet_Aabb, Bo1_Wall_Aabb,
+                          InteractionLoop, Ig2_LevelSet_LevelSet_ScGeom, Ig2_Wall_LevelSet_ScGeom, LevelSet,
                           Ip2_FrictMat_FrictMat_MindlinPhys, Law2_ScGeom_MindlinPhys_Mindlin, NewtonIntegrator,
-                          PyRunner)
+                          PyRunner, RegularGrid)
 
 data = np.loadtxt("particles.txt", ndmin=2)
 assert data.shape == (N, 18), f"particles.txt holds {data.shape}, expected ({N}, 18)"
+tables = np.load(TEMPLATES)
+template_of = tables["template"]
+assert template_of.shape == (N,), f"{TEMPLATES} holds {template_of.shape} template indices, expected {N}"
 particle_mat = O.materials.append(FrictMat(label="particles", **PARTICLE_MATERIAL))
 wall_mat = O.materials.append(FrictMat(label="walls", **WALL_MATERIAL))
+GRIDS = {}  # template -> (distField as nested lists, RegularGrid arguments, surfNodes), built once
+
+
+def grid_body(t, center):
+    """A level-set body from lsdem's grid and surface nodes of template t (body frame = lsdem's principal frame)."""
+    if t not in GRIDS:
+        values = tables["t%d_values" % t]
+        grid = dict(min=Vector3(*tables["t%d_origin" % t]), spacing=float(tables["t%d_spacing" % t]),
+                    nGP=Vector3i(*values.shape))
+        GRIDS[t] = (values.tolist(), grid, [Vector3(*p) for p in tables["t%d_nodes" % t]])
+    field, grid, nodes = GRIDS[t]
+    # surfNodes given here, before LevelSet.init() (called by volume()), so YADE ray-traces no nodes of its own
+    shape = LevelSet(lsGrid=RegularGrid(**grid), distField=field, surfNodes=nodes, nSurfNodes=len(nodes),
+                     nodesPath=NODES_PATH)
+    body = Body()
+    body.shape = shape
+    utils._commonBodySetup(body, shape.volume(), shape.inertia(), particle_mat, pos=center)
+    body.aspherical = True
+    return body
+
+
 for k, row in enumerate(data):
     r = float(row[3])
-    body = utils.levelSetBody("sphere", center=Vector3(*row[0:3]), radius=r, spacing=2.0 * r / CELLS_PER_DIAMETER,
-                              nSurfNodes=NODES, nodesPath=2, material=particle_mat)
-    body.state.ori = Quaternion(*row[10:14])
+    t = int(template_of[k])
+    if KINDS[t] == "sphere":
+        body = utils.levelSetBody("sphere", center=Vector3(*row[0:3]), radius=r, spacing=2.0 * r / CELLS_PER_DIAMETER,
+                                  nSurfNodes=NODES, nodesPath=NODES_PATH, material=particle_mat)
+        body.state.ori = Quaternion(*row[10:14])
+    else:
+        body = grid_body(t, Vector3(*row[0:3]))
+        body.state.ori = body.state.refOri = Quaternion(*row[10:14])  # lsdem's body -> world (w, x, y, z)
     body.state.vel = Vector3(*row[4:7])
     body.state.angVel = Vector3(*row[7:10])
     body.state.mass = float(row[14])
     body.state.inertia = Vector3(*row[15:18])
+    if body.aspherical:  # YADE integrates the angular momentum (world frame) of aspherical bodies
+        q, w = body.state.ori, body.state.angVel
+        wb = q.conjugate() * w
+        body.state.angMom = q * Vector3(row[15] * wb[0], row[16] * wb[1], row[17] * wb[2])
     assert O.bodies.append(body) == k  # YADE id k is lsdem's particle k
+
+
+def write_shapes():
+    """dumps/shapes.json: what YADE built for the first body of each grid template."""
+    shapes = {}
+    for k in range(N):
+        t = int(template_of[k])
+        if KINDS[t] != "grid" or str(t) in shapes:
+            continue
+        b = O.bodies[k]
+        s, st = b.shape, b.state
+        q = st.ori
+        probe = tables["t%d_probe" % t]
+        shapes[str(t)] = {
+            "body": k, "volume": s.volume(), "center": list(s.center()), "geometric_inertia": list(s.inertia()),
+            "mass": st.mass, "inertia": list(st.inertia), "aspherical": bool(b.aspherical),
+            "orientation": [q[3], q[0], q[1], q[2]], "grid_min": list(s.lsGrid.min), "grid_spacing": s.lsGrid.spacing,
+            "grid_nGP": list(s.lsGrid.nGP), "surf_nodes": [list(p) for p in s.surfNodes],
+            "probe": probe.tolist(), "probe_distance": [s.distance(Vector3(*p)) for p in probe]}
+    with open(SHAPES, "w") as handle:
+        json.dump(shapes, handle)
+
+
+write_shapes()
 WALL_ID = {}  # YADE body id -> lsdem wall id (-10-k plane k)
 for k, (axis, offset, sense) in enumerate(PLANES):
     WALL_ID[O.bodies.append(utils.wall(offset, axis, sense=sense, material=wall_mat))] = -10 - k
@@ -213,7 +375,7 @@ def kinetic_energy():
     total = 0.0
     for k in range(N):
         st = O.bodies[k].state
-        w = st.angVel
+        w = st.ori.conjugate() * st.angVel  # body frame, where st.inertia is diagonal
         total += 0.5 * st.mass * st.vel.squaredNorm() + 0.5 * (st.inertia[0] * w[0] ** 2 + st.inertia[1] * w[1] ** 2
                                                                + st.inertia[2] * w[2] ** 2)
     return total / N
@@ -253,8 +415,8 @@ def hook():
 
 
 O.engines = O.engines + [PyRunner(iterPeriod=1, initRun=True, command="hook()")]
-print("yade: %d level-set spheres (%d nodes), dt = %.4g s, %d + %d steps" % (N, NODES, DT, SETTLE_STEPS, ROTATION_STEPS),
-      flush=True)
+print("yade: %d level-set bodies (%d from lsdem's grids), dt = %.4g s, %d + %d steps"
+      % (N, sum(KINDS[int(t)] == "grid" for t in template_of), DT, SETTLE_STEPS, ROTATION_STEPS), flush=True)
 write_frame(frames, 0)
 if SETTLE_STEPS == 0 and SETTLE_MODE == "time":
     end_settling(0)
