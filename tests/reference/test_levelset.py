@@ -84,13 +84,7 @@ def test_yade_deck_is_a_level_set_deck(tmp_path):
     assert values["wall_young"] == pytest.approx(ew) and values["wall_poisson"] == pytest.approx(nuw)
 
 
-def test_yade_level_set_deck_refuses_non_spheres_and_drums(tmp_path):
-    shape = CASES.parent / "shapes" / "ellipsoid_2.5_2.5_5.toml"
-    text = CASE.read_text().replace('shape = "levelset_sphere_2mm.toml"', f'shape = "{shape}"')
-    text = text.replace("nodes = 1000", "nodes = 100").replace("cells_per_diameter = 30", "cells_per_diameter = 8")
-    (tmp_path / "ellipsoid.toml").write_text(text)
-    with pytest.raises(ReferenceError, match="is not a sphere"):
-        write_deck(tmp_path / "ellipsoid.toml", "yade", "levelset", tmp_path / "deck_ellipsoid")
+def test_yade_level_set_deck_refuses_drums(tmp_path):
     drum = CASE.read_text().replace("seed = 1", "seed = 1\n[drum]\nradius = 0.05\nlength = 0.02\nrpm = 0.0")
     drum = drum.replace("[[walls]]\ntype = \"plane\"\npoint = [0.0, 0.0, 0.0]\nnormal = [0.0, 1.0, 0.0]\n", "")
     drum = drum.replace('shape = "levelset_sphere_2mm.toml"', f'shape = "{CASES / "levelset_sphere_2mm.toml"}"')
@@ -117,6 +111,208 @@ def test_yade_and_lsdem_level_set_spheres_agree(tmp_path_factory, engines_instal
     ours, theirs = measured("lsdem", tmp_path_factory), measured("yade", tmp_path_factory)
     assert theirs["e"] == pytest.approx(ours["e"], rel=0.02)
     assert theirs["duration"] == pytest.approx(ours["duration"], rel=0.05)
+
+
+# ---------------------------------------------------------------------------------------------
+# a non-spherical template: lsdem's grid and nodes as a YADE LevelSet (one ellipsoid on a floor)
+# ---------------------------------------------------------------------------------------------
+
+FLOOR = CASES / "levelset_ellipsoid_floor.toml"
+B, C = 2.5e-3, 5e-3  # the ellipsoid's short and long semi-axes (m); lsdem's body x is the long axis
+G = 9.81
+
+
+def rotation(q):
+    """The body -> world rotation matrix of a unit quaternion (w, x, y, z)."""
+    import numpy as np
+
+    w, x, y, z = q
+    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+                     [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+                     [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
+
+
+def packing_of(case_path):
+    from lsdem.case import load_case
+    from reference.packing import initial_packing
+
+    return initial_packing(load_case(case_path))
+
+
+@pytest.fixture(scope="module")
+def floor_runs(tmp_path_factory, engines_installed):
+    """The ellipsoid-on-a-floor case through YADE (deck -> run -> parse) and through lsdem."""
+    import time
+
+    out = tmp_path_factory.mktemp("levelset_ellipsoid_floor")
+    began = time.perf_counter()
+    deck, yade_run = run_engine(FLOOR, "yade", out / "yade", model="levelset")
+    middle = time.perf_counter()
+    lsdem_run = run_lsdem(FLOOR, out / "lsdem")
+    print(f"\nellipsoid on a floor: YADE deck + run + parse {middle - began:.1f} s, lsdem "
+          f"{time.perf_counter() - middle:.1f} s")
+    return {"deck": deck, "yade": yade_run, "lsdem": lsdem_run, "packing": packing_of(FLOOR)}
+
+
+def test_yade_ellipsoid_deck_carries_lsdem_grid_and_nodes(tmp_path):
+    """A non-spherical template is written as lsdem's own grid and nodes (levelset_templates.npz),
+    a sphere template still as YADE's levelSetBody sphere."""
+    import numpy as np
+
+    record = write_deck(FLOOR, "yade", "levelset", tmp_path / "deck")
+    template = packing_of(FLOOR).templates[0]
+    (entry,) = record["levelset_templates"]
+    assert entry["body"] == "grid" and entry["nodes"] == len(template.nodes) == 200
+    assert entry["grid_shape"] == list(template.grid.shape)
+    # lsdem's principal frame: the smallest moment about x, the long axis, along body x
+    assert np.argmin(template.principal_moments) == 0
+    assert np.abs(template.nodes[:, 0]).max() == pytest.approx(C, rel=1e-3)
+    assert np.abs(template.nodes[:, 1:]).max() == pytest.approx(B, rel=1e-3)
+    with np.load(tmp_path / "deck" / "levelset_templates.npz") as data:
+        assert data["template"].tolist() == [0]
+        assert np.array_equal(data["t0_values"], template.grid.values)
+        assert np.array_equal(data["t0_origin"], template.grid.origin)
+        assert float(data["t0_spacing"]) == template.grid.spacing
+        assert np.array_equal(data["t0_nodes"], template.nodes)
+    script = (tmp_path / "deck" / "script.py").read_text()
+    assert "LevelSet(lsGrid=RegularGrid(**grid), distField=field, surfNodes=nodes" in script
+    assert "KINDS = ['grid']" in script and "body.aspherical = True" in script
+    spheres = write_deck(CASE, "yade", "levelset", tmp_path / "deck_sphere")
+    assert [t["body"] for t in spheres["levelset_templates"]] == ["sphere"]
+    assert "KINDS = ['sphere']" in (tmp_path / "deck_sphere" / "script.py").read_text()
+
+
+def test_yade_level_set_check_names_what_cannot_be_written():
+    """Grids and node sets YADE's LevelSet cannot take are refused in one line naming the template."""
+    from types import SimpleNamespace
+
+    import numpy as np
+
+    from reference.yade.levelset import check
+
+    template = packing_of(FLOOR).templates[0]
+    case = SimpleNamespace(drum=None)
+
+    def refused(**changes):
+        fields = {"name": "bad", "is_sphere": False, "vertices": template.vertices, "nodes": template.nodes,
+                  "equivalent_radius": template.equivalent_radius,
+                  "grid": template.grid}
+        fields.update(changes)
+        with pytest.raises(ReferenceError) as error:
+            check(case, SimpleNamespace(templates=[template, SimpleNamespace(**fields)]))
+        message = str(error.value)
+        assert "\n" not in message and "template 1 (bad)" in message
+        return message
+
+    assert "at least 4" in refused(nodes=template.nodes[:3])
+    assert "outside the grid" in refused(nodes=template.nodes * 2.0)
+    grid = template.grid
+    shifted = SimpleNamespace(values=grid.values, origin=grid.origin + 0.9 * (grid.upper - grid.origin),
+                              spacing=grid.spacing, shape=grid.shape, interpolate=None)
+    assert "outside the grid" in refused(grid=shifted)
+    check(case, SimpleNamespace(templates=[template]))  # lsdem's own ellipsoid passes
+
+
+def test_yade_builds_lsdem_ellipsoid(floor_runs):
+    """What YADE built (dumps/shapes.json, written by the deck's script after creating the bodies):
+    lsdem's nodes, grid and mass properties, and its distance field is lsdem's trilinear phi."""
+    import json
+
+    import numpy as np
+
+    packing = floor_runs["packing"]
+    template = packing.templates[0]
+    shapes = json.loads((floor_runs["deck"] / "dumps" / "shapes.json").read_text())
+    got = shapes["0"]
+    h = template.grid.spacing
+    # surface nodes: lsdem's, same count, same body-frame positions (no ray-traced nodes of YADE's own)
+    nodes = np.array(got["surf_nodes"])
+    assert nodes.shape == template.nodes.shape
+    np.testing.assert_allclose(nodes, template.nodes, rtol=0, atol=1e-15)
+    # the grid: lsdem's origin, spacing and point counts
+    np.testing.assert_allclose(got["grid_min"], template.grid.origin, rtol=0, atol=1e-15)
+    assert got["grid_spacing"] == pytest.approx(h, rel=1e-14)
+    assert got["grid_nGP"] == list(template.grid.shape)
+    # YADE's distance() at the probe points is lsdem's trilinear phi (inside and outside points)
+    probe = np.array(got["probe"])
+    phi = template.grid.interpolate(probe)[0]
+    assert np.all(np.isfinite(phi)) and phi.min() < 0 < phi.max()
+    np.testing.assert_allclose(got["probe_distance"], phi, rtol=0, atol=1e-9 * h)
+    # YADE's own voxel measures of the grid (a voxel is inside when its lowest corner is): volume and
+    # principal moments in the same axis order within 1 % (the moments differ by 150 % between axes),
+    # centre at YADE's half-voxel offset from lsdem's centroid
+    volume, moments = got["volume"], np.array(got["geometric_inertia"])
+    print(f"\nYADE voxel volume {volume:.6e} m^3 vs lsdem {template.volume:.6e} ({volume / template.volume - 1:+.3%}); "
+          f"moments {moments} vs {template.principal_moments} "
+          f"({', '.join(f'{d:+.3%}' for d in moments / template.principal_moments - 1)}) m^5")
+    assert volume == pytest.approx(template.volume, rel=0.01)
+    np.testing.assert_allclose(moments, template.principal_moments, rtol=0.01)
+    assert np.linalg.norm(np.array(got["center"]) - 0.5 * h) < 0.1 * h
+    # the body carries lsdem's mass, inertia and orientation, and is integrated as aspherical
+    assert got["mass"] == pytest.approx(packing.mass[0], rel=1e-12)
+    np.testing.assert_allclose(got["inertia"], packing.inertia[0], rtol=1e-12)
+    assert got["aspherical"] is True
+    assert abs(np.dot(got["orientation"], packing.quaternion[0])) == pytest.approx(1.0, abs=1e-12)
+    from lsdem.write.trajectory import read_trajectory
+
+    q0 = read_trajectory(floor_runs["yade"] / "trajectory.h5")["frames/quaternion"][0, 0]
+    assert abs(np.dot(q0, packing.quaternion[0])) == pytest.approx(1.0, abs=1e-10)
+
+
+def floor_measures(run_dir):
+    """Time of the first frame whose vertical velocity leaves free fall by > 1 %, and the last frame."""
+    import numpy as np
+
+    from lsdem.write.trajectory import read_trajectory
+
+    data = read_trajectory(Path(run_dir) / "trajectory.h5")
+    t = data["frames/time"]
+    v = data["frames/velocity"][:, 0]
+    fall = -G * t
+    left = np.flatnonzero(np.abs(v[:, 1] - fall) > 0.01 * np.abs(fall))
+    q = data["frames/quaternion"][-1, 0]
+    return {"impact": float(t[left[0]]) if len(left) else math.inf, "frame": float(t[1] - t[0]),
+            "height": float(data["frames/position"][-1, 0, 1]), "speed": float(np.linalg.norm(v[-1])),
+            "axis_y": float((rotation(q / np.linalg.norm(q)) @ [1.0, 0.0, 0.0])[1])}
+
+
+def test_ellipsoid_lands_and_rests_flat_in_yade_and_lsdem(floor_runs):
+    """The tilted ellipsoid lands when lsdem's lowest node reaches the floor and comes to rest on its side.
+
+    Landing: free fall until the lowest surface node (lsdem's nodes rotated by lsdem's quaternion)
+    reaches y = 0, at t0 = sqrt(2 h0 / g) = 20.3 ms; the first frame whose v_y has left free fall lies
+    within two frames (1 ms each) after t0. With the body frame wrong (the conjugate quaternion,
+    its components misordered, no rotation, the long axis on z) the lowest node starts higher and
+    lands >= 4.8 ms later: the check tells the orientation apart.
+    Rest: both engines rest their contact on the nodes, so the centre sits on a facet of the node
+    polytope: between b - s and b (b = 2.5 mm), s = (h_n / sqrt(3))^2 / (2 b) the sagitta of a node
+    triangle (h_n the node spacing) across the 2.5 mm cross-section radius (~2 %), less the Hertz
+    overlap under its weight (~4 um) and the grid's bias: [b - s - 10 um, b + 1 um]. Flat: the
+    long axis within h_n / rho of horizontal, rho = c^2 / b = 10 mm the radius of curvature along it
+    (one node facet). Both at rest (speed below 1 mm/s after 1.2 s).
+    Measured: landing 21.2 ms in both (t0 20.3 ms); rest height YADE 2.467 mm, lsdem 2.473 mm; long
+    axis 0.035 vs 0.0003 (sine of its tilt).
+    """
+    import numpy as np
+
+    packing = floor_runs["packing"]
+    template = packing.templates[0]
+    dt = packing.dt
+    lowest = (template.nodes @ rotation(packing.quaternion[0]).T)[:, 1].min()
+    t0 = math.sqrt(2.0 * (packing.position[0, 1] + lowest) / G)
+    spacing = math.sqrt(2.0 * template.surface_area / (math.sqrt(3.0) * len(template.nodes)))
+    sagitta = (spacing / math.sqrt(3.0)) ** 2 / (2.0 * B)
+    tilt = spacing / (C * C / B)
+    got = {name: floor_measures(floor_runs[name]) for name in ("yade", "lsdem")}
+    for name, m in got.items():
+        print(f"\nellipsoid on a floor, {name:5s}: landing {m['impact'] * 1e3:.2f} ms (t0 {t0 * 1e3:.2f} ms), rest "
+              f"height {m['height'] * 1e3:.4f} mm ({m['height'] / B - 1:+.2%} of b; band -{(sagitta + 1e-5) / B:.2%}"
+              f"..+0.04%), long axis y {m['axis_y']:+.4f} (bound {tilt:.3f}), speed {m['speed']:.2e} m/s")
+        assert t0 - dt <= m["impact"] <= t0 + 2 * m["frame"] + dt
+        assert m["speed"] < 1e-3
+        assert B - sagitta - 1e-5 <= m["height"] <= B + 1e-6
+        assert abs(m["axis_y"]) <= tilt
+    assert got["yade"]["height"] == pytest.approx(got["lsdem"]["height"], abs=sagitta)
 
 
 # ---------------------------------------------------------------------------------------------
