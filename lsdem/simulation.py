@@ -115,6 +115,7 @@ class Simulation:
         self.wall_count = np.zeros((n, w), dtype=np.int64)
         self.wall_geometry = np.zeros((n, w, narrowphase.MAX_PATCHES, GEOMETRY))
         self.wall_spring = np.zeros((n, w, narrowphase.MAX_PATCHES, 3))
+        self.wall_cache = step.empty_wall_cache(n, w)
         self.rebuilds = 0
         self.overflow = 0
         self._build_pairs()
@@ -151,15 +152,16 @@ class Simulation:
             s.force, s.torque, p.template, p.mass, p.inertia, p.radius, p.bounding_radius,
             *self.table.kernel_arguments(), self.material.vector(), self.walls.rows,
             self.pairs, self.pair_count, self.pair_geometry, self.pair_spring, *self.bin_cache, *self.incidence,
-            self.wall_count, self.wall_geometry, self.wall_spring, self._scratch, self.pair_force, self.pair_torque)
+            self.wall_count, self.wall_geometry, self.wall_spring, *self.wall_cache, self._scratch, self.pair_force,
+            self.pair_torque)
 
     def advance(self, n_steps):
         """Run ``n_steps`` time steps inside numba."""
         result = step.advance(
             int(n_steps), self.dt, self.skin, self.gravity, self.omega_drum, self.drum_angle, *self._common(),
             self.pairs, self.pair_count, self.pair_geometry, self.pair_spring, *self.bin_cache, *self.incidence,
-            self.reference, self.wall_count, self.wall_geometry, self.wall_spring, self._scratch, self.pair_force,
-            self.pair_torque)
+            self.reference, self.wall_count, self.wall_geometry, self.wall_spring, *self.wall_cache, self._scratch,
+            self.pair_force, self.pair_torque)
         (self.drum_angle, self.pairs, self.pair_count, self.pair_geometry, self.pair_spring, pose, bins, count,
          off, idx, side, self.pair_force, self.pair_torque, rebuilds, overflow) = result
         self.bin_cache = (pose, bins, count)
@@ -179,7 +181,9 @@ class Simulation:
         for name in self.CONTACT_ARRAYS:
             setattr(self, name, np.ascontiguousarray(arrays[name]))
         self.incidence = cells.pair_incidence(self.pairs, self.particles.count)
-        self.bin_cache = step.empty_bin_cache(len(self.pairs))  # a cache: results do not depend on it
+        # caches: results do not depend on them
+        self.bin_cache = step.empty_bin_cache(len(self.pairs))
+        self.wall_cache = step.empty_wall_cache(self.particles.count, len(self.walls.rows))
 
     # -- observables -------------------------------------------------------------------------
     def angular_velocity(self):

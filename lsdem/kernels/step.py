@@ -28,6 +28,13 @@ CACHE_MARGIN = 0.05
 before its cached candidate nodes (narrowphase.levelset_pair_cached) are chosen again."""
 
 
+def empty_wall_cache(particle_count, wall_count):
+    """Per particle and wall node caches (pose, nodes, count), all to be chosen at first use."""
+    return (np.full((particle_count, wall_count, 12), np.nan),
+            np.zeros((particle_count, wall_count, narrowphase.CACHE_NODES), dtype=np.int16),
+            np.zeros((particle_count, wall_count), dtype=np.int64))
+
+
 @kernel
 def empty_bin_cache(pair_count):
     """A pair list's node caches (pose, nodes, count), all to be chosen at first use."""
@@ -136,9 +143,10 @@ def _particle_forces(p, tid, gravity, omega_drum, x, v, q, omega, F, T, template
                      t_sphere, t_node_offset, nodes, node_areas, t_link, t_bins, bin_axis, bin_angle, bin_nodes,
                      bin_centre, bin_radius, t_lipschitz, material, walls, dt,
                      inc_offset, inc_index, inc_side, pair_force, pair_torque,
-                     w_count, w_geometry, w_spring,
+                     w_count, w_geometry, w_spring, w_cache_pose, w_cache_nodes, w_cache_count,
                      s_index, s_depth, s_normal, s_point, s_parent, s_label, s_patch, s_deepest,
-                     c_delta, c_normal, c_point, c_force, c_torque, old_anchor, old_spring, used, accumulate, wall_omega):
+                     c_delta, c_normal, c_point, c_force, c_torque, old_anchor, old_spring, used, accumulate,
+                     wall_omega):
     f0 = mass[p] * gravity[0]
     f1 = mass[p] * gravity[1]
     f2 = mass[p] * gravity[2]
@@ -167,10 +175,12 @@ def _particle_forces(p, tid, gravity, omega_drum, x, v, q, omega, F, T, template
     spin = inertia[p].min()
     w_axis = wall_omega[tid]
     for w in range(walls.shape[0]):
-        count, extra = wallkernels.wall_contacts(
-            walls[w], t_sphere[tp], radius[p], bound[p], x[p], q[p], nodes, node_areas, t_node_offset[tp],
-            t_node_offset[tp + 1], t_link[tp], material[forces.E_STAR], s_index[tid], s_depth[tid], s_normal[tid], s_point[tid],
-            s_parent[tid], s_label[tid], s_patch[tid], s_deepest[tid], c_delta[tid], c_normal[tid], c_point[tid],
+        count, extra = wallkernels.wall_contacts_cached(
+            walls[w], t_sphere[tp], radius[p], bound[p], x[p], q[p], nodes, node_areas, t_bins[tp], t_bins[tp + 1],
+            bin_nodes, bin_centre, bin_radius, t_link[tp], material[forces.E_STAR], CACHE_MARGIN * radius[p],
+            w_cache_pose[p, w], w_cache_nodes[p, w], w_cache_count[p, w:w + 1], s_index[tid], s_depth[tid],
+            s_normal[tid], s_point[tid], s_parent[tid], s_label[tid], s_patch[tid], s_deepest[tid], c_delta[tid],
+            c_normal[tid], c_point[tid],
             c_force[tid], c_torque[tid])
         overflow += extra
         if count == 0 and w_count[p, w] == 0:
@@ -208,7 +218,8 @@ def evaluate_forces(dt, gravity, omega_drum, x, v, q, omega, F, T, template, mas
                     t_node_offset, nodes, node_areas, t_link, t_bins, bin_axis, bin_angle, bin_nodes,
                     bin_centre, bin_radius, t_lipschitz, material, walls,
                     pairs, p_count, p_geometry, p_spring, p_cache_pose, p_cache_nodes, p_cache_count,
-                    inc_offset, inc_index, inc_side, w_count, w_geometry, w_spring, scratch, pair_force, pair_torque):
+                    inc_offset, inc_index, inc_side, w_count, w_geometry, w_spring, w_cache_pose, w_cache_nodes,
+                    w_cache_count, scratch, pair_force, pair_torque):
     """Stage 5 of the loop: all contact forces and torques for the current positions.
 
     Returns the number of penetrating nodes that did not fit the scratch space
@@ -225,7 +236,8 @@ def evaluate_forces(dt, gravity, omega_drum, x, v, q, omega, F, T, template, mas
             t_node_offset, nodes, node_areas, t_link, t_bins, bin_axis, bin_angle, bin_nodes, bin_centre, bin_radius,
             t_lipschitz, material, dt, p_count, p_geometry, p_spring, p_cache_pose, p_cache_nodes, p_cache_count,
             s_index, s_depth, s_normal, s_point, s_parent, s_label, s_patch, s_deepest,
-            c_delta, c_normal, c_point, c_force, c_torque, old_anchor, old_spring, used, accumulate, pair_force, pair_torque)
+            c_delta, c_normal, c_point, c_force, c_torque, old_anchor, old_spring, used, accumulate, pair_force,
+            pair_torque)
         overflow += extra
     for p in prange(x.shape[0]):
         tid = numba.get_thread_id()
@@ -233,7 +245,8 @@ def evaluate_forces(dt, gravity, omega_drum, x, v, q, omega, F, T, template, mas
             p, tid, gravity, omega_drum, x, v, q, omega, F, T, template, mass, inertia, radius, bound,
             t_sphere, t_node_offset, nodes, node_areas, t_link, t_bins, bin_axis, bin_angle, bin_nodes,
             bin_centre, bin_radius, t_lipschitz, material, walls, dt,
-            inc_offset, inc_index, inc_side, pair_force, pair_torque, w_count, w_geometry, w_spring,
+            inc_offset, inc_index, inc_side, pair_force, pair_torque, w_count, w_geometry, w_spring, w_cache_pose,
+            w_cache_nodes, w_cache_count,
             s_index, s_depth, s_normal, s_point, s_parent, s_label, s_patch, s_deepest,
             c_delta, c_normal, c_point, c_force, c_torque, old_anchor, old_spring, used, accumulate, wall_omega)
         overflow += extra
@@ -277,7 +290,8 @@ def advance(n_steps, dt, skin, gravity, omega_drum, drum_angle,
             t_node_offset, nodes, node_areas, t_link, t_bins, bin_axis, bin_angle, bin_nodes,
             bin_centre, bin_radius, t_lipschitz, material, walls,
             pairs, p_count, p_geometry, p_spring, p_cache_pose, p_cache_nodes, p_cache_count,
-            inc_offset, inc_index, inc_side, reference, w_count, w_geometry, w_spring, scratch, pair_force,
+            inc_offset, inc_index, inc_side, reference, w_count, w_geometry, w_spring, w_cache_pose, w_cache_nodes,
+            w_cache_count, scratch, pair_force,
             pair_torque):
     """Advance the state by ``n_steps`` steps of ``dt`` (loop order in the module docstring).
 
@@ -312,7 +326,8 @@ def advance(n_steps, dt, skin, gravity, omega_drum, drum_angle,
             t_node_offset, nodes, node_areas, t_link, t_bins, bin_axis, bin_angle, bin_nodes,
             bin_centre, bin_radius, t_lipschitz, material, walls,
             pairs, p_count, p_geometry, p_spring, p_cache_pose, p_cache_nodes, p_cache_count,
-            inc_offset, inc_index, inc_side, w_count, w_geometry, w_spring, scratch, pair_force, pair_torque)
+            inc_offset, inc_index, inc_side, w_count, w_geometry, w_spring, w_cache_pose, w_cache_nodes,
+            w_cache_count, scratch, pair_force, pair_torque)
         _kick(dt, x, v, q, L, F, T, mass)
     return (drum_angle, pairs, p_count, p_geometry, p_spring, p_cache_pose, p_cache_nodes, p_cache_count,
             inc_offset, inc_index, inc_side, pair_force, pair_torque, rebuilds, overflow)

@@ -10,7 +10,7 @@ infinite radius and mass in the contact law.
 import numpy as np
 
 from . import narrowphase, quaternion
-from ._jit import kernel
+from ._jit import inline_kernel, kernel
 
 CYLINDER = 0
 TURNING_PLANE = 1
@@ -61,26 +61,121 @@ def wall_contacts(wall, is_sphere, radius, bound, x, q, nodes, node_areas, node_
         out_point[0, 2] = x[2] - reach * c2
         narrowphase.hertz_point_contact(delta, e_star, radius, 0, x, out_normal, out_point, out_force, out_torque)
         return 1, 0
-    capacity = scratch_index.shape[0]
     m = 0
     overflow = 0
-    r00, r01, r02, r10, r11, r12, r20, r21, r22 = quaternion.matrix(q)  # once per particle, not per node
+    rotation = quaternion.matrix(q)  # once per particle, not per node
     for k in range(node_start, node_stop):
-        v0 = nodes[k, 0]
-        v1 = nodes[k, 1]
-        v2 = nodes[k, 2]
-        p0 = x[0] + r00 * v0 + r01 * v1 + r02 * v2
-        p1 = x[1] + r10 * v0 + r11 * v1 + r12 * v2
-        p2 = x[2] + r20 * v0 + r21 * v1 + r22 * v2
-        phi, g0, g1, g2 = wall_phi(wall, p0, p1, p2)
-        if phi >= 0.0:
+        m, overflow = _wall_node_hit(k, m, overflow, wall, x, rotation, nodes, scratch_index, scratch_depth,
+                                     scratch_normal, scratch_point)
+    if m == 0:
+        return 0, overflow
+    count = narrowphase.group_patches(m, scratch_index, scratch_depth, nodes, link, scratch_parent,
+                                      scratch_label, scratch_patch, deepest)
+    narrowphase.patch_contacts(m, count, scratch_label, scratch_index, scratch_depth, scratch_normal,
+                               scratch_point, node_areas, x, e_star, radius, out_delta, out_normal, out_point,
+                               out_force, out_torque)
+    return count, overflow
+
+
+@inline_kernel
+def _wall_node_hit(k, m, overflow, wall, x, rotation, nodes, scratch_index, scratch_depth, scratch_normal,
+                   scratch_point):
+    """Test node k against the wall; if it penetrates, store it in scratch row m. Returns (m, overflow)."""
+    r00, r01, r02, r10, r11, r12, r20, r21, r22 = rotation
+    v0 = nodes[k, 0]
+    v1 = nodes[k, 1]
+    v2 = nodes[k, 2]
+    p0 = x[0] + r00 * v0 + r01 * v1 + r02 * v2
+    p1 = x[1] + r10 * v0 + r11 * v1 + r12 * v2
+    p2 = x[2] + r20 * v0 + r21 * v1 + r22 * v2
+    phi, g0, g1, g2 = wall_phi(wall, p0, p1, p2)
+    if phi >= 0.0:
+        return m, overflow
+    if m == scratch_index.shape[0]:
+        return m, overflow + 1
+    narrowphase.record_hit(m, k, phi, g0, g1, g2, p0, p1, p2, scratch_index, scratch_depth, scratch_normal,
+                           scratch_point)
+    return m + 1, overflow
+
+
+@kernel
+def select_wall_nodes(wall, x, rotation, nodes, bin_lo, bin_hi, bin_nodes, bin_centre, bin_radius, margin,
+                      candidates):
+    """The particle's nodes (indices from its first node, into ``candidates``, in node order)
+    that may be inside the wall at this pose or at any pose that moves no node by more than
+    ``margin`` (m). A wall's phi is a distance (1-Lipschitz), so a point with phi > margin
+    stays outside; whole bins go first, by their centre (phi > radius + margin).
+    Returns the count, or -1 when more than len(candidates)."""
+    r00, r01, r02, r10, r11, r12, r20, r21, r22 = rotation
+    slack = 1.0 + 1e-9  # round-off: the cull must never drop a node the full test would keep
+    first = bin_nodes[bin_lo]
+    count = 0
+    for bb in range(bin_lo, bin_hi):
+        v0, v1, v2 = bin_centre[bb, 0], bin_centre[bb, 1], bin_centre[bb, 2]
+        phi, _, _, _ = wall_phi(wall, x[0] + r00 * v0 + r01 * v1 + r02 * v2, x[1] + r10 * v0 + r11 * v1 + r12 * v2,
+                                x[2] + r20 * v0 + r21 * v1 + r22 * v2)
+        if phi > (bin_radius[bb] + margin) * slack:
             continue
-        if m == capacity:
-            overflow += 1
-            continue
-        narrowphase.record_hit(m, k, phi, g0, g1, g2, p0, p1, p2, scratch_index, scratch_depth, scratch_normal,
-                               scratch_point)
-        m += 1
+        for k in range(bin_nodes[bb], bin_nodes[bb + 1]):
+            v0, v1, v2 = nodes[k, 0], nodes[k, 1], nodes[k, 2]
+            phi, _, _, _ = wall_phi(wall, x[0] + r00 * v0 + r01 * v1 + r02 * v2,
+                                    x[1] + r10 * v0 + r11 * v1 + r12 * v2, x[2] + r20 * v0 + r21 * v1 + r22 * v2)
+            if phi > margin * slack:
+                continue
+            if count == candidates.shape[0]:
+                return -1
+            candidates[count] = k - first
+            count += 1
+    return count
+
+
+@kernel
+def wall_contacts_cached(wall, is_sphere, radius, bound, x, q, nodes, node_areas, bin_lo, bin_hi, bin_nodes,
+                         bin_centre, bin_radius, link, e_star, margin, cache_pose, cache_nodes, cache_count,
+                         scratch_index, scratch_depth, scratch_normal, scratch_point, scratch_parent, scratch_label,
+                         scratch_patch, deepest, out_delta, out_normal, out_point, out_force, out_torque):
+    """``wall_contacts`` with a per particle-wall cache of the nodes worth testing.
+
+    cache_pose (12,) holds the particle's rotation matrix (row-major) and centroid at which
+    cache_nodes (CACHE_NODES,) int16 and cache_count (1,) were chosen by
+    ``select_wall_nodes`` (NaN: none yet); they stand while |dR| bound + |dx| <= margin
+    (|dR| the Frobenius norm), so the result is bit for bit that of ``wall_contacts``.
+    Wall geometry is fixed in the world (the drum turns about its own axis, which moves
+    neither the cylinder nor the end plates), so only the particle's motion counts.
+    """
+    centre, _, _, _ = wall_phi(wall, x[0], x[1], x[2])
+    if centre >= bound or is_sphere:
+        return wall_contacts(wall, is_sphere, radius, bound, x, q, nodes, node_areas, bin_nodes[bin_lo],
+                             bin_nodes[bin_hi], link, e_star, scratch_index, scratch_depth, scratch_normal,
+                             scratch_point, scratch_parent, scratch_label, scratch_patch, deepest, out_delta,
+                             out_normal, out_point, out_force, out_torque)
+    rotation = quaternion.matrix(q)
+    moved = 0.0
+    for e in range(9):
+        d = rotation[e] - cache_pose[e]
+        moved += d * d
+    shift = 0.0
+    for e in range(3):
+        d = x[e] - cache_pose[9 + e]
+        shift += d * d
+    if not (np.sqrt(moved) * bound + np.sqrt(shift) <= margin):  # NaN: no cache yet
+        cache_count[0] = select_wall_nodes(wall, x, rotation, nodes, bin_lo, bin_hi, bin_nodes, bin_centre,
+                                           bin_radius, margin, cache_nodes)
+        for e in range(9):
+            cache_pose[e] = rotation[e]
+        for e in range(3):
+            cache_pose[9 + e] = x[e]
+    m = 0
+    overflow = 0
+    if cache_count[0] < 0:
+        for k in range(bin_nodes[bin_lo], bin_nodes[bin_hi]):
+            m, overflow = _wall_node_hit(k, m, overflow, wall, x, rotation, nodes, scratch_index, scratch_depth,
+                                         scratch_normal, scratch_point)
+    else:
+        first = bin_nodes[bin_lo]
+        for a in range(cache_count[0]):
+            m, overflow = _wall_node_hit(first + cache_nodes[a], m, overflow, wall, x, rotation, nodes,
+                                         scratch_index, scratch_depth, scratch_normal, scratch_point)
     if m == 0:
         return 0, overflow
     count = narrowphase.group_patches(m, scratch_index, scratch_depth, nodes, link, scratch_parent,

@@ -302,9 +302,9 @@ def test_cached_candidates_give_the_full_result_along_a_trajectory(table, rng, c
 
 
 def test_cached_candidates_give_the_same_trajectory_as_no_cache(table):
-    """A turning drum of concave peanuts and SH bodies: the run with the pair caches kept
-    from step to step and the run that empties them before every step end bit for bit
-    equal."""
+    """A turning drum of concave peanuts and SH bodies: the run with the pair and wall
+    caches kept from step to step and the run that empties them before every step end bit
+    for bit equal."""
     from lsdem import drum, fill
     from lsdem.kernels import step as step_kernels
     from lsdem.simulation import Walls
@@ -341,6 +341,7 @@ def test_cached_candidates_give_the_same_trajectory_as_no_cache(table):
         for _ in range(300):
             if empty_each_step:
                 sim.bin_cache = step_kernels.empty_bin_cache(len(sim.pairs))
+                sim.wall_cache = step_kernels.empty_wall_cache(n, len(sim.walls.rows))
             sim.advance(1)
         return sim
 
@@ -350,6 +351,57 @@ def test_cached_candidates_give_the_same_trajectory_as_no_cache(table):
     contacts = kept.contacts()
     print(f"\n{np.count_nonzero(contacts['j'] >= 0)} particle contacts, {np.count_nonzero(contacts['j'] < 0)} at walls")
     assert np.count_nonzero(contacts["j"] >= 0) >= 20  # particles touching particles, not only the walls
+
+
+@pytest.mark.parametrize("kind", ["plane", "cylinder"])
+def test_cached_wall_candidates_give_the_full_result_along_a_trajectory(table, rng, kind):
+    """A body swinging in and out of contact with a wall, turning, keeps a cache of the
+    nodes that may touch it; every step gives bit for bit ``wall_contacts``."""
+    templates, tab = table
+    reused = chosen = touching = 0
+    for tn in (0, 1, 2, 3):
+        margin = 0.05 * tab.radius[tn]
+        bound = tab.bounding_radius[tn]
+        cache = (np.full(12, np.nan), np.zeros(narrowphase.CACHE_NODES, np.int16), np.zeros(1, np.int64))
+        q = Rotation.random(random_state=rng.integers(2**31)).as_quat(scalar_first=True)
+        if kind == "plane":
+            normal = rng.normal(size=3)
+            normal /= np.linalg.norm(normal)
+            wall = np.concatenate([[2.0], np.zeros(3), normal, [0.0]])
+            toward = -normal
+            base = np.zeros(3)
+        else:
+            drum = 0.02
+            wall = np.array([0.0, 0, 0, 0, 0, 0, 0, drum])
+            toward = np.array([1.0, 0.0, 0.0])
+            base = np.array([drum, 0.0, 1e-3])
+        # the body's reach towards the wall; it starts 1.5 margins short of touching and
+        # swings in to a 1.5-margin overlap and back out, turning
+        extent = np.max(Rotation.from_quat(q, scalar_first=True).apply(np.array(templates[tn].nodes)) @ toward)
+        x = base - (extent + 1.5 * margin) * toward
+        spin = rng.normal(size=3)
+        spin /= np.linalg.norm(spin)
+        for step in range(150):
+            x = x + 0.1 * margin * np.sin(step / 15.0) * toward
+            q = _turn(q, spin, 0.02 * margin / bound)
+            before = cache[0].copy()
+            scratch = _scratch()
+            got = wall_kernels.wall_contacts_cached(
+                wall, tab.is_sphere[tn], tab.radius[tn], bound, x, q, tab.nodes, tab.node_areas, tab.bins[tn],
+                tab.bins[tn + 1], tab.bin_nodes, tab.bin_centre, tab.bin_radius, tab.link[tn], E_STAR, margin,
+                *cache, *scratch)
+            got_out = [a[:got[0]].copy() for a in scratch[8:]]
+            scratch = _scratch()
+            want = wall_kernels.wall_contacts(
+                wall, tab.is_sphere[tn], tab.radius[tn], bound, x, q, tab.nodes, tab.node_areas,
+                tab.node_offset[tn], tab.node_offset[tn + 1], tab.link[tn], E_STAR, *scratch)
+            want_out = [a[:want[0]].copy() for a in scratch[8:]]
+            assert got == want and all(np.array_equal(a, b) for a, b in zip(got_out, want_out)), (tn, step)
+            touching += want[0] > 0
+            reused += np.array_equal(before, cache[0])
+            chosen += not np.array_equal(before, cache[0])
+    print(f"\n{kind}: reused {reused}, chosen {chosen}, touching {touching}")
+    assert 100 < touching < 500 and reused > 3 * chosen and chosen >= 12  # in and out of contact
 
 
 def test_lipschitz_bound_holds_for_the_interpolated_level_set(table, rng):
