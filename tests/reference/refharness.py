@@ -28,13 +28,14 @@ def run_lsdem(case_path, out):
     return Path(out)
 
 
-def run_engine(case_path, engine, out, model="sphere", threads=1):
-    """deck + run + parse of ``case_path`` with ``engine``; returns (deck folder, run folder)."""
+def run_engine(case_path, engine, out, model="sphere", threads=1, spheres=None):
+    """deck + run + parse of ``case_path`` with ``engine``; returns (deck folder, run folder).
+    spheres: the clump size of ``model = "multisphere"`` (default: write_deck's)."""
     from reference.engines import run_deck, write_deck
 
     out = Path(out)
     deck, run = out / "deck", out / "run"
-    write_deck(case_path, engine, model, deck)
+    write_deck(case_path, engine, model, deck, **({} if spheres is None else {"spheres": spheres}))
     run_deck(deck, threads=threads, quiet=True)
     if engine == "liggghts":
         from reference.liggghts.parse import parse
