@@ -30,7 +30,8 @@ refR1 = refR2 = rho, rho the distance from its centre to the contact node (R* = 
 sphere rho = r, measured), so the ``Wall`` material of the mapping restores lsdem's wall stiffness
 for spheres; for other shapes YADE's R* follows rho where lsdem's is the equivalent radius
 (e.g. an ellipsoid 2.5 x 2.5 x 5 mm lying flat: YADE's wall stiffness is sqrt(2.5 / 3.15) = 0.89
-of lsdem's). The collider needs ``verletDist = 0``.
+of lsdem's). Between two bodies YADE's R* likewise comes from the two centre-to-contact distances,
+lsdem's from the equivalent radii. The collider needs ``verletDist = 0``.
 
 Not written: drums (YADE has no facet-level-set contact; a hollow-cylinder level-set drum body
 is not implemented here), walls that are not axis-aligned planes.
