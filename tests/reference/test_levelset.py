@@ -30,6 +30,8 @@ nodes (surfNodes). The deck's script reports what YADE built (dumps/shapes.json)
 nodes and grid exactly, YADE's distance() = lsdem's trilinear phi, lsdem's mass, inertia and
 orientation. Dropped tilted onto a floor it lands when lsdem's lowest node reaches the floor
 (which tells a wrong body frame apart) and rests on its side at ~2.5 mm in both engines.
+Spun off its principal axes in free space (cases/reference/levelset_ellipsoid_spin.toml) it
+precesses alike in both (YADE's angular momentum set from lsdem's inertia and spin).
 
 Slow: a settling bed of 12 level-set spheres in a box of five ``Wall``s
 (cases/reference/levelset_bed.toml), and one of 12 ellipsoids
@@ -322,6 +324,63 @@ def test_ellipsoid_lands_and_rests_flat_in_yade_and_lsdem(floor_runs):
         assert B - sagitta - 1e-5 <= m["height"] <= B + 1e-6
         assert abs(m["axis_y"]) <= tilt
     assert got["yade"]["height"] == pytest.approx(got["lsdem"]["height"], abs=sagitta)
+
+
+SPIN = CASES / "levelset_ellipsoid_spin.toml"
+
+
+def spin_measures(run_dir):
+    """Frames of a free rotation: times, quaternions, angular velocities (world), and the largest
+    relative drift of the world angular momentum and of the rotational energy."""
+    import numpy as np
+
+    from lsdem.write.trajectory import read_trajectory
+
+    data = read_trajectory(Path(run_dir) / "trajectory.h5")
+    inertia = data["particles/inertia"][0]
+    q, w = data["frames/quaternion"][:, 0], data["frames/angular_velocity"][:, 0]
+    q = q / np.linalg.norm(q, axis=1, keepdims=True)
+    momentum, energy = [], []
+    for qq, ww in zip(q, w):
+        r = rotation(qq)
+        body = r.T @ ww
+        momentum.append(r @ (inertia * body))
+        energy.append(0.5 * body @ (inertia * body))
+    momentum, energy = np.array(momentum), np.array(energy)
+    return {"time": data["frames/time"], "q": q, "w": w,
+            "momentum_drift": float(np.abs(momentum - momentum[0]).max() / np.linalg.norm(momentum[0])),
+            "energy_drift": float(np.abs(energy / energy[0] - 1).max())}
+
+
+def test_ellipsoid_free_rotation_alike_in_yade_and_lsdem(tmp_path, engines_installed):
+    """A spinning ellipsoid off its principal axes precesses alike in both engines.
+
+    YADE integrates an aspherical body's rotation from its angular momentum (world frame) with the
+    principal moments in its local frame; the deck sets the momentum from lsdem's angular velocity
+    and inertia, so with the right body frame both engines follow the same torque-free motion
+    (a wrong quaternion convention or a missing momentum changes it at once). Tolerances: lsdem
+    conserves momentum and energy to 1e-6; YADE's aspherical leapfrog drifts by ~(omega dt)-order
+    amounts, held to 1e-3 (measured 2.3e-4, 5.9e-4); the orientations agree within 0.01 rad over the
+    ~10 rad turned (YADE's energy drift times the angle) and the angular velocities within 1 %.
+    """
+    import numpy as np
+
+    theirs = spin_measures(run_engine(SPIN, "yade", tmp_path / "yade", model="levelset")[1])
+    ours = spin_measures(run_lsdem(SPIN, tmp_path / "lsdem"))
+    n = min(len(theirs["time"]), len(ours["time"]))
+    np.testing.assert_allclose(theirs["time"][:n], ours["time"][:n], rtol=0, atol=1e-9)
+    np.testing.assert_allclose(theirs["w"][0], ours["w"][0], rtol=1e-12)
+    angle = 2.0 * np.arccos(np.clip(np.abs(np.sum(theirs["q"][:n] * ours["q"][:n], axis=1)), 0.0, 1.0))
+    spin = np.linalg.norm(theirs["w"][:n] - ours["w"][:n], axis=1) / np.linalg.norm(ours["w"][:n], axis=1)
+    print(f"\nfree rotation over {ours['time'][n - 1]:.2f} s: orientation difference up to {angle.max():.2e} rad, "
+          f"angular velocity up to {spin.max():.2e}; drift of L / E: YADE {theirs['momentum_drift']:.1e} / "
+          f"{theirs['energy_drift']:.1e}, lsdem {ours['momentum_drift']:.1e} / {ours['energy_drift']:.1e}")
+    assert ours["momentum_drift"] < 1e-6 and ours["energy_drift"] < 1e-6
+    assert theirs["momentum_drift"] < 1e-3 and theirs["energy_drift"] < 1e-3
+    assert angle.max() < 0.01
+    assert spin.max() < 0.01
+    # the body really turns: the orientation changes by more than a radian over the run
+    assert 2.0 * np.arccos(min(1.0, abs(float(np.dot(ours["q"][0], ours["q"][n - 1]))))) > 1.0
 
 
 # ---------------------------------------------------------------------------------------------
