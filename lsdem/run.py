@@ -728,6 +728,8 @@ class Run:
                 status = "interrupted"
             while status == "completed" and self.clock.step < self.total_steps():
                 step = self.clock.step
+                if self.rotation_start is not None and not self.clock.rotating and step >= self.rotation_start:
+                    self._start_rotation()  # settle = 0: the drum turns from the first step
                 targets = [self.total_steps(), s.next_multiple(step, s.frame_every)]
                 if s.checkpoint_every:
                     targets.append(s.next_multiple(step, s.checkpoint_every))
