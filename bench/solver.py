@@ -1,14 +1,20 @@
 """Particle-steps per second of the lsdem time loop on a settled, turning drum bed.
 
 Usage: python bench/solver.py [--particles 300] [--nodes 500,1000] [--threads 1,2] [--settle 0.15]
+                              [--reference]
 
 For each body (exact spheres on the analytic fast path; the S_r = 0.80, N = 10
 SH particle of cases/shapes on the level-set path at each node count) the
 bed is filled, settled for --settle seconds, the drum (sized for a ~35 %
 fill) starts at 30 rpm, and the throughput of --steps steps is measured per
 thread count. Prints one table row per configuration with the machine.
-The same figure for LIGGGHTS and YADE on the same machine is the job of the
-reference harness (issue 5) and is not measured here yet.
+
+``--reference`` then measures, in the same invocation and on the same machine,
+the engines of the reference harness (bench/reference.py): LIGGGHTS and YADE on
+the same number of plain spheres (and lsdem's fast path beside them), and YADE's
+own level-set DEM on the same SH bodies with the same node count and grid (built
+from lsdem's), in a box of five planes since YADE's level-set bodies have no drum
+(and lsdem on that box beside it).
 """
 
 import argparse
@@ -98,6 +104,8 @@ def main():
     parser.add_argument("--steps", type=int, default=1000)
     parser.add_argument("--shares", action="store_true",
                         help="also time the stages (pair contacts, walls, broad phase, integration) alone")
+    parser.add_argument("--reference", action="store_true",
+                        help="also time LIGGGHTS and YADE spheres and YADE level-set bodies (bench/reference.py)")
     parser.add_argument("--record", metavar="JSON",
                         help="also write the figures where `lsdem run --dry-run` reads its time estimates "
                              "(lsdem/throughput.json)")
@@ -144,6 +152,19 @@ def main():
                 print("    shares of a step (%.3g ms): " % (1e3 * per_step) + ", ".join(
                     f"{k} {100 * v / per_step:.0f} %" for k, v in shares.items())
                     + f"; Verlet rebuild every {1 / max(rate_rebuild, 1e-9):.0f} steps", flush=True)
+    if args.reference:
+        import importlib.util
+
+        # by path: the name `reference` is the project's package
+        spec = importlib.util.spec_from_file_location("bench_reference", ROOT / "bench" / "reference.py")
+        engines = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(engines)
+
+        print("\nreference engines on the same machine (bench/reference.py):", flush=True)
+        engines.main(["--suites", "spheres", "--particles", str(args.particles), "--threads", args.threads])
+        for nodes in args.nodes.split(","):
+            engines.main(["--suites", "levelset", "--ls-particles", str(args.particles), "--nodes", nodes,
+                          "--threads", args.threads])
     if args.record:
         import json
 
