@@ -1,6 +1,6 @@
 """The Section 4.1 validation case, reduced (cases/reference/drum_ellipsoids.toml: 200 prolate
-ellipsoids 2.5/2.5/5 mm, E = 1e8 Pa, rho = 1150 kg/m^3, a 90 x 20 mm drum at 30 rpm, settle
-0.6 s, turn 3 s): lsdem's level-set ellipsoids (1000 nodes) against LIGGGHTS' multisphere
+ellipsoids 2.5/2.5/5 mm, rho = 1150 kg/m^3, Table 2's E = 1e7 Pa instead of 1e8, a 90 x 20 mm
+drum at 30 rpm, settle 0.5 s, turn 2.4 s): lsdem's level-set ellipsoids (1000 nodes) against LIGGGHTS' multisphere
 clumps of the same ellipsoid (20 spheres, ``shtools.multisphere`` edt fit, volume error -1.3 %,
 Dice 0.994, mass corrected to the ellipsoid's), both from lsdem's seeded packing, compared by
 ``reference compare`` (slow: ~40 min on 2 cores).
