@@ -179,7 +179,9 @@ class Simulation:
 
     def restore_contacts(self, arrays):
         for name in self.CONTACT_ARRAYS:
-            setattr(self, name, np.ascontiguousarray(arrays[name]))
+            # a copy: the simulation updates these in place, and a caller may restore the same
+            # arrays into a second simulation (seen in a test: the two shared one contact history)
+            setattr(self, name, np.array(arrays[name], order="C", copy=True))
         self.incidence = cells.pair_incidence(self.pairs, self.particles.count)
         # caches: results do not depend on them
         self.bin_cache = step.empty_bin_cache(len(self.pairs))

@@ -337,7 +337,7 @@ def test_cached_candidates_give_the_same_trajectory_as_no_cache(table):
             start[0].position, start[0].velocity, start[0].quaternion, start[0].angular_momentum, start[0].force,
             start[0].torque))), law, Walls.drum(radius, length), gravity=(0.0, -9.81, 0.0), dt=2e-5,
             omega_drum=drum.omega_from_rpm(60.0), initialize=False)
-        sim.restore_contacts({k: v.copy() for k, v in start[1].items()})  # restore keeps the arrays it is given
+        sim.restore_contacts(start[1])
         for _ in range(300):
             if empty_each_step:
                 sim.bin_cache = step_kernels.empty_bin_cache(len(sim.pairs))
