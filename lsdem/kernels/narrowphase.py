@@ -308,16 +308,17 @@ def levelset_pair_binned(nodes, node_areas, bin_lo, bin_hi, bin_axis, bin_angle,
             m, overflow = _node_hit(k, m, overflow, nodes, transform, rn, rg, x_n, grid_is_sphere, sphere_radius,
                                     grid_values, grid_offset, nx, ny, nz, origin, spacing, bound_g * bound_g,
                                     scratch_index, scratch_depth, scratch_normal, scratch_point)
-    return _finish(m, overflow, nodes, node_areas, link, x_n, e_star, r_star, scratch_index, scratch_depth,
+    return contacts_of_hits(m, overflow, nodes, node_areas, link, x_n, e_star, r_star, scratch_index, scratch_depth,
                    scratch_normal, scratch_point, scratch_parent, scratch_label, scratch_patch, deepest, out_delta,
                    out_normal, out_point, out_force, out_torque)
 
 
 @kernel
-def _finish(m, overflow, nodes, node_areas, link, x_n, e_star, r_star, scratch_index, scratch_depth, scratch_normal,
-            scratch_point, scratch_parent, scratch_label, scratch_patch, deepest, out_delta, out_normal, out_point,
-            out_force, out_torque):
-    """Patches and contacts of the m penetrating nodes in the scratch rows; returns (count, overflow)."""
+def contacts_of_hits(m, overflow, nodes, node_areas, link, x_n, e_star, r_star, scratch_index, scratch_depth,
+                     scratch_normal, scratch_point, scratch_parent, scratch_label, scratch_patch, deepest, out_delta,
+                     out_normal, out_point, out_force, out_torque):
+    """Patches and contacts of the m penetrating nodes in the scratch rows (pairs and walls);
+    returns (count, overflow)."""
     if m == 0:
         return 0, overflow
     count = group_patches(m, scratch_index, scratch_depth, nodes, link, scratch_parent, scratch_label,
@@ -325,6 +326,23 @@ def _finish(m, overflow, nodes, node_areas, link, x_n, e_star, r_star, scratch_i
     patch_contacts(m, count, scratch_label, scratch_index, scratch_depth, scratch_normal, scratch_point,
                    node_areas, x_n, e_star, r_star, out_delta, out_normal, out_point, out_force, out_torque)
     return count, overflow
+
+
+@inline_kernel
+def cache_is_stale(pose, cache_pose, bound, margin):
+    """Whether a body's nodes (all within ``bound``, m, of its origin) may have moved by more
+    than ``margin`` (m) since ``cache_pose``: pose and cache_pose are a rotation matrix
+    (9, row-major) and a translation (3); the test is |dR|_F bound + |dt| > margin, which
+    a NaN cache_pose (nothing cached yet) always passes."""
+    rotation = 0.0
+    for e in range(9):
+        d = pose[e] - cache_pose[e]
+        rotation += d * d
+    shift = 0.0
+    for e in range(9, 12):
+        d = pose[e] - cache_pose[e]
+        shift += d * d
+    return not (np.sqrt(rotation) * bound + np.sqrt(shift) <= margin)
 
 
 CACHE_NODES = 128
@@ -418,16 +436,8 @@ def levelset_pair_cached(nodes, node_areas, bin_lo, bin_hi, bin_axis, bin_angle,
     that of ``levelset_pair_binned``; otherwise the cache is chosen again.
     """
     transform, rn, rg = relative_transform(x_n, q_n, x_g, q_g)
-    rotation = 0.0
-    for e in range(9):
-        d = transform[e] - cache_pose[e]
-        rotation += d * d
-    shift = 0.0
-    for e in range(9, 12):
-        d = transform[e] - cache_pose[e]
-        shift += d * d
     e0, e1, e2 = x_n[0] - x_g[0], x_n[1] - x_g[1], x_n[2] - x_g[2]
-    if not (np.sqrt(rotation) * bound_n + np.sqrt(shift) <= margin):  # NaN: no cache yet
+    if cache_is_stale(transform, cache_pose, bound_n, margin):
         cache_count[0] = select_nodes(transform, rn, e0, e1, e2, bin_lo, bin_hi, bin_axis, bin_angle, bin_nodes,
                                       bin_centre, bin_radius, nodes, margin, grid_is_sphere, sphere_radius, lipschitz,
                                       grid_values, grid_offset, nx, ny, nz, origin, spacing, bound_g, cache_nodes)
@@ -450,7 +460,7 @@ def levelset_pair_cached(nodes, node_areas, bin_lo, bin_hi, bin_axis, bin_angle,
             m, overflow = _node_hit(first + cache_nodes[a], m, overflow, nodes, transform, rn, rg, x_n,
                                     grid_is_sphere, sphere_radius, grid_values, grid_offset, nx, ny, nz, origin,
                                     spacing, bound2, scratch_index, scratch_depth, scratch_normal, scratch_point)
-    return _finish(m, overflow, nodes, node_areas, link, x_n, e_star, r_star, scratch_index, scratch_depth,
+    return contacts_of_hits(m, overflow, nodes, node_areas, link, x_n, e_star, r_star, scratch_index, scratch_depth,
                    scratch_normal, scratch_point, scratch_parent, scratch_label, scratch_patch, deepest, out_delta,
                    out_normal, out_point, out_force, out_torque)
 

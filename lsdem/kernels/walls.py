@@ -67,14 +67,10 @@ def wall_contacts(wall, is_sphere, radius, bound, x, q, nodes, node_areas, node_
     for k in range(node_start, node_stop):
         m, overflow = _wall_node_hit(k, m, overflow, wall, x, rotation, nodes, scratch_index, scratch_depth,
                                      scratch_normal, scratch_point)
-    if m == 0:
-        return 0, overflow
-    count = narrowphase.group_patches(m, scratch_index, scratch_depth, nodes, link, scratch_parent,
-                                      scratch_label, scratch_patch, deepest)
-    narrowphase.patch_contacts(m, count, scratch_label, scratch_index, scratch_depth, scratch_normal,
-                               scratch_point, node_areas, x, e_star, radius, out_delta, out_normal, out_point,
-                               out_force, out_torque)
-    return count, overflow
+    return narrowphase.contacts_of_hits(m, overflow, nodes, node_areas, link, x, e_star, radius, scratch_index,
+                                        scratch_depth, scratch_normal, scratch_point, scratch_parent, scratch_label,
+                                        scratch_patch, deepest, out_delta, out_normal, out_point, out_force,
+                                        out_torque)
 
 
 @inline_kernel
@@ -150,21 +146,12 @@ def wall_contacts_cached(wall, is_sphere, radius, bound, x, q, nodes, node_areas
                              scratch_point, scratch_parent, scratch_label, scratch_patch, deepest, out_delta,
                              out_normal, out_point, out_force, out_torque)
     rotation = quaternion.matrix(q)
-    moved = 0.0
-    for e in range(9):
-        d = rotation[e] - cache_pose[e]
-        moved += d * d
-    shift = 0.0
-    for e in range(3):
-        d = x[e] - cache_pose[9 + e]
-        shift += d * d
-    if not (np.sqrt(moved) * bound + np.sqrt(shift) <= margin):  # NaN: no cache yet
+    pose = rotation + (x[0], x[1], x[2])
+    if narrowphase.cache_is_stale(pose, cache_pose, bound, margin):
         cache_count[0] = select_wall_nodes(wall, x, rotation, nodes, bin_lo, bin_hi, bin_nodes, bin_centre,
                                            bin_radius, margin, cache_nodes)
-        for e in range(9):
-            cache_pose[e] = rotation[e]
-        for e in range(3):
-            cache_pose[9 + e] = x[e]
+        for e in range(12):
+            cache_pose[e] = pose[e]
     m = 0
     overflow = 0
     if cache_count[0] < 0:
@@ -176,11 +163,7 @@ def wall_contacts_cached(wall, is_sphere, radius, bound, x, q, nodes, node_areas
         for a in range(cache_count[0]):
             m, overflow = _wall_node_hit(first + cache_nodes[a], m, overflow, wall, x, rotation, nodes,
                                          scratch_index, scratch_depth, scratch_normal, scratch_point)
-    if m == 0:
-        return 0, overflow
-    count = narrowphase.group_patches(m, scratch_index, scratch_depth, nodes, link, scratch_parent,
-                                      scratch_label, scratch_patch, deepest)
-    narrowphase.patch_contacts(m, count, scratch_label, scratch_index, scratch_depth, scratch_normal,
-                               scratch_point, node_areas, x, e_star, radius, out_delta, out_normal, out_point,
-                               out_force, out_torque)
-    return count, overflow
+    return narrowphase.contacts_of_hits(m, overflow, nodes, node_areas, link, x, e_star, radius, scratch_index,
+                                        scratch_depth, scratch_normal, scratch_point, scratch_parent, scratch_label,
+                                        scratch_patch, deepest, out_delta, out_normal, out_point, out_force,
+                                        out_torque)
