@@ -42,7 +42,8 @@ def lipschitz_bound(values, spacing):
             lo[a], hi[a] = slice(None, -1), slice(1, None)
             d = np.maximum(d[tuple(lo)], d[tuple(hi)])
         slopes.append(d)
-    return float(np.sqrt(slopes[0] ** 2 + slopes[1] ** 2 + slopes[2] ** 2).max())
+    # hypot: a diverged grid's huge slopes give a huge bound, not an overflow to inf
+    return float(np.hypot(np.hypot(slopes[0], slopes[1]), slopes[2]).max())
 
 
 def direction_bins(nodes, count=DIRECTION_BINS):
