@@ -158,6 +158,8 @@ class ParaviewWriter:
         tmp = self.frame_dir / f".{Path(name).stem}.tmp.vtp"
         try:
             _write_vtp(mesh, tmp, self.compression_level)
+            with open(tmp, "rb+") as handle:  # on disk before the PVD (fsynced) lists it
+                os.fsync(handle.fileno())
             faults.point("paraview.frame", tmp)
             os.replace(tmp, path)
         finally:
