@@ -1,6 +1,6 @@
 """YADE 2023.02a level-set deck (``--engine yade --model levelset``): every particle a YADE level-set body.
 
-Written for cases with axis-aligned plane walls (no drum) and any star-shaped template:
+Written for cases with axis-aligned plane walls or a drum, and any star-shaped template:
 
 * **Sphere templates** (``shape = "sphere"``, or a shape whose surface is a sphere, e.g. an
   ellipsoid spec with equal semi-axes, which lsdem runs on its level-set path) become
@@ -33,8 +33,19 @@ for spheres; for other shapes YADE's R* follows rho where lsdem's is the equival
 of lsdem's). Between two bodies YADE's R* likewise comes from the two centre-to-contact distances,
 lsdem's from the equivalent radii. The collider needs ``verletDist = 0``.
 
-Not written: drums (YADE has no facet-level-set contact; a hollow-cylinder level-set drum body
-is not implemented here), walls that are not axis-aligned planes.
+**The drum** (YADE has no facet-level-set contact, ENGINES.md) is one non-dynamic ``LevelSet`` body
+whose distance field is a hollow cylinder: phi = max(R - r, r - (R + wall)) on a grid of spacing
+R / DRUM_CELLS_PER_RADIUS (the trilinear error of a cylinder's distance is ~h^2 / (8 R), 1.6 um
+for R = 45 mm) that spans the drum's length and two spacings beyond, with the drum's centre as its
+origin; its end plates are two ``Wall`` bodies at z = -+L/2. A ``RotationEngine`` turns the three
+about +z through the origin from the start of rotation. YADE tests the particles' nodes (the smaller
+bodies') against the drum's grid and every particle is a potential contact of the drum each step:
+that costs ~0.4 us per node per step, so keep such decks to a few hundred nodes per particle.
+YADE's R* at the drum is rho rho_d / (rho + rho_d), rho_d ~ R the distance from the drum's centre to
+the contact; the drum's material (reference.mapping.yade_wall_material with R* / r = R / (R + r),
+r the mean equivalent radius) restores lsdem's drum stiffness (R* = r) for spheres.
+
+Not written: walls that are not axis-aligned planes.
 
 Files: script.py; particles.txt (x y z r vx vy vz wx wy wz qw qx qy qz mass Ixx Iyy Izz, r the
 volume-equivalent radius); levelset_templates.npz (``template`` (N,) each particle's template
@@ -61,6 +72,9 @@ FILES = {"input": "script.py", "data": "particles.txt", "templates": "levelset_t
 SPHERE_TOLERANCE = 1e-6  # relative spread of the drawing mesh's vertex radii of a sphere template
 NODES_PATH = 2  # YADE's spiral node path (sphere bodies; recorded on grid bodies, whose nodes are lsdem's)
 PROBE_POINTS = 24  # points per grid template where the script samples YADE's distance (dumps/shapes.json)
+DRUM_CELLS_PER_RADIUS = 60  # drum grid spacing R / 60
+DRUM_WALL_CELLS = 3  # the hollow cylinder's wall thickness, in grid spacings
+DRUM_NODE_COUNT = 64  # nodes on each of the drum's two rims (YADE never tests them: the drum is the larger body)
 
 
 def sphere_radius(template):
@@ -81,9 +95,6 @@ def body_kind(template):
 
 def check(case, packing):
     """ReferenceError (one line) for what this deck cannot write."""
-    if case.drum is not None:
-        raise ReferenceError("--engine yade --model levelset: drums are not written yet (YADE has no facet-level-set "
-                             "contact; a level-set drum body is missing); use a case with plane walls")
     for k, template in enumerate(packing.templates):
         if body_kind(template) == "grid":
             _check_grid(k, template)
@@ -121,6 +132,15 @@ def write(case, out, packing, records, command_line=""):
     mapping = maps.yade_mapping(case, dt, wall_kind="wall", inertia=float(packing.inertia.min()))
     v = mapping.values
     planes = [axis_plane(w, k) for k, w in enumerate(case.walls)]
+    drum = drum_grid(case.drum) if case.drum is not None else None
+    if drum is not None:
+        r_mean = float(np.mean(packing.radius))
+        drum_young, drum_poisson = maps.yade_wall_material(case.material.youngs_modulus, case.material.poisson_ratio,
+                                                          case.drum.radius / (case.drum.radius + r_mean))
+        mapping.add("drum material (level-set body)", f"E = {case.material.youngs_modulus:.4g}, "
+                    f"nu = {case.material.poisson_ratio}", "drum FrictMat young, poisson", [drum_young, drum_poisson],
+                    f"YADE's R* = R r / (R + r) at the drum (r = {r_mean:.4g} m, R = {case.drum.radius} m); "
+                    "k_no and k_so match lsdem's R* = r")
     exact = [bool(t.is_sphere) for t in packing.templates]
     kinds = [body_kind(t) for t in packing.templates]
     used = sorted({int(t) for t in packing.template})
@@ -129,12 +149,16 @@ def write(case, out, packing, records, command_line=""):
     cells = int(case.levelset.cells_per_diameter)
     nodes = int(case.levelset.nodes)
     _write_particles_txt(out / FILES["data"], packing)
-    described = _write_templates(out / FILES["templates"], packing, kinds)
+    described = _write_templates(out / FILES["templates"], packing, kinds, drum)
     constants = {
         "N": packing.count, "DT": dt, "SETTLE_STEPS": steps["settle_steps"],
         "ROTATION_STEPS": steps["rotation_steps"], "FRAME_EVERY": steps["frame_every"],
         "SETTLE_MODE": case.time.settle_mode, "SETTLE_ENERGY": case.time.settle_energy,
         "GRAVITY": list(case.time.gravity), "PLANES": planes,
+        "DRUM": None if drum is None else {"radius": case.drum.radius, "length": case.drum.length,
+                                           "omega": case.drum.omega},
+        "DRUM_MATERIAL": None if drum is None else {"young": drum_young, "poisson": drum_poisson,
+                                                    "density": v["density"], "frictionAngle": v["friction_angle"]},
         "NODES": nodes, "CELLS_PER_DIAMETER": cells, "NODES_PATH": NODES_PATH, "KINDS": kinds,
         "PARTICLE_MATERIAL": {"young": v["youngs_modulus"], "poisson": v["poisson_ratio"], "density": v["density"],
                               "frictionAngle": v["friction_angle"]},
@@ -166,6 +190,13 @@ def write(case, out, packing, records, command_line=""):
               "Hertz time (lsdem's choice for the case)",
               f"# protocol: settle {steps['settle_steps']} steps ({case.time.settle_mode} mode), then "
               f"{steps['rotation_steps']} steps more; a frame every {steps['frame_every']} steps", "#"]
+    if drum is not None:
+        lines.append(f"# drum: a non-dynamic LevelSet body, the hollow cylinder R = {case.drum.radius} m "
+                     f"(wall {drum['wall']:.4g} m) on a {'x'.join(str(n) for n in drum['values'].shape)} grid at "
+                     f"spacing {drum['spacing']:.4g} m, and Wall end plates at z = -+{0.5 * case.drum.length:.6g} m, "
+                     f"turned by a RotationEngine at {case.drum.omega:.6g} rad/s ({case.drum.rpm} rpm) about +z")
+        lines.append(f"# cost: every particle's nodes are tested against the drum grid each step "
+                     f"({packing.count} x {nodes} nodes)")
     lines += mapping.header("#")
     lines += ["# Walls: axis-aligned `Wall` bodies; a level-set body at a Wall has R* = rho/2, rho its centre-to-"
               "contact-node distance (r for a sphere, as a sphere has), hence the Wall material above.",
@@ -177,7 +208,11 @@ def write(case, out, packing, records, command_line=""):
     geometry.atomic_write(out / FILES["input"], "\n".join(lines) + "\n")
     record = {"engine": "yade", "model": "levelset", "case": "case.toml", "case_source": str(case.source),
               "n_particles": packing.count, "dt": dt, **steps, "settle_mode": case.time.settle_mode,
-              "settle_energy": case.time.settle_energy, "drum": None, "planes": planes, "files": FILES,
+              "settle_energy": case.time.settle_energy, "planes": planes, "files": FILES,
+              "drum": None if drum is None else {"radius": case.drum.radius, "length": case.drum.length,
+                                                 "rpm": case.drum.rpm, "omega": case.drum.omega,
+                                                 "body": "levelset", "grid_shape": list(drum["values"].shape),
+                                                 "spacing": drum["spacing"], "wall": drum["wall"]},
               "levelset": {"nodes": nodes, "cells_per_diameter": cells, "nodes_path": NODES_PATH,
                            "lsdem_exact_spheres": all(exact)},
               "levelset_templates": [{"index": k, "name": t.name, "body": kinds[k], "count": int(counts[k])}
@@ -202,9 +237,43 @@ def probe_points(template, count=PROBE_POINTS, seed=0):
     return np.concatenate([np.zeros((1, 3)), 0.5 * pick, 0.97 * pick, 1.03 * pick, inside])
 
 
-def _write_templates(path, packing, kinds):
-    """levelset_templates.npz (atomically); returns a description of each grid template."""
+def drum_grid(drum):
+    """The drum as a level-set body: a dict of values (nx, ny, nz) m, origin (3,) m, spacing m,
+    wall (thickness, m), nodes (2 DRUM_NODE_COUNT, 3) m on its rims and probe points (P, 3) m.
+
+    phi = max(R - r, r - (R + wall)), r the distance from the z axis: negative in the cylinder's
+    wall, R - r inside the drum. The grid is centred on the drum and reaches two spacings past
+    the wall and past the end plates."""
+    radius, length = float(drum.radius), float(drum.length)
+    spacing = radius / DRUM_CELLS_PER_RADIUS
+    wall = DRUM_WALL_CELLS * spacing
+    half_xy = radius + wall + 2.0 * spacing
+    half_z = 0.5 * length + 2.0 * spacing
+    nxy = int(np.ceil(2.0 * half_xy / spacing)) + 1
+    nz = int(np.ceil(2.0 * half_z / spacing)) + 1
+    origin = -0.5 * spacing * np.array([nxy - 1, nxy - 1, nz - 1], float)
+    x = origin[0] + spacing * np.arange(nxy)
+    z = origin[2] + spacing * np.arange(nz)
+    r = np.hypot(x[:, None], x[None, :])[:, :, None] * np.ones(nz)
+    values = np.maximum(radius - r, r - (radius + wall))
+    angle = np.linspace(0.0, 2.0 * np.pi, DRUM_NODE_COUNT, endpoint=False)
+    rim = np.column_stack([radius * np.cos(angle), radius * np.sin(angle), np.zeros(DRUM_NODE_COUNT)])
+    nodes = np.concatenate([rim + [0.0, 0.0, -0.5 * length], rim + [0.0, 0.0, 0.5 * length]])
+    rng = np.random.default_rng(0)
+    probe_r = radius * rng.uniform(0.5, 1.0 + 0.5 * wall / radius, PROBE_POINTS)
+    probe_a = rng.uniform(0.0, 2.0 * np.pi, PROBE_POINTS)
+    probe = np.column_stack([probe_r * np.cos(probe_a), probe_r * np.sin(probe_a),
+                             rng.uniform(-0.5 * length, 0.5 * length, PROBE_POINTS)])
+    return {"values": values, "origin": origin, "spacing": spacing, "wall": wall, "nodes": nodes, "probe": probe}
+
+
+def _write_templates(path, packing, kinds, drum=None):
+    """levelset_templates.npz (atomically, with the drum's ``drum_*`` arrays when there is one);
+    returns a description of each grid template."""
     arrays = {"template": np.asarray(packing.template, np.int64)}
+    if drum is not None:
+        for key in ("values", "origin", "spacing", "nodes", "probe"):
+            arrays[f"drum_{key}"] = np.asarray(drum[key], float)
     described = []
     for k, template in enumerate(packing.templates):
         if kinds[k] != "grid":
@@ -246,7 +315,7 @@ from yade.minieigenHP import Quaternion, Vector3, Vector3i
 from yade.wrapper import (Body, FrictMat, ForceResetter, InsertionSortCollider, Bo1_LevelSet_Aabb, Bo1_Wall_Aabb,
                           InteractionLoop, Ig2_LevelSet_LevelSet_ScGeom, Ig2_Wall_LevelSet_ScGeom, LevelSet,
                           Ip2_FrictMat_FrictMat_MindlinPhys, Law2_ScGeom_MindlinPhys_Mindlin, NewtonIntegrator,
-                          PyRunner, RegularGrid)
+                          PyRunner, RegularGrid, RotationEngine)
 
 data = np.loadtxt("particles.txt", ndmin=2)
 assert data.shape == (N, 18), f"particles.txt holds {data.shape}, expected ({N}, 18)"
@@ -297,9 +366,37 @@ for k, row in enumerate(data):
     assert O.bodies.append(body) == k  # YADE id k is lsdem's particle k
 
 
+WALL_ID = {}  # YADE body id -> lsdem wall id (-1 the drum, -10-k plane k)
+TURN_IDS = []
+if DRUM is not None:
+    drum_mat = O.materials.append(FrictMat(label="drum", **DRUM_MATERIAL))
+    field = tables["drum_values"]
+    shape = LevelSet(lsGrid=RegularGrid(min=Vector3(*tables["drum_origin"]), spacing=float(tables["drum_spacing"]),
+                                        nGP=Vector3i(*field.shape)),
+                     distField=field.tolist(), surfNodes=[Vector3(*p) for p in tables["drum_nodes"]],
+                     nSurfNodes=len(tables["drum_nodes"]), nodesPath=NODES_PATH)
+    body = Body()
+    body.shape = shape
+    utils._commonBodySetup(body, shape.volume(), shape.inertia(), drum_mat, pos=Vector3(0, 0, 0))
+    body.dynamic = False
+    DRUM_ID = O.bodies.append(body)
+    WALL_ID[DRUM_ID] = -1
+    TURN_IDS.append(DRUM_ID)
+    for z, sense in ((-0.5 * DRUM["length"], 1), (0.5 * DRUM["length"], -1)):  # the end plates
+        plate = O.bodies.append(utils.wall(z, 2, sense=sense, material=wall_mat))
+        WALL_ID[plate] = -1
+        TURN_IDS.append(plate)
+
+
 def write_shapes():
-    """dumps/shapes.json: what YADE built for the first body of each grid template."""
+    """dumps/shapes.json: what YADE built for the first body of each grid template (and the drum)."""
     shapes = {}
+    if DRUM is not None:
+        probe = tables["drum_probe"]
+        drum = O.bodies[DRUM_ID].shape
+        shapes["drum"] = {"body": DRUM_ID, "volume": drum.volume(), "grid_min": list(drum.lsGrid.min),
+                          "grid_spacing": drum.lsGrid.spacing, "grid_nGP": list(drum.lsGrid.nGP),
+                          "probe": probe.tolist(), "probe_distance": [drum.distance(Vector3(*p)) for p in probe]}
     for k in range(N):
         t = int(template_of[k])
         if KINDS[t] != "grid" or str(t) in shapes:
@@ -319,7 +416,6 @@ def write_shapes():
 
 
 write_shapes()
-WALL_ID = {}  # YADE body id -> lsdem wall id (-10-k plane k)
 for k, (axis, offset, sense) in enumerate(PLANES):
     WALL_ID[O.bodies.append(utils.wall(offset, axis, sense=sense, material=wall_mat))] = -10 - k
 
@@ -333,6 +429,11 @@ O.engines = [
     ),
     NewtonIntegrator(damping=0.0, gravity=tuple(GRAVITY)),
 ]
+TURN = None
+if TURN_IDS:  # the drum and its end plates turn about +z (the sign of OMEGA gives the sense) from the start of rotation
+    TURN = RotationEngine(ids=TURN_IDS, rotationAxis=(0, 0, 1), rotateAroundZero=True, zeroPoint=(0, 0, 0),
+                          angularVelocity=0.0)
+    O.engines = O.engines[:-1] + [TURN] + O.engines[-1:]
 O.dt = DT
 
 
@@ -392,6 +493,8 @@ def end_settling(step):
         start.write(MAGIC + "\n")
         write_frame(start, step)
     RUN.update(settled=True, end=step + ROTATION_STEPS)
+    if TURN is not None:
+        TURN.angularVelocity = DRUM["omega"]
 
 
 def hook():

@@ -95,15 +95,6 @@ def test_yade_deck_is_a_level_set_deck(tmp_path):
     assert values["wall_young"] == pytest.approx(ew) and values["wall_poisson"] == pytest.approx(nuw)
 
 
-def test_yade_level_set_deck_refuses_drums(tmp_path):
-    drum = CASE.read_text().replace("seed = 1", "seed = 1\n[drum]\nradius = 0.05\nlength = 0.02\nrpm = 0.0")
-    drum = drum.replace("[[walls]]\ntype = \"plane\"\npoint = [0.0, 0.0, 0.0]\nnormal = [0.0, 1.0, 0.0]\n", "")
-    drum = drum.replace('shape = "levelset_sphere_2mm.toml"', f'shape = "{CASES / "levelset_sphere_2mm.toml"}"')
-    (tmp_path / "drum.toml").write_text(drum)
-    with pytest.raises(ReferenceError, match="drums are not written"):
-        write_deck(tmp_path / "drum.toml", "yade", "levelset", tmp_path / "deck_drum")
-
-
 def test_yade_level_set_wall_impact_matches_the_ode(tmp_path_factory, engines_installed, ode):
     got = measured("yade", tmp_path_factory)
     _report("yade", got, ode)
