@@ -33,8 +33,9 @@ YADE_REPOSE = ("measured once (2026-12-12): YADE's angle of repose 39.16 deg aga
                "Lacey, coordination and kinetic energy pass. YADE's spheres spin 2.6 x less (rotational energy "
                "0.039 against 0.102 mJ). With rolling friction off the two agree in every measure (repose 35.89 "
                "against 35.45 deg, test_drum_measures_agree_with_yade_without_rolling_friction), so the gap is "
-               "YADE's rolling resistance (the known difference: its cap eta R_mean |F_n| is 1.5 x lsdem's mu_r r |F_n| at a facet "
-               "(R_mean = 1.5 r), and one Ip2 eta serves pairs and facets alike, so the mapping cannot match both)")
+               "YADE's rolling resistance (the known difference: its cap eta R_mean |F_n| is 1.5 x lsdem's "
+               "mu_r r |F_n| at a facet (R_mean = 1.5 r), and one Ip2 eta serves pairs and facets alike, so the "
+               "mapping cannot match both)")
 
 
 @pytest.mark.parametrize("engine", ["liggghts",

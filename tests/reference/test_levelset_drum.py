@@ -59,8 +59,8 @@ def test_yade_level_set_deck_writes_the_drum_as_a_level_set_body(tmp_path):
     phi = grid.interpolate(points)[0]
     exact = np.maximum(R - r, r - (R + drum["wall"]))
     bound = 1.1 * h * h / (4 * R)
-    print(f"\ndrum grid {values.shape} at {h * 1e3:.3f} mm: trilinear phi - exact {np.abs(phi - exact).max() * 1e6:.2f} um "
-          f"(bound {bound * 1e6:.2f} um)")
+    print(f"\ndrum grid {values.shape} at {h * 1e3:.3f} mm: trilinear phi - exact "
+          f"{np.abs(phi - exact).max() * 1e6:.2f} um (bound {bound * 1e6:.2f} um)")
     assert np.abs(phi - exact).max() <= bound
     # the drum's material: YADE's R* at the drum is R r / (R + r); lsdem's is r
     r_particle = 2e-3
@@ -107,7 +107,8 @@ def test_yade_level_set_drum_drags_the_bed_as_lsdem_does(tmp_path, engines_insta
     from reference.compare import compare_runs
 
     result = compare_runs([lsdem_run, yade_run], tmp_path / "compare", labels=["lsdem", "yade"])
-    print("\n".join(f"{row['measure']}: lsdem {row['reference']}, yade {row['other']}" for row in result["rows"]["yade"]))
+    print("\n".join(f"{row['measure']}: lsdem {row['reference']}, yade {row['other']}"
+                    for row in result["rows"]["yade"]))
     for at_rest in (ours[0], theirs[0]):
         assert abs(at_rest) < 1e-3  # within a quarter particle of the axis
     assert ours[1] > 3e-3 and theirs[1] > 3e-3  # carried up the rising side by more than a particle
