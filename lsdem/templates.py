@@ -8,6 +8,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .kernels import narrowphase
+
 
 DIRECTION_BINS = 40
 """Fewest direction bins per template: a pair tests only the nodes of bins near the partner."""
@@ -86,6 +88,7 @@ class TemplateTable:
     node_offset: np.ndarray     # (T+1,) int64 into nodes
     nodes: np.ndarray           # (K, 3) body-frame surface nodes, m
     node_areas: np.ndarray      # (K,) area share of each node, m^2
+    node_normals: np.ndarray    # (K, 3) outward unit normal at each node, body frame
     link: np.ndarray            # (T,) patch grouping distance, m
     bins: np.ndarray            # (T+1,) int64: template t's direction bins are bins[t] .. bins[t+1]-1
     bin_axis: np.ndarray        # (B, 3) unit axis of each bin, body frame
@@ -100,7 +103,7 @@ class TemplateTable:
     def from_templates(cls, templates):
         """Flatten a list of shtools ParticleTemplate objects."""
         grid_offset, dims, origins, spacing, values = [], [], [], [], []
-        node_offset, nodes, areas, links = [0], [], [], []
+        node_offset, nodes, areas, normals, links = [0], [], [], [], []
         bins, axes, angles, bin_nodes, sources = [0], [], [], [0], []
         centres, radii, lipschitz = [], [], []
         total = 0
@@ -123,6 +126,7 @@ class TemplateTable:
             lipschitz.append(1.0 if template.is_sphere else lipschitz_bound(grid.values, grid.spacing))
             sources.append(order)
             areas.append(template.node_areas[order])
+            normals.append(template.node_normals[order])
             axes.append(axis)
             angles.append(angle)
             bins.append(bins[-1] + len(axis))
@@ -131,7 +135,7 @@ class TemplateTable:
             # nodes are spread evenly: typical spacing h from the area per node;
             # 1.5 h joins neighbours but not patches a node row apart
             h = np.sqrt(2.0 * template.surface_area / (np.sqrt(3.0) * len(template.nodes)))
-            links.append(1.5 * h)
+            links.append(narrowphase.LINK_SPACINGS * h)
         return cls(
             is_sphere=np.array([t.is_sphere for t in templates], dtype=np.bool_),
             radius=np.array([t.equivalent_radius for t in templates]),
@@ -146,6 +150,7 @@ class TemplateTable:
             node_offset=np.array(node_offset, dtype=np.int64),
             nodes=np.ascontiguousarray(np.concatenate(nodes)),
             node_areas=np.ascontiguousarray(np.concatenate(areas)),
+            node_normals=np.ascontiguousarray(np.concatenate(normals)),
             link=np.array(links),
             bins=np.array(bins, dtype=np.int64),
             bin_axis=np.ascontiguousarray(np.concatenate(axes)),
@@ -159,6 +164,6 @@ class TemplateTable:
 
     def kernel_arguments(self):
         return (self.is_sphere, self.radius, self.grid_offset, self.grid_dims, self.grid_origin,
-                self.grid_spacing, self.grid_values, self.node_offset, self.nodes, self.node_areas, self.link,
+                self.grid_spacing, self.grid_values, self.node_offset, self.nodes, self.node_normals, self.link,
                 self.bins, self.bin_axis, self.bin_angle, self.bin_nodes, self.bin_centre, self.bin_radius,
                 self.lipschitz)

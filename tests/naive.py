@@ -332,17 +332,59 @@ def connected_patches(points, link):
 MAX_PATCHES = 4  # contacts kept per pair, the deepest patches (lsdem.kernels.narrowphase.MAX_PATCHES)
 
 
-def distributed_contacts(hits, body_nodes, node_areas, link, x_n, e_star, r_star, max_patches=MAX_PATCHES):
-    """The distributed Hertz law of one node holder against one level set, in plain Python.
+def banded_nodes(nodes, x_n, q_n, phi, band, normals=None):
+    """The nodes of a node holder (body frame ``nodes``, pose x_n, q_n) at which the other body's
+    level set ``phi`` (one of the ``*_phi`` functions above) is below ``band``.
 
-    hits: the list from ``penetrating_nodes``; body_nodes (K, 3) and node_areas (K,) of the node
-    holder. Penetrating nodes are grouped into patches (``connected_patches`` of their body-frame
-    positions, ``link``); beyond ``max_patches`` only the patches with the deepest nodes are kept,
-    in their order. Per patch, node k (depth d_k = -phi_k, area a_k, gradient g_k, position p_k):
+    Returns a list of (node index, phi, normal estimate (3,), world node position (3,)); the
+    normal estimate is minus the node holder's own world normal when ``normals`` (K, 3) are
+    given (a pair), else the level set's gradient (a wall)."""
+    rn = quaternion_matrix(q_n)
+    x_n = np.asarray(x_n, float)
+    out = []
+    for k, node in enumerate(np.asarray(nodes, dtype=float)):
+        world = x_n + rn @ node
+        value, grad = phi(world)
+        if value is None or not value < band:
+            continue
+        out.append((k, value, grad if normals is None else -(rn @ np.asarray(normals[k], float)), world))
+    return out
 
-        f_k = C sqrt(d_k) a_k g_k,  C = E* / (pi sqrt(R*));  F = sum f_k,  T = sum (p_k - x_n) x f_k,
-        delta = (|F| / (4/3 E* sqrt(R*)))^(2/3),  n = F / |F|,
-        point = sum w_k p_k / sum w_k + delta / 2 n,  w_k = sqrt(d_k) a_k.
+
+def fit_band(link, r_star, cap=math.inf, reach=1.24):
+    """The band of the fitted law: min((reach link)^2 / (2 R*), cap)."""
+    return min((reach * link) ** 2 / (2.0 * r_star), cap)
+
+
+def interpolation_bias(values, origin, spacing, point):
+    """h^2 / 12 lap(phi) at a body-frame point: the 7-point Laplacian of every grid point (the
+    border's taken from the point one inside), interpolated trilinearly."""
+    values = np.asarray(values, dtype=float)
+    inner = (values[2:, 1:-1, 1:-1] + values[:-2, 1:-1, 1:-1] + values[1:-1, 2:, 1:-1] + values[1:-1, :-2, 1:-1]
+             + values[1:-1, 1:-1, 2:] + values[1:-1, 1:-1, :-2] - 6.0 * values[1:-1, 1:-1, 1:-1])
+    lap = np.pad(inner, 1, mode="edge")
+    value, _ = trilinear(lap, origin, spacing, point)
+    return 0.0 if value is None else value / 12.0
+
+
+def fitted_contacts(hits, body_nodes, link, x_n, e_star, r_star, band, bias, max_patches=MAX_PATCHES, min_nodes=6):
+    """The fitted Hertz law of one node holder against one level set, in plain Python.
+
+    hits: the list from ``banded_nodes``; body_nodes (K, 3) of the node holder. Nodes are grouped
+    into patches (``connected_patches`` of their body-frame positions, ``link``); beyond
+    ``max_patches`` only the patches with the deepest nodes are kept. Per patch, with node depths
+    d_k = -phi_k, normal estimates g_k, positions p_k and weights w_k = (band - (d_max - d_k))^2
+    over the nodes less than ``band`` shallower than the deepest one, d_max:
+    - a tangent plane at the weighted centre c, normal to the weighted mean of g_k (any
+      in-plane axes: the fit is isotropic);
+    - the weighted least-squares fit d = c0 + c1 u + c2 v - c3 (u^2 + v^2) / 2 over the plane
+      coordinates in units of h = link / 1.5, and its largest value within one h of c, held
+      between the deepest node's depth d_max and d_max + h^2 / (2 R*);
+    - delta = d_max + s (fit - d_max) and the apex likewise between the deepest node's place and
+      the fit's, s = min(1, 4 w_6 / w_1) with w_6 the sixth largest weight (0 below 6 nodes),
+      plus ``bias``; no contact if <= 0;
+    - the normal: a weighted linear fit of g_k over (1, u, v), at the apex, normalised;
+    - point = c + apex + (mean depth - delta / 2) n, force 4/3 E* sqrt(R*) delta^1.5 n.
 
     Returns a list of dicts (delta, normal, point, force, torque, nodes: the node indices).
     """
@@ -356,60 +398,52 @@ def distributed_contacts(hits, body_nodes, node_areas, link, x_n, e_star, r_star
     if len(patches) > max_patches:
         rank = sorted(range(len(patches)), key=lambda p: (-max(depth[patches[p]]), p))
         patches = [patches[p] for p in sorted(rank[:max_patches])]
-    stiffness = e_star / (math.pi * math.sqrt(r_star))
     hertz = 4.0 / 3.0 * e_star * math.sqrt(r_star)
+    h = link / 1.5
     x_n = np.asarray(x_n, float)
     out = []
     for patch in patches:
-        w = np.sqrt(depth[patch]) * np.asarray(node_areas)[index[patch]]
-        f_k = stiffness * w[:, None] * grad[patch]
-        force = f_k.sum(axis=0)
-        torque = np.cross(point[patch] - x_n, f_k).sum(axis=0)
-        size = float(np.linalg.norm(force))
-        delta = (size / hertz) ** (2.0 / 3.0)
-        normal = force / size
+        d_max = depth[patch].max()
+        patch = [k for k in patch if d_max - depth[k] < band]  # the window: within band of the deepest
+        w = (band - (d_max - depth[patch])) ** 2
+        mean_normal = (w[:, None] * grad[patch]).sum(axis=0)
+        mean_normal /= np.linalg.norm(mean_normal)
         centre = (w[:, None] * point[patch]).sum(axis=0) / w.sum()
-        out.append(dict(delta=delta, normal=normal, point=centre + 0.5 * delta * normal, force=force,
-                        torque=torque, nodes=index[patch]))
+        lift = float(w @ depth[patch] / w.sum())
+        # an orthonormal basis whose first column is the normal: the other two span the plane
+        basis = np.linalg.qr(np.column_stack([mean_normal, np.eye(3)]))[0]
+        plane = basis[:, 1:3]
+        uv = (point[patch] - centre) @ plane / h
+        root = np.sqrt(w)
+        design = np.column_stack([np.ones(len(patch)), uv, -0.5 * (uv ** 2).sum(axis=1)])
+        deepest = int(np.argmax(depth[patch]))
+        delta, apex = depth[patch][deepest], uv[deepest]
+        heavy = np.sort(w)[::-1]
+        share = min(1.0, 4.0 * heavy[min_nodes - 1] / heavy[0]) if len(patch) >= min_nodes else 0.0
+        if share > 0 and np.linalg.matrix_rank(design * root[:, None]) == 4:
+            c0, c1, c2, c3 = np.linalg.lstsq(design * root[:, None], depth[patch] * root, rcond=None)[0]
+            slope = math.hypot(c1, c2)
+            if slope < c3:
+                fitted, top = c0 + slope ** 2 / (2.0 * c3), np.array([c1, c2]) / c3
+            else:
+                fitted = c0 + slope - 0.5 * c3
+                top = np.array([c1, c2]) / slope if slope > 0 else np.zeros(2)
+            fitted = float(np.clip(fitted, delta, delta + h * h / (2.0 * r_star)))
+            delta, apex = delta + share * (fitted - delta), apex + share * (top - apex)
+        delta += bias
+        if delta <= 0:
+            continue
+        normal = mean_normal
+        linear = design[:, :3]
+        if len(patch) >= 3 and np.linalg.matrix_rank(linear * root[:, None]) == 3:
+            coefficients = np.linalg.lstsq(linear * root[:, None], grad[patch] * root[:, None], rcond=None)[0]
+            at_apex = np.array([1.0, apex[0], apex[1]]) @ coefficients
+            normal = at_apex / np.linalg.norm(at_apex)
+        where = centre + h * (plane @ apex) + (lift - 0.5 * delta) * normal
+        force = hertz * delta ** 1.5 * normal
+        out.append(dict(delta=delta, normal=normal, point=where, force=force,
+                        torque=np.cross(where - x_n, force), nodes=index[patch]))
     return out
-
-
-def distributed_potential(hits, node_areas, e_star, r_star):
-    """Elastic energy of the distributed law: sum over penetrating nodes of a_k (2/3) C d_k^1.5,
-    whose gradient with respect to the node holder's position is minus the force above."""
-    stiffness = e_star / (math.pi * math.sqrt(r_star))
-    return sum(2.0 / 3.0 * stiffness * node_areas[k] * (-phi) ** 1.5 for k, phi, _, _ in hits)
-
-
-def distributed_sphere_force(r_n, r_g, delta, e_star, r_star):
-    """The distributed law integrated over the exact geometry: the force between a node-holding
-    sphere of radius r_n and a grid-holding sphere r_g (r_g = inf: a plane) at overlap delta,
-    |F| = int C sqrt(d) (grad phi . e) dA over the node holder's surface inside the other body,
-    d = -phi = r_g - |p - c_g|, e the line of centres (scipy quad to 1e-12).
-
-    For a plane d = delta - r_n (1 - cos t) and the integral is 4/3 E* sqrt(R*) delta^1.5
-    exactly; for two spheres the law is Hertz only to first order in delta / R."""
-    from scipy.integrate import quad
-
-    stiffness = e_star / (math.pi * math.sqrt(r_star))
-    if math.isinf(r_g):
-        def integrand(t):
-            d = delta - r_n * (1.0 - math.cos(t))
-            return stiffness * math.sqrt(max(d, 0.0)) * 2.0 * math.pi * r_n ** 2 * math.sin(t)
-
-        edge = math.acos(1.0 - delta / r_n)
-    else:
-        gap = r_n + r_g - delta  # centre distance; the node holder's centre at +gap on the axis
-
-        def integrand(t):  # t: polar angle on the node holder, from the axis towards the other centre
-            z = gap - r_n * math.cos(t)
-            rho = r_n * math.sin(t)
-            r = math.hypot(z, rho)
-            d = r_g - r
-            return stiffness * math.sqrt(max(d, 0.0)) * (z / r) * 2.0 * math.pi * r_n ** 2 * math.sin(t)
-
-        edge = math.acos((gap ** 2 + r_n ** 2 - r_g ** 2) / (2.0 * gap * r_n))
-    return quad(integrand, 0.0, edge, limit=200, epsabs=0.0, epsrel=1e-12)[0]
 
 
 def table1_normal(delta, v_n, e_star, r_star, m_star, c_n):

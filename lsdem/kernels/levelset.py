@@ -71,3 +71,45 @@ def sample(values, offset, nx, ny, nz, ox, oy, oz, spacing, x, y, z):
     d11 = c111 - c110
     gz = ((1.0 - fx) * ((1.0 - fy) * d00 + fy * d01) + fx * ((1.0 - fy) * d10 + fy * d11)) / spacing
     return True, phi, gx, gy, gz
+
+
+@kernel
+def _corner_laplacian(values, offset, nx, ny, nz, i, j, k):
+    """7-point Laplacian (times spacing^2) at grid point (i, j, k), moved inside by one point at the border."""
+    i = min(max(i, 1), nx - 2)
+    j = min(max(j, 1), ny - 2)
+    k = min(max(k, 1), nz - 2)
+    base = offset + (i * ny + j) * nz + k
+    return (values[base + ny * nz] + values[base - ny * nz] + values[base + nz] + values[base - nz]
+            + values[base + 1] + values[base - 1] - 6.0 * values[base])
+
+
+@kernel
+def interpolation_bias(values, offset, nx, ny, nz, ox, oy, oz, spacing, x, y, z):
+    """Mean error of the trilinear phi near body-frame point (x, y, z), m: h^2 / 12 lap(phi).
+
+    Over the positions in a cell, trilinear interpolation of a smooth phi errs by
+    sum_i t_i (1 - t_i) h^2 / 2 d2phi/dx_i^2, whose mean is h^2 / 12 lap(phi): for a
+    convex body the interpolated phi lies above the true one (a sphere of 30 cells per
+    diameter: 1.5 um at R = 2 mm). The Laplacian is the 7-point one of the 8 corners of
+    the cell, blended trilinearly so that the bias is continuous in the point. Outside
+    the grid: 0.
+    """
+    fx = (x - ox) / spacing
+    fy = (y - oy) / spacing
+    fz = (z - oz) / spacing
+    if nx < 3 or ny < 3 or nz < 3 or fx < 0.0 or fy < 0.0 or fz < 0.0 or fx > nx - 1 or fy > ny - 1 or fz > nz - 1:
+        return 0.0
+    i = min(int(fx), nx - 2)
+    j = min(int(fy), ny - 2)
+    k = min(int(fz), nz - 2)
+    tx, ty, tz = fx - i, fy - j, fz - k
+    total = 0.0
+    for a in range(2):
+        wa = tx if a else 1.0 - tx
+        for b in range(2):
+            wb = ty if b else 1.0 - ty
+            for c in range(2):
+                wc = tz if c else 1.0 - tz
+                total += wa * wb * wc * _corner_laplacian(values, offset, nx, ny, nz, i + a, j + b, k + c)
+    return total / 12.0

@@ -53,6 +53,8 @@ from . import levelset, quaternion
 from ._jit import inline_kernel, kernel
 
 MAX_PATCHES = 4
+LINK_SPACINGS = 1.5
+"""A patch joins nodes closer than 1.5 node spacings (``lsdem.templates``)."""
 
 
 @kernel
@@ -129,50 +131,216 @@ def group_patches(m, node_index, depth, body_nodes, link, parent, label, patch_d
     return kept
 
 
+FIT_REACH = 1.24
+"""The band: nodes up to (FIT_REACH link)^2 / (2 R*) outside the partner take part in a fit, about
+those within 2 node spacings of the contact axis."""
+
+
+FIT_MIN_NODES = 6
+"""A patch's overlap is fitted once it has this many nodes in the band (4 unknowns, 2 spare)."""
+
+
 @kernel
-def patch_contacts(m, count, label, node_index, depth, gradients, points, node_areas, x_n, e_star, r_star,
-                   out_delta, out_normal, out_point, out_force, out_torque):
-    """One contact per patch from its penetrating nodes (the distributed law of the module docstring)."""
-    stiffness = e_star / (np.pi * np.sqrt(r_star))
+def fit_band(link, r_star, cap):
+    """How far outside the partner (phi, m) a node still takes part in its patch's fit."""
+    return min((FIT_REACH * link) ** 2 / (2.0 * r_star), cap)
+
+
+@kernel
+def _solve4(a):
+    """Solve the 4 x 4 system a[:, :4] x = a[:, 4] in place by Gaussian elimination with
+    partial pivoting; returns False when a pivot is below 1e-12 of the largest diagonal."""
+    scale = 0.0
+    for r in range(4):
+        scale = max(scale, abs(a[r, r]))
+    if scale == 0.0:
+        return False
+    for col in range(4):
+        pivot = col
+        for r in range(col + 1, 4):
+            if abs(a[r, col]) > abs(a[pivot, col]):
+                pivot = r
+        if abs(a[pivot, col]) < 1e-12 * scale:
+            return False
+        if pivot != col:
+            for e in range(5):
+                a[col, e], a[pivot, e] = a[pivot, e], a[col, e]
+        for r in range(col + 1, 4):
+            f = a[r, col] / a[col, col]
+            for e in range(col, 5):
+                a[r, e] -= f * a[col, e]
+    for col in range(3, -1, -1):
+        s = a[col, 4]
+        for e in range(col + 1, 4):
+            s -= a[col, e] * a[e, 4]
+        a[col, 4] = s / a[col, col]
+    return True
+
+
+@kernel
+def fitted_contacts(m, count, label, node_index, depth, gradients, points, band, bias, spacing, x_n, e_star, r_star,
+                    out_delta, out_normal, out_point, out_force, out_torque):
+    """One contact per patch whose fitted overlap is positive (the law of the module docstring).
+
+    m recorded nodes (phi = depth[a] < band) in ``count`` patches (label[a]);
+    gradients (m, 3) and points (m, 3) world grad(phi) and node positions; bias (m) the
+    trilinear error to add to every depth; spacing (m) the node spacing h, which scales
+    the fit and bounds the apex. Returns the number of contacts written.
+    """
     hertz = 4.0 / 3.0 * e_star * np.sqrt(r_star)
+    system = np.empty((4, 5))
+    slopes = np.empty((3, 3))
+    heaviest = np.empty(FIT_MIN_NODES)
+    kept = 0
     for c in range(count):
-        weight = f0 = f1 = f2 = t0 = t1 = t2 = p0 = p1 = p2 = 0.0
+        weight = n0 = n1 = n2 = r0 = r1 = r2 = lift = 0.0
+        members = 0
+        deepest = -1
         for a in range(m):
-            if label[a] != c:
+            if label[a] == c and (deepest < 0 or depth[a] < depth[deepest]):
+                deepest = a
+        top = depth[deepest]
+        for r in range(FIT_MIN_NODES):
+            heaviest[r] = 0.0
+        for a in range(m):
+            if label[a] != c or depth[a] - top >= band:
                 continue
-            w = np.sqrt(-depth[a]) * node_areas[node_index[a]]
-            k0 = stiffness * w * gradients[a, 0]
-            k1 = stiffness * w * gradients[a, 1]
-            k2 = stiffness * w * gradients[a, 2]
-            r0 = points[a, 0] - x_n[0]
-            r1 = points[a, 1] - x_n[1]
-            r2 = points[a, 2] - x_n[2]
-            f0 += k0
-            f1 += k1
-            f2 += k2
-            t0 += r1 * k2 - r2 * k1
-            t1 += r2 * k0 - r0 * k2
-            t2 += r0 * k1 - r1 * k0
+            w = (band - (depth[a] - top)) ** 2  # from band^2 at the deepest node to 0 at band above it
             weight += w
-            p0 += w * points[a, 0]
-            p1 += w * points[a, 1]
-            p2 += w * points[a, 2]
-        magnitude = np.sqrt(f0 * f0 + f1 * f1 + f2 * f2)
-        delta = (magnitude / hertz) ** (2.0 / 3.0)
-        n0, n1, n2 = f0 / magnitude, f1 / magnitude, f2 / magnitude
-        out_delta[c] = delta
-        out_normal[c, 0] = n0
-        out_normal[c, 1] = n1
-        out_normal[c, 2] = n2
-        out_point[c, 0] = p0 / weight + 0.5 * delta * n0
-        out_point[c, 1] = p1 / weight + 0.5 * delta * n1
-        out_point[c, 2] = p2 / weight + 0.5 * delta * n2
-        out_force[c, 0] = f0
-        out_force[c, 1] = f1
-        out_force[c, 2] = f2
-        out_torque[c, 0] = t0
-        out_torque[c, 1] = t1
-        out_torque[c, 2] = t2
+            n0 += w * gradients[a, 0]
+            n1 += w * gradients[a, 1]
+            n2 += w * gradients[a, 2]
+            r0 += w * points[a, 0]
+            r1 += w * points[a, 1]
+            r2 += w * points[a, 2]
+            lift -= w * depth[a]
+            members += 1
+            # the FIT_MIN_NODES largest weights, in descending order
+            r = FIT_MIN_NODES - 1
+            if w > heaviest[r]:
+                while r > 0 and heaviest[r - 1] < w:
+                    heaviest[r] = heaviest[r - 1]
+                    r -= 1
+                heaviest[r] = w
+        norm = np.sqrt(n0 * n0 + n1 * n1 + n2 * n2)
+        if weight == 0.0 or norm == 0.0:
+            continue
+        n0, n1, n2 = n0 / norm, n1 / norm, n2 / norm
+        r0, r1, r2 = r0 / weight, r1 / weight, r2 / weight
+        lift /= weight
+        # tangent frame (e, f) at the weighted centre, from the axis least aligned with n
+        if abs(n0) <= abs(n1) and abs(n0) <= abs(n2):
+            e0, e1, e2 = 0.0, n2, -n1
+        elif abs(n1) <= abs(n2):
+            e0, e1, e2 = -n2, 0.0, n0
+        else:
+            e0, e1, e2 = n1, -n0, 0.0
+        size = np.sqrt(e0 * e0 + e1 * e1 + e2 * e2)
+        e0, e1, e2 = e0 / size, e1 / size, e2 / size
+        f0, f1, f2 = n1 * e2 - n2 * e1, n2 * e0 - n0 * e2, n0 * e1 - n1 * e0
+        # weighted least squares of the depth over the tangent plane (coordinates in units of h):
+        # d(u, v) = c0 + c1 u + c2 v - c3 (u^2 + v^2) / 2
+        for r in range(4):
+            for e in range(5):
+                system[r, e] = 0.0
+        for r in range(3):
+            for e in range(3):
+                slopes[r, e] = 0.0  # sum of w grad(phi)_e basis_r over (1, u, v)
+        for a in range(m):
+            if label[a] != c or depth[a] - top >= band:
+                continue
+            w = (band - (depth[a] - top)) ** 2
+            q0 = points[a, 0] - r0
+            q1 = points[a, 1] - r1
+            q2 = points[a, 2] - r2
+            u = (q0 * e0 + q1 * e1 + q2 * e2) / spacing
+            v = (q0 * f0 + q1 * f1 + q2 * f2) / spacing
+            basis = (1.0, u, v, -0.5 * (u * u + v * v))
+            for r in range(4):
+                for e in range(4):
+                    system[r, e] += w * basis[r] * basis[e]
+                system[r, 4] -= w * basis[r] * depth[a]
+            for r in range(3):
+                for e in range(3):
+                    slopes[r, e] += w * basis[r] * gradients[a, e]
+        # the same moments over (1, u, v) give a linear fit of grad(phi), kept before the solve
+        m00, m01, m02 = system[0, 0], system[0, 1], system[0, 2]
+        m11, m12, m22 = system[1, 1], system[1, 2], system[2, 2]
+        # the deepest node (the paper's overlap), in the tangent coordinates
+        q0 = points[deepest, 0] - r0
+        q1 = points[deepest, 1] - r1
+        q2 = points[deepest, 2] - r2
+        su = q0 * e0 + q1 * e1 + q2 * e2
+        sv = q0 * f0 + q1 * f1 + q2 * f2
+        delta = -depth[deepest]
+        # the fit takes over from the deepest node as the FIT_MIN_NODES-th heaviest node's
+        # weight grows to a quarter of the heaviest one's, so that delta stays continuous
+        share = min(1.0, 4.0 * heaviest[FIT_MIN_NODES - 1] / heaviest[0])
+        if share > 0.0 and _solve4(system):
+            c0, c1, c2, c3 = system[0, 4], system[1, 4], system[2, 4], system[3, 4]
+            slope = np.sqrt(c1 * c1 + c2 * c2)
+            # the fitted depth's largest value within one spacing of the centre: its apex when
+            # that lies inside, else on the circle (also for c3 <= 0, a conforming contact);
+            # both branches agree where they meet, so delta is continuous in the fit
+            if slope < c3:
+                fitted = c0 + slope * slope / (2.0 * c3)
+                au, av = c1 / c3, c2 / c3
+            else:
+                fitted = c0 + slope - 0.5 * c3
+                au, av = (c1 / slope, c2 / slope) if slope > 0.0 else (0.0, 0.0)
+            # the surface's deepest point is no shallower than its deepest node and, between
+            # nodes h apart, no deeper than h^2 / (2 R*) below it (1.5 x a sphere's worst case)
+            fitted = min(max(fitted, delta), delta + spacing * spacing / (2.0 * r_star))
+            delta += share * (fitted - delta)
+            su += share * (au * spacing - su)
+            sv += share * (av * spacing - sv)
+        delta += bias
+        if delta <= 0.0:
+            continue
+        # the normal at the apex, from the linear fit of grad(phi) (the weighted mean normal
+        # leans by the centre's offset from the axis over the partner's radius)
+        k00 = m11 * m22 - m12 * m12
+        k01 = m02 * m12 - m01 * m22
+        k02 = m01 * m12 - m02 * m11
+        det = m00 * k00 + m01 * k01 + m02 * k02
+        if members >= 3 and det > 1e-12 * m00 * m00 * m00:
+            k11 = m00 * m22 - m02 * m02
+            k12 = m01 * m02 - m00 * m12
+            k22 = m00 * m11 - m01 * m01
+            hu, hv = su / spacing, sv / spacing
+            # row (1, hu, hv) of the inverse moments times the gradient sums
+            w0 = (k00 + hu * k01 + hv * k02) / det
+            w1 = (k01 + hu * k11 + hv * k12) / det
+            w2 = (k02 + hu * k12 + hv * k22) / det
+            g0 = w0 * slopes[0, 0] + w1 * slopes[1, 0] + w2 * slopes[2, 0]
+            g1 = w0 * slopes[0, 1] + w1 * slopes[1, 1] + w2 * slopes[2, 1]
+            g2 = w0 * slopes[0, 2] + w1 * slopes[1, 2] + w2 * slopes[2, 2]
+            norm = np.sqrt(g0 * g0 + g1 * g1 + g2 * g2)
+            if norm > 0.0:
+                n0, n1, n2 = g0 / norm, g1 / norm, g2 / norm
+        # the middle of the overlap at the apex: the nodes' surface of the partner, lifted back
+        # by the mean depth, moved to the apex and half the overlap into the node holder
+        back = lift - 0.5 * delta
+        p0 = r0 + su * e0 + sv * f0 + back * n0
+        p1 = r1 + su * e1 + sv * f1 + back * n1
+        p2 = r2 + su * e2 + sv * f2 + back * n2
+        force = hertz * delta ** 1.5
+        out_delta[kept] = delta
+        out_normal[kept, 0] = n0
+        out_normal[kept, 1] = n1
+        out_normal[kept, 2] = n2
+        out_point[kept, 0] = p0
+        out_point[kept, 1] = p1
+        out_point[kept, 2] = p2
+        out_force[kept, 0] = force * n0
+        out_force[kept, 1] = force * n1
+        out_force[kept, 2] = force * n2
+        a0, a1, a2 = p0 - x_n[0], p1 - x_n[1], p2 - x_n[2]
+        out_torque[kept, 0] = a1 * out_force[kept, 2] - a2 * out_force[kept, 1]
+        out_torque[kept, 1] = a2 * out_force[kept, 0] - a0 * out_force[kept, 2]
+        out_torque[kept, 2] = a0 * out_force[kept, 1] - a1 * out_force[kept, 0]
+        kept += 1
+    return kept
 
 
 @kernel
@@ -209,11 +377,11 @@ def relative_transform(x_n, q_n, x_g, q_g):
 
 
 @inline_kernel
-def _node_hit(k, m, overflow, nodes, transform, rn, rg, x_n, grid_is_sphere, sphere_radius,
-              grid_values, grid_offset, nx, ny, nz, origin, spacing, bound2,
+def _node_hit(k, m, overflow, nodes, node_normals, transform, rn, rg, x_n, grid_is_sphere, sphere_radius,
+              grid_values, grid_offset, nx, ny, nz, origin, spacing, bound2, band,
               scratch_index, scratch_depth, scratch_normal, scratch_point):
-    """Test node k of the node holder; if it penetrates, store it in scratch row m.
-    Returns the new (m, overflow)."""
+    """Test node k of the node holder; if phi < band there, store it in scratch row m.
+    bound2 is (bounding radius + band)^2 of the grid holder. Returns the new (m, overflow)."""
     m00, m01, m02, m10, m11, m12, m20, m21, m22, t0, t1, t2 = transform
     v0 = nodes[k, 0]
     v1 = nodes[k, 1]
@@ -227,22 +395,22 @@ def _node_hit(k, m, overflow, nodes, transform, rn, rg, x_n, grid_is_sphere, sph
     if grid_is_sphere:
         r = np.sqrt(r2)
         phi = r - sphere_radius
-        if phi >= 0.0 or r == 0.0:
+        if phi >= band or r == 0.0:
             return m, overflow
-        h0, h1, h2 = b0 / r, b1 / r, b2 / r
     else:
         ok, phi = levelset.sample_phi(grid_values, grid_offset, nx, ny, nz,
                                       origin[0], origin[1], origin[2], spacing, b0, b1, b2)
-        if not ok or phi >= 0.0:
+        if not ok or phi >= band:
             return m, overflow
-        ok, phi, h0, h1, h2 = levelset.sample(grid_values, grid_offset, nx, ny, nz,
-                                              origin[0], origin[1], origin[2], spacing, b0, b1, b2)
     if m == scratch_index.shape[0]:
         return m, overflow + 1
-    # to the world: gradient by R_g (|grad phi| ~ 1, kept unnormalised), node by R_n
-    g0 = rg[0] * h0 + rg[1] * h1 + rg[2] * h2
-    g1 = rg[3] * h0 + rg[4] * h1 + rg[5] * h2
-    g2 = rg[6] * h0 + rg[7] * h1 + rg[8] * h2
+    # to the world: the node holder's inward normal (out of the grid holder at the apex) and the node, by R_n
+    a0 = node_normals[k, 0]
+    a1 = node_normals[k, 1]
+    a2 = node_normals[k, 2]
+    g0 = -(rn[0] * a0 + rn[1] * a1 + rn[2] * a2)
+    g1 = -(rn[3] * a0 + rn[4] * a1 + rn[5] * a2)
+    g2 = -(rn[6] * a0 + rn[7] * a1 + rn[8] * a2)
     p0 = x_n[0] + rn[0] * v0 + rn[1] * v1 + rn[2] * v2
     p1 = x_n[1] + rn[3] * v0 + rn[4] * v1 + rn[5] * v2
     p2 = x_n[2] + rn[6] * v0 + rn[7] * v1 + rn[8] * v2
@@ -281,7 +449,7 @@ def _facing(bb, bin_axis, bin_angle, cone):
 
 
 @kernel
-def levelset_pair_binned(nodes, node_areas, bin_lo, bin_hi, bin_axis, bin_angle, bin_nodes, link, x_n, q_n,
+def levelset_pair_binned(nodes, node_normals, bin_lo, bin_hi, bin_axis, bin_angle, bin_nodes, link, x_n, q_n,
                          e_star, r_star, grid_is_sphere, sphere_radius, grid_values, grid_offset, nx, ny, nz, origin,
                          spacing, bound_g, x_g, q_g, scratch_index, scratch_depth, scratch_normal, scratch_point,
                          scratch_parent, scratch_label, scratch_patch, deepest, out_delta, out_normal, out_point,
@@ -298,34 +466,65 @@ def levelset_pair_binned(nodes, node_areas, bin_lo, bin_hi, bin_axis, bin_angle,
     # beta = asin(rho / |c|); a node p can lie in it only if angle(p, c) <= beta, so
     # a bin whose nodes are within alpha of its axis u is skipped when
     # angle(u, c) > alpha + beta.
-    cone = _cone(rn, x_n[0] - x_g[0], x_n[1] - x_g[1], x_n[2] - x_g[2], bound_g)
+    band = pair_band(link, r_star, grid_is_sphere, spacing)
+    bound2 = (bound_g + band) * (bound_g + band)
+    cone = _cone(rn, x_n[0] - x_g[0], x_n[1] - x_g[1], x_n[2] - x_g[2], bound_g + band)
     m = 0
     overflow = 0
     for bb in range(bin_lo, bin_hi):
         if not _facing(bb, bin_axis, bin_angle, cone):
             continue
         for k in range(bin_nodes[bb], bin_nodes[bb + 1]):
-            m, overflow = _node_hit(k, m, overflow, nodes, transform, rn, rg, x_n, grid_is_sphere, sphere_radius,
-                                    grid_values, grid_offset, nx, ny, nz, origin, spacing, bound_g * bound_g,
+            m, overflow = _node_hit(k, m, overflow, nodes, node_normals, transform, rn, rg, x_n, grid_is_sphere, sphere_radius,
+                                    grid_values, grid_offset, nx, ny, nz, origin, spacing, bound2, band,
                                     scratch_index, scratch_depth, scratch_normal, scratch_point)
-    return contacts_of_hits(m, overflow, nodes, node_areas, link, x_n, e_star, r_star, scratch_index, scratch_depth,
-                   scratch_normal, scratch_point, scratch_parent, scratch_label, scratch_patch, deepest, out_delta,
-                   out_normal, out_point, out_force, out_torque)
+    bias = grid_bias(m, scratch_index, scratch_depth, nodes, transform, grid_is_sphere, grid_values, grid_offset,
+                     nx, ny, nz, origin, spacing)
+    return contacts_of_hits(m, overflow, nodes, link, x_n, e_star, r_star, band, bias, scratch_index, scratch_depth,
+                            scratch_normal, scratch_point, scratch_parent, scratch_label, scratch_patch, deepest,
+                            out_delta, out_normal, out_point, out_force, out_torque)
 
 
 @kernel
-def contacts_of_hits(m, overflow, nodes, node_areas, link, x_n, e_star, r_star, scratch_index, scratch_depth,
+def contacts_of_hits(m, overflow, nodes, link, x_n, e_star, r_star, band, bias, scratch_index, scratch_depth,
                      scratch_normal, scratch_point, scratch_parent, scratch_label, scratch_patch, deepest, out_delta,
                      out_normal, out_point, out_force, out_torque):
-    """Patches and contacts of the m penetrating nodes in the scratch rows (pairs and walls);
-    returns (count, overflow)."""
+    """Patches and contacts of the m nodes within the band in the scratch rows (pairs and walls);
+    bias (m) is added to every depth (``grid_bias``). Returns (count, overflow)."""
     if m == 0:
         return 0, overflow
     count = group_patches(m, scratch_index, scratch_depth, nodes, link, scratch_parent, scratch_label,
                           scratch_patch, deepest)
-    patch_contacts(m, count, scratch_label, scratch_index, scratch_depth, scratch_normal, scratch_point,
-                   node_areas, x_n, e_star, r_star, out_delta, out_normal, out_point, out_force, out_torque)
+    count = fitted_contacts(m, count, scratch_label, scratch_index, scratch_depth, scratch_normal, scratch_point,
+                            band, bias, link / LINK_SPACINGS, x_n, e_star, r_star, out_delta, out_normal, out_point,
+                            out_force, out_torque)
     return count, overflow
+
+
+@kernel
+def pair_band(link, r_star, grid_is_sphere, spacing):
+    """``fit_band`` of a pair; a grid holder's band stays within its grid's padding
+    (2 spacings) so that every node in it is inside the grid."""
+    return fit_band(link, r_star, np.inf if grid_is_sphere else 1.5 * spacing)
+
+
+@kernel
+def grid_bias(m, scratch_index, scratch_depth, nodes, transform, grid_is_sphere, grid_values, grid_offset,
+              nx, ny, nz, origin, spacing):
+    """The trilinear error (``levelset.interpolation_bias``) at the deepest of the m recorded
+    nodes, in the grid holder's frame; 0 for an exact sphere."""
+    if m == 0 or grid_is_sphere:
+        return 0.0
+    deepest = 0
+    for a in range(1, m):
+        if scratch_depth[a] < scratch_depth[deepest]:
+            deepest = a
+    m00, m01, m02, m10, m11, m12, m20, m21, m22, t0, t1, t2 = transform
+    k = scratch_index[deepest]
+    v0, v1, v2 = nodes[k, 0], nodes[k, 1], nodes[k, 2]
+    return levelset.interpolation_bias(grid_values, grid_offset, nx, ny, nz, origin[0], origin[1], origin[2],
+                                       spacing, m00 * v0 + m01 * v1 + m02 * v2 + t0,
+                                       m10 * v0 + m11 * v1 + m12 * v2 + t1, m20 * v0 + m21 * v1 + m22 * v2 + t2)
 
 
 @inline_kernel
@@ -351,7 +550,7 @@ CACHE_NODES = 128
 
 @kernel
 def select_nodes(transform, rn, e0, e1, e2, bin_lo, bin_hi, bin_axis, bin_angle, bin_nodes, bin_centre, bin_radius,
-                 nodes, margin, grid_is_sphere, sphere_radius, lipschitz, grid_values, grid_offset, nx, ny, nz,
+                 nodes, margin, band, grid_is_sphere, sphere_radius, lipschitz, grid_values, grid_offset, nx, ny, nz,
                  origin, spacing, bound_g, candidates):
     """The node holder's nodes (indices from its first node, into ``candidates``) that may be
     inside the grid holder at this relative pose or at any pose that moves no node by more
@@ -369,7 +568,7 @@ def select_nodes(transform, rn, e0, e1, e2, bin_lo, bin_hi, bin_axis, bin_angle,
     """
     m00, m01, m02, m10, m11, m12, m20, m21, m22, t0, t1, t2 = transform
     slack = 1.0 + 1e-9  # round-off: the cull must never drop a node the full test would keep
-    cone = _cone(rn, e0, e1, e2, bound_g + margin)
+    cone = _cone(rn, e0, e1, e2, bound_g + band + margin)
     hi0 = origin[0] + spacing * (nx - 1)
     hi1 = origin[1] + spacing * (ny - 1)
     hi2 = origin[2] + spacing * (nz - 1)
@@ -379,13 +578,13 @@ def select_nodes(transform, rn, e0, e1, e2, bin_lo, bin_hi, bin_axis, bin_angle,
         if not _facing(bb, bin_axis, bin_angle, cone):
             continue
         if not _may_reach(bin_centre[bb, 0], bin_centre[bb, 1], bin_centre[bb, 2], (bin_radius[bb] + margin) * slack,
-                          transform, grid_is_sphere, sphere_radius, lipschitz, grid_values, grid_offset, nx, ny, nz,
-                          origin, spacing, hi0, hi1, hi2, bound_g):
+                          band, transform, grid_is_sphere, sphere_radius, lipschitz, grid_values, grid_offset, nx, ny,
+                          nz, origin, spacing, hi0, hi1, hi2, bound_g):
             continue
         for k in range(bin_nodes[bb], bin_nodes[bb + 1]):
-            if not _may_reach(nodes[k, 0], nodes[k, 1], nodes[k, 2], margin * slack, transform, grid_is_sphere,
-                              sphere_radius, lipschitz, grid_values, grid_offset, nx, ny, nz, origin, spacing,
-                              hi0, hi1, hi2, bound_g):
+            if not _may_reach(nodes[k, 0], nodes[k, 1], nodes[k, 2], margin * slack, band, transform,
+                              grid_is_sphere, sphere_radius, lipschitz, grid_values, grid_offset, nx, ny, nz, origin,
+                              spacing, hi0, hi1, hi2, bound_g):
                 continue
             if count == candidates.shape[0]:
                 return -1
@@ -395,23 +594,24 @@ def select_nodes(transform, rn, e0, e1, e2, bin_lo, bin_hi, bin_axis, bin_angle,
 
 
 @inline_kernel
-def _may_reach(v0, v1, v2, reach, transform, grid_is_sphere, sphere_radius, lipschitz, grid_values, grid_offset,
-               nx, ny, nz, origin, spacing, hi0, hi1, hi2, bound_g):
+def _may_reach(v0, v1, v2, reach, band, transform, grid_is_sphere, sphere_radius, lipschitz, grid_values,
+               grid_offset, nx, ny, nz, origin, spacing, hi0, hi1, hi2, bound_g):
     """Whether a point within ``reach`` of node-frame point v (after the transform to the grid
-    holder's frame) can be inside the grid holder's bounding sphere, grid box and surface."""
+    holder's frame) can come within ``band`` of the grid holder's bounding sphere and surface,
+    inside its grid box."""
     m00, m01, m02, m10, m11, m12, m20, m21, m22, t0, t1, t2 = transform
     b0 = m00 * v0 + m01 * v1 + m02 * v2 + t0
     b1 = m10 * v0 + m11 * v1 + m12 * v2 + t1
     b2 = m20 * v0 + m21 * v1 + m22 * v2 + t2
     r = np.sqrt(b0 * b0 + b1 * b1 + b2 * b2)
-    if r - bound_g > reach:
+    if r - bound_g > reach + band:
         return False
     if grid_is_sphere:
-        return r - sphere_radius <= reach
+        return r - sphere_radius <= reach + band
     ok, phi = levelset.sample_phi(grid_values, grid_offset, nx, ny, nz, origin[0], origin[1], origin[2], spacing,
                                   b0, b1, b2)
     if ok:
-        return phi <= lipschitz * reach
+        return phi <= lipschitz * reach + band
     d0 = max(0.0, origin[0] - b0, b0 - hi0)
     d1 = max(0.0, origin[1] - b1, b1 - hi1)
     d2 = max(0.0, origin[2] - b2, b2 - hi2)
@@ -419,7 +619,7 @@ def _may_reach(v0, v1, v2, reach, transform, grid_is_sphere, sphere_radius, lips
 
 
 @kernel
-def levelset_pair_cached(nodes, node_areas, bin_lo, bin_hi, bin_axis, bin_angle, bin_nodes, bin_centre, bin_radius,
+def levelset_pair_cached(nodes, node_normals, bin_lo, bin_hi, bin_axis, bin_angle, bin_nodes, bin_centre, bin_radius,
                          link, x_n, q_n, bound_n, margin, e_star, r_star, grid_is_sphere, sphere_radius, lipschitz,
                          grid_values, grid_offset, nx, ny, nz, origin, spacing, bound_g, x_g, q_g,
                          cache_pose, cache_nodes, cache_count, scratch_index, scratch_depth, scratch_normal,
@@ -437,36 +637,41 @@ def levelset_pair_cached(nodes, node_areas, bin_lo, bin_hi, bin_axis, bin_angle,
     """
     transform, rn, rg = relative_transform(x_n, q_n, x_g, q_g)
     e0, e1, e2 = x_n[0] - x_g[0], x_n[1] - x_g[1], x_n[2] - x_g[2]
+    band = pair_band(link, r_star, grid_is_sphere, spacing)
     if cache_is_stale(transform, cache_pose, bound_n, margin):
         cache_count[0] = select_nodes(transform, rn, e0, e1, e2, bin_lo, bin_hi, bin_axis, bin_angle, bin_nodes,
-                                      bin_centre, bin_radius, nodes, margin, grid_is_sphere, sphere_radius, lipschitz,
-                                      grid_values, grid_offset, nx, ny, nz, origin, spacing, bound_g, cache_nodes)
+                                      bin_centre, bin_radius, nodes, margin, band, grid_is_sphere, sphere_radius,
+                                      lipschitz, grid_values, grid_offset, nx, ny, nz, origin, spacing, bound_g,
+                                      cache_nodes)
         for e in range(12):
             cache_pose[e] = transform[e]
     m = 0
     overflow = 0
-    bound2 = bound_g * bound_g
+    bound2 = (bound_g + band) * (bound_g + band)
     if cache_count[0] < 0:  # too many candidates to cache: the per-step direction cull
-        cone = _cone(rn, e0, e1, e2, bound_g)
+        cone = _cone(rn, e0, e1, e2, bound_g + band)
         for bb in range(bin_lo, bin_hi):
             if _facing(bb, bin_axis, bin_angle, cone):
                 for k in range(bin_nodes[bb], bin_nodes[bb + 1]):
-                    m, overflow = _node_hit(k, m, overflow, nodes, transform, rn, rg, x_n, grid_is_sphere,
+                    m, overflow = _node_hit(k, m, overflow, nodes, node_normals, transform, rn, rg, x_n, grid_is_sphere,
                                             sphere_radius, grid_values, grid_offset, nx, ny, nz, origin, spacing,
-                                            bound2, scratch_index, scratch_depth, scratch_normal, scratch_point)
+                                            bound2, band, scratch_index, scratch_depth, scratch_normal,
+                                            scratch_point)
     else:
         first = bin_nodes[bin_lo]
         for a in range(cache_count[0]):
-            m, overflow = _node_hit(first + cache_nodes[a], m, overflow, nodes, transform, rn, rg, x_n,
+            m, overflow = _node_hit(first + cache_nodes[a], m, overflow, nodes, node_normals, transform, rn, rg, x_n,
                                     grid_is_sphere, sphere_radius, grid_values, grid_offset, nx, ny, nz, origin,
-                                    spacing, bound2, scratch_index, scratch_depth, scratch_normal, scratch_point)
-    return contacts_of_hits(m, overflow, nodes, node_areas, link, x_n, e_star, r_star, scratch_index, scratch_depth,
-                   scratch_normal, scratch_point, scratch_parent, scratch_label, scratch_patch, deepest, out_delta,
-                   out_normal, out_point, out_force, out_torque)
+                                    spacing, bound2, band, scratch_index, scratch_depth, scratch_normal, scratch_point)
+    bias = grid_bias(m, scratch_index, scratch_depth, nodes, transform, grid_is_sphere, grid_values, grid_offset,
+                     nx, ny, nz, origin, spacing)
+    return contacts_of_hits(m, overflow, nodes, link, x_n, e_star, r_star, band, bias, scratch_index, scratch_depth,
+                            scratch_normal, scratch_point, scratch_parent, scratch_label, scratch_patch, deepest,
+                            out_delta, out_normal, out_point, out_force, out_torque)
 
 
 @kernel
-def levelset_pair(nodes, node_areas, node_start, node_stop, link, x_n, q_n, e_star, r_star,
+def levelset_pair(nodes, node_normals, node_start, node_stop, link, x_n, q_n, e_star, r_star,
                   grid_is_sphere, sphere_radius, grid_values, grid_offset, nx, ny, nz, origin, spacing,
                   bound_g, x_g, q_g, scratch_index, scratch_depth, scratch_normal, scratch_point,
                   scratch_parent, scratch_label, scratch_patch, deepest, out_delta, out_normal, out_point,
@@ -485,7 +690,7 @@ def levelset_pair(nodes, node_areas, node_start, node_stop, link, x_n, q_n, e_st
     axis = np.zeros((1, 3))
     angle = np.array([[np.pi, -1.0, 0.0]])  # one bin of every node, never culled
     bin_nodes = np.array([node_start, node_stop], dtype=np.int64)
-    return levelset_pair_binned(nodes, node_areas, 0, 1, axis, angle, bin_nodes, link, x_n, q_n, e_star, r_star,
+    return levelset_pair_binned(nodes, node_normals, 0, 1, axis, angle, bin_nodes, link, x_n, q_n, e_star, r_star,
                                 grid_is_sphere, sphere_radius, grid_values, grid_offset, nx, ny, nz, origin, spacing,
                                 bound_g, x_g, q_g, scratch_index, scratch_depth, scratch_normal, scratch_point,
                                 scratch_parent, scratch_label, scratch_patch, deepest, out_delta, out_normal,

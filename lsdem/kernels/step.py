@@ -63,7 +63,7 @@ def remap_slots(old_pairs, old_count, old_geometry, old_spring, new_pairs):
 @kernel
 def _pair_contact(k, tid, pairs, x, v, q, omega, template, mass, inertia, radius, bound,
                   t_sphere, t_radius, t_grid_offset, t_dims, t_origin, t_spacing, grid_values,
-                  t_node_offset, nodes, node_areas, t_link, t_bins, bin_axis, bin_angle, bin_nodes,
+                  t_node_offset, nodes, node_normals, t_link, t_bins, bin_axis, bin_angle, bin_nodes,
                   bin_centre, bin_radius, t_lipschitz, material, dt,
                   p_count, p_geometry, p_spring, p_cache_pose, p_cache_nodes, p_cache_count,
                   s_index, s_depth, s_normal, s_point, s_parent, s_label, s_patch, s_deepest,
@@ -101,7 +101,7 @@ def _pair_contact(k, tid, pairs, x, v, q, omega, template, mass, inertia, radius
                                           c_normal[tid], c_point[tid], c_force[tid], c_torque[tid])
     else:
         count, overflow = narrowphase.levelset_pair_cached(
-            nodes, node_areas, t_bins[tn], t_bins[tn + 1], bin_axis, bin_angle, bin_nodes, bin_centre, bin_radius,
+            nodes, node_normals, t_bins[tn], t_bins[tn + 1], bin_axis, bin_angle, bin_nodes, bin_centre, bin_radius,
             t_link[tn], x[n], q[n], bound[n], CACHE_MARGIN * radius[n], e_star, r_star,
             t_sphere[tg], t_radius[tg], t_lipschitz[tg], grid_values, t_grid_offset[tg],
             t_dims[tg, 0], t_dims[tg, 1], t_dims[tg, 2], t_origin[tg], t_spacing[tg],
@@ -140,7 +140,7 @@ def forces_effective(a, b):
 
 @kernel
 def _particle_forces(p, tid, gravity, omega_drum, x, v, q, omega, F, T, template, mass, inertia, radius, bound,
-                     t_sphere, t_node_offset, nodes, node_areas, t_link, t_bins, bin_axis, bin_angle, bin_nodes,
+                     t_sphere, t_node_offset, nodes, node_normals, t_link, t_bins, bin_axis, bin_angle, bin_nodes,
                      bin_centre, bin_radius, t_lipschitz, material, walls, dt,
                      inc_offset, inc_index, inc_side, pair_force, pair_torque,
                      w_count, w_geometry, w_spring, w_cache_pose, w_cache_nodes, w_cache_count,
@@ -176,7 +176,7 @@ def _particle_forces(p, tid, gravity, omega_drum, x, v, q, omega, F, T, template
     w_axis = wall_omega[tid]
     for w in range(walls.shape[0]):
         count, extra = wallkernels.wall_contacts_cached(
-            walls[w], t_sphere[tp], radius[p], bound[p], x[p], q[p], nodes, node_areas, t_bins[tp], t_bins[tp + 1],
+            walls[w], t_sphere[tp], radius[p], bound[p], x[p], q[p], nodes, node_normals, t_bins[tp], t_bins[tp + 1],
             bin_nodes, bin_centre, bin_radius, t_link[tp], material[forces.E_STAR], CACHE_MARGIN * radius[p],
             w_cache_pose[p, w], w_cache_nodes[p, w], w_cache_count[p, w:w + 1], s_index[tid], s_depth[tid],
             s_normal[tid], s_point[tid], s_parent[tid], s_label[tid], s_patch[tid], s_deepest[tid], c_delta[tid],
@@ -215,7 +215,7 @@ def _particle_forces(p, tid, gravity, omega_drum, x, v, q, omega, F, T, template
 @parallel_kernel
 def evaluate_forces(dt, gravity, omega_drum, x, v, q, omega, F, T, template, mass, inertia, radius, bound,
                     t_sphere, t_radius, t_grid_offset, t_dims, t_origin, t_spacing, grid_values,
-                    t_node_offset, nodes, node_areas, t_link, t_bins, bin_axis, bin_angle, bin_nodes,
+                    t_node_offset, nodes, node_normals, t_link, t_bins, bin_axis, bin_angle, bin_nodes,
                     bin_centre, bin_radius, t_lipschitz, material, walls,
                     pairs, p_count, p_geometry, p_spring, p_cache_pose, p_cache_nodes, p_cache_count,
                     inc_offset, inc_index, inc_side, w_count, w_geometry, w_spring, w_cache_pose, w_cache_nodes,
@@ -233,7 +233,7 @@ def evaluate_forces(dt, gravity, omega_drum, x, v, q, omega, F, T, template, mas
         deepest, extra = _pair_contact(
             k, tid, pairs, x, v, q, omega, template, mass, inertia, radius, bound,
             t_sphere, t_radius, t_grid_offset, t_dims, t_origin, t_spacing, grid_values,
-            t_node_offset, nodes, node_areas, t_link, t_bins, bin_axis, bin_angle, bin_nodes, bin_centre, bin_radius,
+            t_node_offset, nodes, node_normals, t_link, t_bins, bin_axis, bin_angle, bin_nodes, bin_centre, bin_radius,
             t_lipschitz, material, dt, p_count, p_geometry, p_spring, p_cache_pose, p_cache_nodes, p_cache_count,
             s_index, s_depth, s_normal, s_point, s_parent, s_label, s_patch, s_deepest,
             c_delta, c_normal, c_point, c_force, c_torque, old_anchor, old_spring, used, accumulate, pair_force,
@@ -243,7 +243,7 @@ def evaluate_forces(dt, gravity, omega_drum, x, v, q, omega, F, T, template, mas
         tid = numba.get_thread_id()
         extra = _particle_forces(
             p, tid, gravity, omega_drum, x, v, q, omega, F, T, template, mass, inertia, radius, bound,
-            t_sphere, t_node_offset, nodes, node_areas, t_link, t_bins, bin_axis, bin_angle, bin_nodes,
+            t_sphere, t_node_offset, nodes, node_normals, t_link, t_bins, bin_axis, bin_angle, bin_nodes,
             bin_centre, bin_radius, t_lipschitz, material, walls, dt,
             inc_offset, inc_index, inc_side, pair_force, pair_torque, w_count, w_geometry, w_spring, w_cache_pose,
             w_cache_nodes, w_cache_count,
@@ -287,7 +287,7 @@ def _drift(dt, x, v, q, L, inertia):
 def advance(n_steps, dt, skin, gravity, omega_drum, drum_angle,
             x, v, q, L, F, T, omega, template, mass, inertia, radius, bound,
             t_sphere, t_radius, t_grid_offset, t_dims, t_origin, t_spacing, grid_values,
-            t_node_offset, nodes, node_areas, t_link, t_bins, bin_axis, bin_angle, bin_nodes,
+            t_node_offset, nodes, node_normals, t_link, t_bins, bin_axis, bin_angle, bin_nodes,
             bin_centre, bin_radius, t_lipschitz, material, walls,
             pairs, p_count, p_geometry, p_spring, p_cache_pose, p_cache_nodes, p_cache_count,
             inc_offset, inc_index, inc_side, reference, w_count, w_geometry, w_spring, w_cache_pose, w_cache_nodes,
@@ -323,7 +323,7 @@ def advance(n_steps, dt, skin, gravity, omega_drum, drum_angle,
         overflow += evaluate_forces(
             dt, gravity, omega_drum, x, v, q, omega, F, T, template, mass, inertia, radius, bound,
             t_sphere, t_radius, t_grid_offset, t_dims, t_origin, t_spacing, grid_values,
-            t_node_offset, nodes, node_areas, t_link, t_bins, bin_axis, bin_angle, bin_nodes,
+            t_node_offset, nodes, node_normals, t_link, t_bins, bin_axis, bin_angle, bin_nodes,
             bin_centre, bin_radius, t_lipschitz, material, walls,
             pairs, p_count, p_geometry, p_spring, p_cache_pose, p_cache_nodes, p_cache_count,
             inc_offset, inc_index, inc_side, w_count, w_geometry, w_spring, w_cache_pose, w_cache_nodes,

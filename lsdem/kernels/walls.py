@@ -36,7 +36,7 @@ def wall_turns(wall):
 
 
 @kernel
-def wall_contacts(wall, is_sphere, radius, bound, x, q, nodes, node_areas, node_start, node_stop, link, e_star,
+def wall_contacts(wall, is_sphere, radius, bound, x, q, nodes, node_normals, node_start, node_stop, link, e_star,
                   scratch_index, scratch_depth, scratch_normal, scratch_point, scratch_parent, scratch_label,
                   scratch_patch, deepest, out_delta, out_normal, out_point, out_force, out_torque):
     """Contacts of one particle with one wall; same outputs as ``narrowphase.levelset_pair``
@@ -45,7 +45,8 @@ def wall_contacts(wall, is_sphere, radius, bound, x, q, nodes, node_areas, node_
     The normal points out of the wall into the particle. Returns (count, overflow).
     """
     centre, c0, c1, c2 = wall_phi(wall, x[0], x[1], x[2])
-    if centre >= bound:
+    band = narrowphase.fit_band(link, radius, np.inf)
+    if centre >= bound + (0.0 if is_sphere else band):
         return 0, 0
     if is_sphere:
         delta = radius - centre
@@ -65,18 +66,18 @@ def wall_contacts(wall, is_sphere, radius, bound, x, q, nodes, node_areas, node_
     overflow = 0
     rotation = quaternion.matrix(q)  # once per particle, not per node
     for k in range(node_start, node_stop):
-        m, overflow = _wall_node_hit(k, m, overflow, wall, x, rotation, nodes, scratch_index, scratch_depth,
+        m, overflow = _wall_node_hit(k, m, overflow, wall, x, rotation, nodes, band, scratch_index, scratch_depth,
                                      scratch_normal, scratch_point)
-    return narrowphase.contacts_of_hits(m, overflow, nodes, node_areas, link, x, e_star, radius, scratch_index,
+    return narrowphase.contacts_of_hits(m, overflow, nodes, link, x, e_star, radius, band, 0.0, scratch_index,
                                         scratch_depth, scratch_normal, scratch_point, scratch_parent, scratch_label,
                                         scratch_patch, deepest, out_delta, out_normal, out_point, out_force,
                                         out_torque)
 
 
 @inline_kernel
-def _wall_node_hit(k, m, overflow, wall, x, rotation, nodes, scratch_index, scratch_depth, scratch_normal,
+def _wall_node_hit(k, m, overflow, wall, x, rotation, nodes, band, scratch_index, scratch_depth, scratch_normal,
                    scratch_point):
-    """Test node k against the wall; if it penetrates, store it in scratch row m. Returns (m, overflow)."""
+    """Test node k against the wall; if phi < band there, store it in scratch row m. Returns (m, overflow)."""
     r00, r01, r02, r10, r11, r12, r20, r21, r22 = rotation
     v0 = nodes[k, 0]
     v1 = nodes[k, 1]
@@ -85,7 +86,7 @@ def _wall_node_hit(k, m, overflow, wall, x, rotation, nodes, scratch_index, scra
     p1 = x[1] + r10 * v0 + r11 * v1 + r12 * v2
     p2 = x[2] + r20 * v0 + r21 * v1 + r22 * v2
     phi, g0, g1, g2 = wall_phi(wall, p0, p1, p2)
-    if phi >= 0.0:
+    if phi >= band:
         return m, overflow
     if m == scratch_index.shape[0]:
         return m, overflow + 1
@@ -95,12 +96,12 @@ def _wall_node_hit(k, m, overflow, wall, x, rotation, nodes, scratch_index, scra
 
 
 @kernel
-def select_wall_nodes(wall, x, rotation, nodes, bin_lo, bin_hi, bin_nodes, bin_centre, bin_radius, margin,
+def select_wall_nodes(wall, x, rotation, nodes, bin_lo, bin_hi, bin_nodes, bin_centre, bin_radius, margin, band,
                       candidates):
     """The particle's nodes (indices from its first node, into ``candidates``, in node order)
-    that may be inside the wall at this pose or at any pose that moves no node by more than
-    ``margin`` (m). A wall's phi is a distance (1-Lipschitz), so a point with phi > margin
-    stays outside; whole bins go first, by their centre (phi > radius + margin).
+    that may come within ``band`` of the wall at this pose or at any pose that moves no node
+    by more than ``margin`` (m). A wall's phi is a distance (1-Lipschitz), so a point with
+    phi > margin + band stays out; whole bins go first, by their centre (phi > radius + margin + band).
     Returns the count, or -1 when more than len(candidates)."""
     r00, r01, r02, r10, r11, r12, r20, r21, r22 = rotation
     slack = 1.0 + 1e-9  # round-off: the cull must never drop a node the full test would keep
@@ -110,13 +111,13 @@ def select_wall_nodes(wall, x, rotation, nodes, bin_lo, bin_hi, bin_nodes, bin_c
         v0, v1, v2 = bin_centre[bb, 0], bin_centre[bb, 1], bin_centre[bb, 2]
         phi, _, _, _ = wall_phi(wall, x[0] + r00 * v0 + r01 * v1 + r02 * v2, x[1] + r10 * v0 + r11 * v1 + r12 * v2,
                                 x[2] + r20 * v0 + r21 * v1 + r22 * v2)
-        if phi > (bin_radius[bb] + margin) * slack:
+        if phi > (bin_radius[bb] + margin) * slack + band:
             continue
         for k in range(bin_nodes[bb], bin_nodes[bb + 1]):
             v0, v1, v2 = nodes[k, 0], nodes[k, 1], nodes[k, 2]
             phi, _, _, _ = wall_phi(wall, x[0] + r00 * v0 + r01 * v1 + r02 * v2,
                                     x[1] + r10 * v0 + r11 * v1 + r12 * v2, x[2] + r20 * v0 + r21 * v1 + r22 * v2)
-            if phi > margin * slack:
+            if phi > margin * slack + band:
                 continue
             if count == candidates.shape[0]:
                 return -1
@@ -126,7 +127,7 @@ def select_wall_nodes(wall, x, rotation, nodes, bin_lo, bin_hi, bin_nodes, bin_c
 
 
 @kernel
-def wall_contacts_cached(wall, is_sphere, radius, bound, x, q, nodes, node_areas, bin_lo, bin_hi, bin_nodes,
+def wall_contacts_cached(wall, is_sphere, radius, bound, x, q, nodes, node_normals, bin_lo, bin_hi, bin_nodes,
                          bin_centre, bin_radius, link, e_star, margin, cache_pose, cache_nodes, cache_count,
                          scratch_index, scratch_depth, scratch_normal, scratch_point, scratch_parent, scratch_label,
                          scratch_patch, deepest, out_delta, out_normal, out_point, out_force, out_torque):
@@ -140,8 +141,9 @@ def wall_contacts_cached(wall, is_sphere, radius, bound, x, q, nodes, node_areas
     neither the cylinder nor the end plates), so only the particle's motion counts.
     """
     centre, _, _, _ = wall_phi(wall, x[0], x[1], x[2])
-    if centre >= bound or is_sphere:
-        return wall_contacts(wall, is_sphere, radius, bound, x, q, nodes, node_areas, bin_nodes[bin_lo],
+    band = narrowphase.fit_band(link, radius, np.inf)
+    if centre >= bound + band or is_sphere:
+        return wall_contacts(wall, is_sphere, radius, bound, x, q, nodes, node_normals, bin_nodes[bin_lo],
                              bin_nodes[bin_hi], link, e_star, scratch_index, scratch_depth, scratch_normal,
                              scratch_point, scratch_parent, scratch_label, scratch_patch, deepest, out_delta,
                              out_normal, out_point, out_force, out_torque)
@@ -149,21 +151,21 @@ def wall_contacts_cached(wall, is_sphere, radius, bound, x, q, nodes, node_areas
     pose = rotation + (x[0], x[1], x[2])
     if narrowphase.cache_is_stale(pose, cache_pose, bound, margin):
         cache_count[0] = select_wall_nodes(wall, x, rotation, nodes, bin_lo, bin_hi, bin_nodes, bin_centre,
-                                           bin_radius, margin, cache_nodes)
+                                           bin_radius, margin, band, cache_nodes)
         for e in range(12):
             cache_pose[e] = pose[e]
     m = 0
     overflow = 0
     if cache_count[0] < 0:
         for k in range(bin_nodes[bin_lo], bin_nodes[bin_hi]):
-            m, overflow = _wall_node_hit(k, m, overflow, wall, x, rotation, nodes, scratch_index, scratch_depth,
-                                         scratch_normal, scratch_point)
+            m, overflow = _wall_node_hit(k, m, overflow, wall, x, rotation, nodes, band, scratch_index,
+                                         scratch_depth, scratch_normal, scratch_point)
     else:
         first = bin_nodes[bin_lo]
         for a in range(cache_count[0]):
-            m, overflow = _wall_node_hit(first + cache_nodes[a], m, overflow, wall, x, rotation, nodes,
+            m, overflow = _wall_node_hit(first + cache_nodes[a], m, overflow, wall, x, rotation, nodes, band,
                                          scratch_index, scratch_depth, scratch_normal, scratch_point)
-    return narrowphase.contacts_of_hits(m, overflow, nodes, node_areas, link, x, e_star, radius, scratch_index,
+    return narrowphase.contacts_of_hits(m, overflow, nodes, link, x, e_star, radius, band, 0.0, scratch_index,
                                         scratch_depth, scratch_normal, scratch_point, scratch_parent, scratch_label,
                                         scratch_patch, deepest, out_delta, out_normal, out_point, out_force,
                                         out_torque)

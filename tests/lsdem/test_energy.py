@@ -3,10 +3,9 @@
 * Energy: with damping, friction and rolling friction off, kinetic + gravitational
   + elastic energy is conserved within the issue's 0.5 % over ~1000 collisions in a
   closed box of six planes (drift relative to the initial kinetic energy). The
-  elastic energy is 8/15 E* sqrt(R*) delta^2.5 for an analytic (exact sphere)
-  contact and, for a level-set contact, the potential of the distributed law,
-  sum_k a_k (2/3) C d_k^1.5 over the penetrating nodes, recomputed here from the
-  poses (its gradient is the kernel's force, test_narrowphase.py checks that).
+  elastic energy is 8/15 E* sqrt(R*) delta^2.5 of every contact's overlap (the
+  analytic one of exact spheres, the fitted one of level-set contacts: the law is
+  Hertz on it, lsdem.kernels.narrowphase).
   The gases run on one numba thread: a few dozen bodies gain nothing from two.
 * Momentum: an isolated pair with every dissipative term on keeps its total
   linear momentum and its angular momentum about the origin.
@@ -79,60 +78,16 @@ def gas(templates, kinds, size, seed, material, dt, speed=0.4, spin=20.0):
     return Simulation(templates, particles, state, material, walls=box(0.5 * size), gravity=(0, -G, 0), dt=dt)
 
 
-def _holder(templates, kinds, bound, i, j):
-    """(node holder, grid holder) of a pair, the narrow phase's choice: an exact sphere holds
-    the grid; else the larger bounding radius does (a tie: the lower index gives the nodes)."""
-    sphere_i, sphere_j = templates[kinds[i]].is_sphere, templates[kinds[j]].is_sphere
-    return (i, j) if sphere_j or (not sphere_i and bound[i] <= bound[j]) else (j, i)
-
-
-def _node_potential(template, x, q, phi, r_star):
-    """sum_k a_k (2/3) C d_k^1.5, C = E* / (pi sqrt(R*)), over the nodes of a body at (x, q) with
-    phi(world points) < 0: the potential of the distributed law (its force is -grad)."""
-    world = x + template.nodes @ Rotation.from_quat(q, scalar_first=True).as_matrix().T
-    depth = -phi(world)
-    inside = depth > 0
-    stiffness = E_STAR / (np.pi * np.sqrt(r_star))
-    return float(np.sum(2.0 / 3.0 * stiffness * template.node_areas[inside] * depth[inside] ** 1.5))
-
-
 def elastic_energy(sim):
-    """Elastic energy of every current contact: 8/15 E* sqrt(R*) delta^2.5 for the analytic
-    (exact sphere) contacts, the node potential of the distributed law for level-set ones."""
-    p, s, templates = sim.particles, sim.state, sim.templates
-    kinds = p.template
+    """Elastic energy of every current contact, 8/15 E* sqrt(R*) delta^2.5: the Hertz potential
+    of the overlap each contact reports (the exact spheres' analytic one, the fitted one of a
+    level-set contact); a wall has R* = R_i."""
+    p = sim.particles
     c = sim.contacts()
-    total = 0.0
-    for i, j in sorted(set(zip(c["i"].tolist(), c["j"].tolist()))):
-        rows = (c["i"] == i) & (c["j"] == j)
-        if j < 0:  # a wall: R* = R_i
-            wall = sim.walls.rows[sim.walls.ids.index(j)]
-            assert wall[0] == 2.0, "only static planes here"
-            r_star = p.radius[i]
-            if templates[kinds[i]].is_sphere:
-                total += float(np.sum(8.0 / 15.0 * E_STAR * np.sqrt(r_star) * c["overlap"][rows] ** 2.5))
-            else:
-                point, normal = wall[1:4], wall[4:7]
-                total += _node_potential(templates[kinds[i]], s.position[i], s.quaternion[i],
-                                         lambda w: (w - point) @ normal, r_star)
-            continue
-        r_star = p.radius[i] * p.radius[j] / (p.radius[i] + p.radius[j])
-        n, g = _holder(templates, kinds, p.bounding_radius, i, j)
-        tn, tg = templates[kinds[n]], templates[kinds[g]]
-        if tn.is_sphere:  # both exact spheres
-            total += float(np.sum(8.0 / 15.0 * E_STAR * np.sqrt(r_star) * c["overlap"][rows] ** 2.5))
-            continue
-        x_g, q_g = s.position[g], s.quaternion[g]
-        if tg.is_sphere:
-            def phi(w):
-                return np.linalg.norm(w - x_g, axis=1) - tg.equivalent_radius
-        else:
-            turn = Rotation.from_quat(q_g, scalar_first=True).as_matrix()
-
-            def phi(w):
-                return tg.grid.interpolate((w - x_g) @ turn)[0]  # into the grid holder's body frame
-        total += _node_potential(tn, s.position[n], s.quaternion[n], phi, r_star)
-    return total, c
+    r_i = p.radius[c["i"]]
+    r_j = p.radius[np.maximum(c["j"], 0)]
+    r_star = np.where(c["j"] >= 0, r_i * r_j / (r_i + r_j), r_i)
+    return float(np.sum(8.0 / 15.0 * E_STAR * np.sqrt(r_star) * c["overlap"] ** 2.5)), c
 
 
 def total_energy(sim):
