@@ -367,24 +367,63 @@ def interpolation_bias(values, origin, spacing, point):
     return 0.0 if value is None else value / 12.0
 
 
-def fitted_contacts(hits, body_nodes, link, x_n, e_star, r_star, band, bias, max_patches=MAX_PATCHES, min_nodes=6):
+def fitted_overlap(depth, normals, points, band, h, r_star, min_nodes=6):
+    """The fitted overlap of one patch and its apex, from plain arrays: depth (M,) d_k = -phi_k,
+    normals (M, 3) contact directions, points (M, 3) world positions; ``band`` (m), node
+    spacing h (m). Returns (delta, centre, plane (3, 2), normal of the plane, apex (2,) in
+    units of h, mean depth of the window).
+
+    The window holds the nodes less than ``band`` shallower than the deepest (than d = 0
+    before any node is inside), weights w = y^2, y = band - (top - d_k), top = max(d_max, 0):
+    - a tangent plane at the weighted centre c, normal to the weighted mean direction (any
+      in-plane axes: the fit is isotropic);
+    - the weighted least-squares fit d = c0 + c1 u + c2 v - c3 (u^2 + v^2) / 2 over the plane
+      coordinates in units of h, and its largest value within one h of c, held between the
+      deepest node's depth d_max and d_max + h^2 / (2 R*);
+    - delta = d_max + s (fit - d_max), the apex likewise between the deepest node's place and
+      the fit's, s = min(1, 4 w_6 / band^2), w_6 the sixth largest weight (0 below 6 nodes)."""
+    depth, normals, points = (np.asarray(a, dtype=float) for a in (depth, normals, points))
+    deepest = int(np.argmax(depth))
+    top = max(depth[deepest], 0.0)
+    y = band - (top - depth)
+    inside = y > 0
+    w = np.where(inside, y, 0.0) ** 2
+    mean_normal = (w[:, None] * normals).sum(axis=0)
+    mean_normal /= np.linalg.norm(mean_normal)
+    centre = (w[:, None] * points).sum(axis=0) / w.sum()
+    lift = float(w @ depth / w.sum())
+    basis = np.linalg.qr(np.column_stack([mean_normal, np.eye(3)]))[0]  # first column +- the normal
+    plane = basis[:, 1:3]
+    uv = (points - centre) @ plane / h
+    delta, apex = depth[deepest], uv[deepest]
+    heavy = np.sort(w)[::-1]
+    share = min(1.0, 4.0 * heavy[min_nodes - 1] / band ** 2) if len(w) >= min_nodes else 0.0
+    design = np.column_stack([np.ones(len(w)), uv, -0.5 * (uv ** 2).sum(axis=1)])
+    root = np.sqrt(w)
+    if share > 0 and np.linalg.matrix_rank(design * root[:, None]) == 4:
+        c0, c1, c2, c3 = np.linalg.lstsq(design * root[:, None], depth * root, rcond=None)[0]
+        slope = math.hypot(c1, c2)
+        if slope < c3:
+            top_uv = np.array([c1, c2]) / c3
+        else:
+            top_uv = np.array([c1, c2]) / slope if slope > 0 else np.array([1.0, 0.0])
+        fitted = c0 + c1 * top_uv[0] + c2 * top_uv[1] - 0.5 * c3 * (top_uv @ top_uv)
+        fitted = float(np.clip(fitted, delta, delta + h * h / (2.0 * r_star)))
+        delta, apex = delta + share * (fitted - delta), apex + share * (top_uv - apex)
+    return delta, centre, plane, mean_normal, apex, lift
+
+
+def fitted_contacts(hits, body_nodes, link, x_n, e_star, r_star, band, bias, max_patches=MAX_PATCHES):
     """The fitted Hertz law of one node holder against one level set, in plain Python.
 
     hits: the list from ``banded_nodes``; body_nodes (K, 3) of the node holder. Nodes are grouped
     into patches (``connected_patches`` of their body-frame positions, ``link``); beyond
-    ``max_patches`` only the patches with the deepest nodes are kept. Per patch, with node depths
-    d_k = -phi_k, normal estimates g_k, positions p_k and weights w_k = (band - (d_max - d_k))^2
-    over the nodes less than ``band`` shallower than the deepest one, d_max:
-    - a tangent plane at the weighted centre c, normal to the weighted mean of g_k (any
-      in-plane axes: the fit is isotropic);
-    - the weighted least-squares fit d = c0 + c1 u + c2 v - c3 (u^2 + v^2) / 2 over the plane
-      coordinates in units of h = link / 1.5, and its largest value within one h of c, held
-      between the deepest node's depth d_max and d_max + h^2 / (2 R*);
-    - delta = d_max + s (fit - d_max) and the apex likewise between the deepest node's place and
-      the fit's, s = min(1, 4 w_6 / w_1) with w_6 the sixth largest weight (0 below 6 nodes),
-      plus ``bias``; no contact if <= 0;
-    - the normal: a weighted linear fit of g_k over (1, u, v), at the apex, normalised;
-    - point = c + apex + (mean depth - delta / 2) n, force 4/3 E* sqrt(R*) delta^1.5 n.
+    ``max_patches`` only the patches with the deepest nodes are kept. Per patch the overlap is
+    ``fitted_overlap`` + ``bias`` (no contact if <= 0). The elastic force is minus the gradient
+    of the Hertz potential 8/15 E* sqrt(R*) delta^2.5, node by node: with s_k = d delta / d d_k
+    (here by central differences of ``fitted_overlap``) and g_k the node's contact direction,
+    f_k = 4/3 E* sqrt(R*) delta^1.5 s_k g_k, F = sum f_k, T = sum (p_k - x_n) x f_k, normal
+    F / |F|, point = c + h apex + (mean depth - delta / 2) normal.
 
     Returns a list of dicts (delta, normal, point, force, torque, nodes: the node indices).
     """
@@ -403,46 +442,25 @@ def fitted_contacts(hits, body_nodes, link, x_n, e_star, r_star, band, bias, max
     x_n = np.asarray(x_n, float)
     out = []
     for patch in patches:
-        d_max = depth[patch].max()
-        patch = [k for k in patch if d_max - depth[k] < band]  # the window: within band of the deepest
-        w = (band - (d_max - depth[patch])) ** 2
-        mean_normal = (w[:, None] * grad[patch]).sum(axis=0)
-        mean_normal /= np.linalg.norm(mean_normal)
-        centre = (w[:, None] * point[patch]).sum(axis=0) / w.sum()
-        lift = float(w @ depth[patch] / w.sum())
-        # an orthonormal basis whose first column is the normal: the other two span the plane
-        basis = np.linalg.qr(np.column_stack([mean_normal, np.eye(3)]))[0]
-        plane = basis[:, 1:3]
-        uv = (point[patch] - centre) @ plane / h
-        root = np.sqrt(w)
-        design = np.column_stack([np.ones(len(patch)), uv, -0.5 * (uv ** 2).sum(axis=1)])
-        deepest = int(np.argmax(depth[patch]))
-        delta, apex = depth[patch][deepest], uv[deepest]
-        heavy = np.sort(w)[::-1]
-        share = min(1.0, 4.0 * heavy[min_nodes - 1] / heavy[0]) if len(patch) >= min_nodes else 0.0
-        if share > 0 and np.linalg.matrix_rank(design * root[:, None]) == 4:
-            c0, c1, c2, c3 = np.linalg.lstsq(design * root[:, None], depth[patch] * root, rcond=None)[0]
-            slope = math.hypot(c1, c2)
-            if slope < c3:
-                fitted, top = c0 + slope ** 2 / (2.0 * c3), np.array([c1, c2]) / c3
-            else:
-                fitted = c0 + slope - 0.5 * c3
-                top = np.array([c1, c2]) / slope if slope > 0 else np.zeros(2)
-            fitted = float(np.clip(fitted, delta, delta + h * h / (2.0 * r_star)))
-            delta, apex = delta + share * (fitted - delta), apex + share * (top - apex)
+        d, g, p = depth[patch], grad[patch], point[patch]
+        delta, centre, plane, _, apex, lift = fitted_overlap(d, g, p, band, h, r_star)
         delta += bias
         if delta <= 0:
             continue
-        normal = mean_normal
-        linear = design[:, :3]
-        if len(patch) >= 3 and np.linalg.matrix_rank(linear * root[:, None]) == 3:
-            coefficients = np.linalg.lstsq(linear * root[:, None], grad[patch] * root[:, None], rcond=None)[0]
-            at_apex = np.array([1.0, apex[0], apex[1]]) @ coefficients
-            normal = at_apex / np.linalg.norm(at_apex)
+        step = 1e-12
+        sensitivity = np.zeros(len(patch))
+        for k in range(len(patch)):
+            up, down = d.copy(), d.copy()
+            up[k] += step
+            down[k] -= step
+            sensitivity[k] = (fitted_overlap(up, g, p, band, h, r_star)[0]
+                              - fitted_overlap(down, g, p, band, h, r_star)[0]) / (2 * step)
+        f_k = hertz * delta ** 1.5 * sensitivity[:, None] * g
+        force = f_k.sum(axis=0)
+        normal = force / np.linalg.norm(force)
         where = centre + h * (plane @ apex) + (lift - 0.5 * delta) * normal
-        force = hertz * delta ** 1.5 * normal
         out.append(dict(delta=delta, normal=normal, point=where, force=force,
-                        torque=np.cross(where - x_n, force), nodes=index[patch]))
+                        torque=np.cross(p - x_n, f_k).sum(axis=0), nodes=index[patch], sensitivity=sensitivity))
     return out
 
 

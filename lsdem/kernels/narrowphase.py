@@ -149,7 +149,8 @@ def fit_band(link, r_star, cap):
 @kernel
 def _solve4(a):
     """Solve the 4 x 4 system a[:, :4] x = a[:, 4] in place by Gaussian elimination with
-    partial pivoting; returns False when a pivot is below 1e-12 of the largest diagonal."""
+    partial pivoting (the solution in a[:, 4]); returns False when a pivot is below 1e-12 of
+    the largest diagonal."""
     scale = 0.0
     for r in range(4):
         scale = max(scale, abs(a[r, r]))
@@ -178,34 +179,46 @@ def _solve4(a):
 
 
 @kernel
+def _basis(u, v):
+    return 1.0, u, v, -0.5 * (u * u + v * v)
+
+
+@kernel
 def fitted_contacts(m, count, label, node_index, depth, gradients, points, band, bias, spacing, x_n, e_star, r_star,
-                    out_delta, out_normal, out_point, out_force, out_torque):
+                    sensitivity, out_delta, out_normal, out_point, out_force, out_torque):
     """One contact per patch whose fitted overlap is positive (the law of the module docstring).
 
-    m recorded nodes (phi = depth[a] < band) in ``count`` patches (label[a]);
-    gradients (m, 3) and points (m, 3) world grad(phi) and node positions; bias (m) the
-    trilinear error to add to every depth; spacing (m) the node spacing h, which scales
-    the fit and bounds the apex. Returns the number of contacts written.
+    m recorded nodes (phi = depth[a] < band) in ``count`` patches (label[a]); gradients (m, 3):
+    the contact direction at each node (minus the node holder's world normal; a wall's normal);
+    points (m, 3) world node positions; bias (m) added to the fitted overlap; spacing (m) the
+    node spacing h; sensitivity (>= m,) scratch for d delta / d d_a. Returns the number of
+    contacts written.
     """
     hertz = 4.0 / 3.0 * e_star * np.sqrt(r_star)
+    gram = np.empty((4, 4))
     system = np.empty((4, 5))
-    slopes = np.empty((3, 3))
     heaviest = np.empty(FIT_MIN_NODES)
+    holder = np.empty(FIT_MIN_NODES, np.int64)
     kept = 0
     for c in range(count):
-        weight = n0 = n1 = n2 = r0 = r1 = r2 = lift = 0.0
-        members = 0
         deepest = -1
         for a in range(m):
             if label[a] == c and (deepest < 0 or depth[a] < depth[deepest]):
                 deepest = a
-        top = depth[deepest]
+        # the window: nodes less than ``band`` shallower than the deepest (or than phi = 0 before
+        # any node is inside: every node of the window is then recorded), weight y^2 with
+        # y = band - (phi - top) (band at the deepest node, 0 at the window's edge)
+        touching = depth[deepest] < 0.0
+        top = depth[deepest] if touching else 0.0
+        weight = n0 = n1 = n2 = r0 = r1 = r2 = lift = 0.0
         for r in range(FIT_MIN_NODES):
             heaviest[r] = 0.0
+            holder[r] = -1
         for a in range(m):
-            if label[a] != c or depth[a] - top >= band:
+            y = band - (depth[a] - top)
+            if label[a] != c or y <= 0.0:
                 continue
-            w = (band - (depth[a] - top)) ** 2  # from band^2 at the deepest node to 0 at band above it
+            w = y * y
             weight += w
             n0 += w * gradients[a, 0]
             n1 += w * gradients[a, 1]
@@ -214,16 +227,16 @@ def fitted_contacts(m, count, label, node_index, depth, gradients, points, band,
             r1 += w * points[a, 1]
             r2 += w * points[a, 2]
             lift -= w * depth[a]
-            members += 1
-            # the FIT_MIN_NODES largest weights, in descending order
-            r = FIT_MIN_NODES - 1
+            r = FIT_MIN_NODES - 1  # keep the FIT_MIN_NODES largest weights, descending
             if w > heaviest[r]:
                 while r > 0 and heaviest[r - 1] < w:
                     heaviest[r] = heaviest[r - 1]
+                    holder[r] = holder[r - 1]
                     r -= 1
                 heaviest[r] = w
+                holder[r] = a
         norm = np.sqrt(n0 * n0 + n1 * n1 + n2 * n2)
-        if weight == 0.0 or norm == 0.0:
+        if norm == 0.0:
             continue
         n0, n1, n2 = n0 / norm, n1 / norm, n2 / norm
         r0, r1, r2 = r0 / weight, r1 / weight, r2 / weight
@@ -238,114 +251,138 @@ def fitted_contacts(m, count, label, node_index, depth, gradients, points, band,
         size = np.sqrt(e0 * e0 + e1 * e1 + e2 * e2)
         e0, e1, e2 = e0 / size, e1 / size, e2 / size
         f0, f1, f2 = n1 * e2 - n2 * e1, n2 * e0 - n0 * e2, n0 * e1 - n1 * e0
-        # weighted least squares of the depth over the tangent plane (coordinates in units of h):
-        # d(u, v) = c0 + c1 u + c2 v - c3 (u^2 + v^2) / 2
-        for r in range(4):
-            for e in range(5):
-                system[r, e] = 0.0
-        for r in range(3):
-            for e in range(3):
-                slopes[r, e] = 0.0  # sum of w grad(phi)_e basis_r over (1, u, v)
-        for a in range(m):
-            if label[a] != c or depth[a] - top >= band:
-                continue
-            w = (band - (depth[a] - top)) ** 2
-            q0 = points[a, 0] - r0
-            q1 = points[a, 1] - r1
-            q2 = points[a, 2] - r2
-            u = (q0 * e0 + q1 * e1 + q2 * e2) / spacing
-            v = (q0 * f0 + q1 * f1 + q2 * f2) / spacing
-            basis = (1.0, u, v, -0.5 * (u * u + v * v))
-            for r in range(4):
-                for e in range(4):
-                    system[r, e] += w * basis[r] * basis[e]
-                system[r, 4] -= w * basis[r] * depth[a]
-            for r in range(3):
-                for e in range(3):
-                    slopes[r, e] += w * basis[r] * gradients[a, e]
-        # the same moments over (1, u, v) give a linear fit of grad(phi), kept before the solve
-        m00, m01, m02 = system[0, 0], system[0, 1], system[0, 2]
-        m11, m12, m22 = system[1, 1], system[1, 2], system[2, 2]
-        # the deepest node (the paper's overlap), in the tangent coordinates
+        # the deepest node (the paper's overlap) and its place in the plane, in units of h
         q0 = points[deepest, 0] - r0
         q1 = points[deepest, 1] - r1
         q2 = points[deepest, 2] - r2
-        su = q0 * e0 + q1 * e1 + q2 * e2
-        sv = q0 * f0 + q1 * f1 + q2 * f2
+        su = (q0 * e0 + q1 * e1 + q2 * e2) / spacing
+        sv = (q0 * f0 + q1 * f1 + q2 * f2) / spacing
         delta = -depth[deepest]
+        for a in range(m):
+            sensitivity[a] = 0.0
+        sensitivity[deepest] = 1.0
         # the fit takes over from the deepest node as the FIT_MIN_NODES-th heaviest node's
-        # weight grows to a quarter of the heaviest one's, so that delta stays continuous
-        share = min(1.0, 4.0 * heaviest[FIT_MIN_NODES - 1] / heaviest[0])
-        if share > 0.0 and _solve4(system):
-            c0, c1, c2, c3 = system[0, 4], system[1, 4], system[2, 4], system[3, 4]
-            slope = np.sqrt(c1 * c1 + c2 * c2)
-            # the fitted depth's largest value within one spacing of the centre: its apex when
-            # that lies inside, else on the circle (also for c3 <= 0, a conforming contact);
-            # both branches agree where they meet, so delta is continuous in the fit
-            if slope < c3:
-                fitted = c0 + slope * slope / (2.0 * c3)
-                au, av = c1 / c3, c2 / c3
-            else:
-                fitted = c0 + slope - 0.5 * c3
-                au, av = (c1 / slope, c2 / slope) if slope > 0.0 else (0.0, 0.0)
-            # the surface's deepest point is no shallower than its deepest node and, between
-            # nodes h apart, no deeper than h^2 / (2 R*) below it (1.5 x a sphere's worst case)
-            fitted = min(max(fitted, delta), delta + spacing * spacing / (2.0 * r_star))
-            delta += share * (fitted - delta)
-            su += share * (au * spacing - su)
-            sv += share * (av * spacing - sv)
+        # weight grows to a quarter of the deepest one's (band^2), so delta stays continuous
+        share = min(1.0, 4.0 * heaviest[FIT_MIN_NODES - 1] / (band * band))
+        if share > 0.0:
+            # weighted least squares of the depth d = c0 + c1 u + c2 v - c3 (u^2 + v^2) / 2
+            for r in range(4):
+                for e in range(4):
+                    gram[r, e] = 0.0
+                system[r, 4] = 0.0
+            for a in range(m):
+                y = band - (depth[a] - top)
+                if label[a] != c or y <= 0.0:
+                    continue
+                w = y * y
+                q0 = points[a, 0] - r0
+                q1 = points[a, 1] - r1
+                q2 = points[a, 2] - r2
+                x = _basis((q0 * e0 + q1 * e1 + q2 * e2) / spacing, (q0 * f0 + q1 * f1 + q2 * f2) / spacing)
+                for r in range(4):
+                    for e in range(4):
+                        gram[r, e] += w * x[r] * x[e]
+                    system[r, 4] -= w * x[r] * depth[a]
+            for r in range(4):
+                for e in range(4):
+                    system[r, e] = gram[r, e]
+            if _solve4(system):
+                c0, c1, c2, c3 = system[0, 4], system[1, 4], system[2, 4], system[3, 4]
+                slope = np.sqrt(c1 * c1 + c2 * c2)
+                # the fitted depth's largest value within one h of the centre: its apex when that
+                # lies inside, else on the circle (also for c3 <= 0, a conforming contact); the
+                # two branches agree where they meet
+                if slope < c3:
+                    au, av = c1 / c3, c2 / c3
+                else:
+                    au, av = (c1 / slope, c2 / slope) if slope > 0.0 else (1.0, 0.0)
+                xs = _basis(au, av)
+                fitted = c0 + c1 * au + c2 * av + c3 * xs[3]
+                # the surface's deepest point is no shallower than its deepest node and, between
+                # nodes h apart, no deeper than h^2 / (2 R*) below it (1.5 x a sphere's worst case)
+                ceiling = delta + spacing * spacing / (2.0 * r_star)
+                free = delta < fitted < ceiling
+                fitted = min(max(fitted, delta), ceiling)
+                # d fitted / d d_a by the envelope theorem: z = G^-1 x(apex), then
+                # z . x_a (w_a + 2 y_a residual_a) and, through phi_min, the y-terms on the deepest
+                for r in range(4):
+                    for e in range(4):
+                        system[r, e] = gram[r, e]
+                    system[r, 4] = xs[r]
+                if free and _solve4(system):
+                    through_top = 0.0
+                    for a in range(m):
+                        y = band - (depth[a] - top)
+                        if label[a] != c or y <= 0.0:
+                            continue
+                        q0 = points[a, 0] - r0
+                        q1 = points[a, 1] - r1
+                        q2 = points[a, 2] - r2
+                        x = _basis((q0 * e0 + q1 * e1 + q2 * e2) / spacing, (q0 * f0 + q1 * f1 + q2 * f2) / spacing)
+                        zx = system[0, 4] * x[0] + system[1, 4] * x[1] + system[2, 4] * x[2] + system[3, 4] * x[3]
+                        residual = -depth[a] - (c0 * x[0] + c1 * x[1] + c2 * x[2] + c3 * x[3])
+                        sensitivity[a] = share * zx * (y * y + 2.0 * y * residual)
+                        through_top -= zx * 2.0 * y * residual
+                    sensitivity[deepest] += 1.0 - share + (share * through_top if touching else 0.0)
+                # else: held at a bound that moves with the deepest node (sensitivity there 1)
+                # the blend's own dependence on the sixth node's weight
+                if share < 1.0:
+                    a6 = holder[FIT_MIN_NODES - 1]
+                    y6 = band - (depth[a6] - top)
+                    ds = 8.0 * y6 / (band * band) * (fitted - delta)
+                    sensitivity[a6] += ds
+                    if touching:
+                        sensitivity[deepest] -= ds
+                delta += share * (fitted - delta)
+                su += share * (au - su)
+                sv += share * (av - sv)
         delta += bias
         if delta <= 0.0:
             continue
-        # the normal at the apex, from the linear fit of grad(phi) (the weighted mean normal
-        # leans by the centre's offset from the axis over the partner's radius)
-        k00 = m11 * m22 - m12 * m12
-        k01 = m02 * m12 - m01 * m22
-        k02 = m01 * m12 - m02 * m11
-        det = m00 * k00 + m01 * k01 + m02 * k02
-        if members >= 3 and det > 1e-12 * m00 * m00 * m00:
-            k11 = m00 * m22 - m02 * m02
-            k12 = m01 * m02 - m00 * m12
-            k22 = m00 * m11 - m01 * m01
-            hu, hv = su / spacing, sv / spacing
-            # row (1, hu, hv) of the inverse moments times the gradient sums
-            w0 = (k00 + hu * k01 + hv * k02) / det
-            w1 = (k01 + hu * k11 + hv * k12) / det
-            w2 = (k02 + hu * k12 + hv * k22) / det
-            g0 = w0 * slopes[0, 0] + w1 * slopes[1, 0] + w2 * slopes[2, 0]
-            g1 = w0 * slopes[0, 1] + w1 * slopes[1, 1] + w2 * slopes[2, 1]
-            g2 = w0 * slopes[0, 2] + w1 * slopes[1, 2] + w2 * slopes[2, 2]
-            norm = np.sqrt(g0 * g0 + g1 * g1 + g2 * g2)
-            if norm > 0.0:
-                n0, n1, n2 = g0 / norm, g1 / norm, g2 / norm
-        # the middle of the overlap at the apex: the nodes' surface of the partner, lifted back
-        # by the mean depth, moved to the apex and half the overlap into the node holder
-        back = lift - 0.5 * delta
-        p0 = r0 + su * e0 + sv * f0 + back * n0
-        p1 = r1 + su * e1 + sv * f1 + back * n1
-        p2 = r2 + su * e2 + sv * f2 + back * n2
+        # the elastic force: minus the gradient of the Hertz potential of delta, node by node
+        # (d d_a / dx = -grad phi_a): f_a = Hertz(delta) (d delta / d d_a) grad phi_a
         force = hertz * delta ** 1.5
+        g0 = g1 = g2 = t0 = t1 = t2 = 0.0
+        for a in range(m):
+            if label[a] != c or sensitivity[a] == 0.0:
+                continue
+            k = force * sensitivity[a]
+            k0, k1, k2 = k * gradients[a, 0], k * gradients[a, 1], k * gradients[a, 2]
+            a0, a1, a2 = points[a, 0] - x_n[0], points[a, 1] - x_n[1], points[a, 2] - x_n[2]
+            g0 += k0
+            g1 += k1
+            g2 += k2
+            t0 += a1 * k2 - a2 * k1
+            t1 += a2 * k0 - a0 * k2
+            t2 += a0 * k1 - a1 * k0
+        size = np.sqrt(g0 * g0 + g1 * g1 + g2 * g2)
+        if size == 0.0:
+            continue
+        n0, n1, n2 = g0 / size, g1 / size, g2 / size
+        # the middle of the overlap at the apex: the partner's surface over the nodes (lifted
+        # by their mean depth), moved to the apex and half the overlap into the node holder
+        back = lift - 0.5 * delta
         out_delta[kept] = delta
         out_normal[kept, 0] = n0
         out_normal[kept, 1] = n1
         out_normal[kept, 2] = n2
-        out_point[kept, 0] = p0
-        out_point[kept, 1] = p1
-        out_point[kept, 2] = p2
-        out_force[kept, 0] = force * n0
-        out_force[kept, 1] = force * n1
-        out_force[kept, 2] = force * n2
-        a0, a1, a2 = p0 - x_n[0], p1 - x_n[1], p2 - x_n[2]
-        out_torque[kept, 0] = a1 * out_force[kept, 2] - a2 * out_force[kept, 1]
-        out_torque[kept, 1] = a2 * out_force[kept, 0] - a0 * out_force[kept, 2]
-        out_torque[kept, 2] = a0 * out_force[kept, 1] - a1 * out_force[kept, 0]
+        out_point[kept, 0] = r0 + spacing * (su * e0 + sv * f0) + back * n0
+        out_point[kept, 1] = r1 + spacing * (su * e1 + sv * f1) + back * n1
+        out_point[kept, 2] = r2 + spacing * (su * e2 + sv * f2) + back * n2
+        out_force[kept, 0] = g0
+        out_force[kept, 1] = g1
+        out_force[kept, 2] = g2
+        out_torque[kept, 0] = t0
+        out_torque[kept, 1] = t1
+        out_torque[kept, 2] = t2
         kept += 1
     return kept
 
 
 @kernel
 def record_hit(m, k, phi, g0, g1, g2, p0, p1, p2, scratch_index, scratch_depth, scratch_normal, scratch_point):
-    """Store penetrating node k (depth phi < 0, gradient g, world position p) in scratch row m."""
+    """Store node k (phi < band, contact direction g (unit, out of the partner), world
+    position p) in scratch row m."""
     scratch_index[m] = k
     scratch_depth[m] = phi
     scratch_normal[m, 0] = g0
@@ -404,13 +441,11 @@ def _node_hit(k, m, overflow, nodes, node_normals, transform, rn, rg, x_n, grid_
             return m, overflow
     if m == scratch_index.shape[0]:
         return m, overflow + 1
-    # to the world: the node holder's inward normal (out of the grid holder at the apex) and the node, by R_n
-    a0 = node_normals[k, 0]
-    a1 = node_normals[k, 1]
-    a2 = node_normals[k, 2]
-    g0 = -(rn[0] * a0 + rn[1] * a1 + rn[2] * a2)
-    g1 = -(rn[3] * a0 + rn[4] * a1 + rn[5] * a2)
-    g2 = -(rn[6] * a0 + rn[7] * a1 + rn[8] * a2)
+    # to the world, by R_n: the node and minus its normal (the contact direction at the apex)
+    c0, c1, c2 = node_normals[k, 0], node_normals[k, 1], node_normals[k, 2]
+    g0 = -(rn[0] * c0 + rn[1] * c1 + rn[2] * c2)
+    g1 = -(rn[3] * c0 + rn[4] * c1 + rn[5] * c2)
+    g2 = -(rn[6] * c0 + rn[7] * c1 + rn[8] * c2)
     p0 = x_n[0] + rn[0] * v0 + rn[1] * v1 + rn[2] * v2
     p1 = x_n[1] + rn[3] * v0 + rn[4] * v1 + rn[5] * v2
     p2 = x_n[2] + rn[6] * v0 + rn[7] * v1 + rn[8] * v2
@@ -496,8 +531,8 @@ def contacts_of_hits(m, overflow, nodes, link, x_n, e_star, r_star, band, bias, 
     count = group_patches(m, scratch_index, scratch_depth, nodes, link, scratch_parent, scratch_label,
                           scratch_patch, deepest)
     count = fitted_contacts(m, count, scratch_label, scratch_index, scratch_depth, scratch_normal, scratch_point,
-                            band, bias, link / LINK_SPACINGS, x_n, e_star, r_star, out_delta, out_normal, out_point,
-                            out_force, out_torque)
+                            band, bias, link / LINK_SPACINGS, x_n, e_star, r_star, np.empty(m), out_delta,
+                            out_normal, out_point, out_force, out_torque)
     return count, overflow
 
 

@@ -75,8 +75,8 @@ def wall_contacts(wall, is_sphere, radius, bound, x, q, nodes, node_normals, nod
 
 
 @inline_kernel
-def _wall_node_hit(k, m, overflow, wall, x, rotation, nodes, band, scratch_index, scratch_depth, scratch_normal,
-                   scratch_point):
+def _wall_node_hit(k, m, overflow, wall, x, rotation, nodes, band, scratch_index, scratch_depth,
+                   scratch_normal, scratch_point):
     """Test node k against the wall; if phi < band there, store it in scratch row m. Returns (m, overflow)."""
     r00, r01, r02, r10, r11, r12, r20, r21, r22 = rotation
     v0 = nodes[k, 0]
