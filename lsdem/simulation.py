@@ -66,7 +66,7 @@ def _scratch(threads, capacity):
     return (
         np.zeros((threads, capacity), dtype=np.int64),
         np.zeros((threads, capacity)),
-        np.zeros((threads, capacity, 3)),
+        np.zeros((threads, capacity, 6)),  # partner's grad(phi), minus the node's normal
         np.zeros((threads, capacity, 3)),
         np.zeros((threads, capacity), dtype=np.int64),
         np.zeros((threads, capacity), dtype=np.int64),

@@ -329,6 +329,36 @@ def connected_patches(points, link):
     return sorted(patches)
 
 
+def peak_patches(points, phi, link):
+    """Patches grown from the depth's local maxima: points (M, 3) taken by increasing phi (M,)
+    join the patch of their deepest neighbour closer than ``link``; a point that links two
+    patches merges them only when phi < 0 there. Returns lists of indices into points, each
+    sorted, ordered by their smallest member."""
+    points, phi = np.asarray(points, dtype=float), np.asarray(phi, dtype=float)
+    order = sorted(range(len(phi)), key=lambda a: (phi[a], a))
+    patch_of = {}
+    members = {}
+    for position, a in enumerate(order):
+        near = [b for b in order[:position] if np.linalg.norm(points[a] - points[b]) < link]
+        if not near:
+            patch_of[a] = a
+            members[a] = [a]
+            continue
+        home = patch_of[near[0]]  # the deepest neighbour's patch
+        patch_of[a] = home
+        members[home].append(a)
+        if phi[a] < 0:
+            for b in near[1:]:
+                other = patch_of[b]
+                if other != home:
+                    keep, gone = (home, other) if phi[home] <= phi[other] else (other, home)
+                    for c in members[gone]:
+                        patch_of[c] = keep
+                    members[keep] += members.pop(gone)
+                    home = keep
+    return sorted(sorted(group) for group in members.values())
+
+
 MAX_PATCHES = 4  # contacts kept per pair, the deepest patches (lsdem.kernels.narrowphase.MAX_PATCHES)
 
 
@@ -336,9 +366,9 @@ def banded_nodes(nodes, x_n, q_n, phi, band, normals=None):
     """The nodes of a node holder (body frame ``nodes``, pose x_n, q_n) at which the other body's
     level set ``phi`` (one of the ``*_phi`` functions above) is below ``band``.
 
-    Returns a list of (node index, phi, normal estimate (3,), world node position (3,)); the
-    normal estimate is minus the node holder's own world normal when ``normals`` (K, 3) are
-    given (a pair), else the level set's gradient (a wall)."""
+    Returns a list of (node index, phi, world grad phi (3,), contact direction (3,), world node
+    position (3,)); the contact direction is minus the node holder's own world normal when
+    ``normals`` (K, 3) are given (a pair), else the level set's gradient (a wall)."""
     rn = quaternion_matrix(q_n)
     x_n = np.asarray(x_n, float)
     out = []
@@ -347,7 +377,7 @@ def banded_nodes(nodes, x_n, q_n, phi, band, normals=None):
         value, grad = phi(world)
         if value is None or not value < band:
             continue
-        out.append((k, value, grad if normals is None else -(rn @ np.asarray(normals[k], float)), world))
+        out.append((k, value, grad, grad if normals is None else -(rn @ np.asarray(normals[k], float)), world))
     return out
 
 
@@ -367,9 +397,9 @@ def interpolation_bias(values, origin, spacing, point):
     return 0.0 if value is None else value / 12.0
 
 
-def fitted_overlap(depth, normals, points, band, h, r_star, min_nodes=6):
+def fitted_overlap(depth, normals, points, band, h, r_star, min_nodes=6, full_weight=0.05, frame=None):
     """The fitted overlap of one patch and its apex, from plain arrays: depth (M,) d_k = -phi_k,
-    normals (M, 3) contact directions, points (M, 3) world positions; ``band`` (m), node
+    normals (M, 3) contact directions (they set the plane), points (M, 3) world positions; ``band`` (m), node
     spacing h (m). Returns (delta, centre, plane (3, 2), normal of the plane, apex (2,) in
     units of h, mean depth of the window).
 
@@ -381,7 +411,11 @@ def fitted_overlap(depth, normals, points, band, h, r_star, min_nodes=6):
       coordinates in units of h, and its largest value within one h of c, held between the
       deepest node's depth d_max and d_max + h^2 / (2 R*);
     - delta = d_max + s (fit - d_max), the apex likewise between the deepest node's place and
-      the fit's, s = min(1, 4 w_6 / band^2), w_6 the sixth largest weight (0 below 6 nodes)."""
+      the fit's, s = min(1, w_6 / (full_weight band^2)), w_6 the sixth largest weight (0 below 6
+      nodes).
+
+    ``frame`` = (centre, plane) holds the tangent plane instead of taking it from the weights
+    (the kernel's derivatives leave out the plane's dependence on them)."""
     depth, normals, points = (np.asarray(a, dtype=float) for a in (depth, normals, points))
     deepest = int(np.argmax(depth))
     top = max(depth[deepest], 0.0)
@@ -394,10 +428,12 @@ def fitted_overlap(depth, normals, points, band, h, r_star, min_nodes=6):
     lift = float(w @ depth / w.sum())
     basis = np.linalg.qr(np.column_stack([mean_normal, np.eye(3)]))[0]  # first column +- the normal
     plane = basis[:, 1:3]
+    if frame is not None:
+        centre, plane = frame
     uv = (points - centre) @ plane / h
     delta, apex = depth[deepest], uv[deepest]
     heavy = np.sort(w)[::-1]
-    share = min(1.0, 4.0 * heavy[min_nodes - 1] / band ** 2) if len(w) >= min_nodes else 0.0
+    share = min(1.0, heavy[min_nodes - 1] / (full_weight * band ** 2)) if len(w) >= min_nodes else 0.0
     design = np.column_stack([np.ones(len(w)), uv, -0.5 * (uv ** 2).sum(axis=1)])
     root = np.sqrt(w)
     if share > 0 and np.linalg.matrix_rank(design * root[:, None]) == 4:
@@ -417,11 +453,12 @@ def fitted_contacts(hits, body_nodes, link, x_n, e_star, r_star, band, bias, max
     """The fitted Hertz law of one node holder against one level set, in plain Python.
 
     hits: the list from ``banded_nodes``; body_nodes (K, 3) of the node holder. Nodes are grouped
-    into patches (``connected_patches`` of their body-frame positions, ``link``); beyond
+    into patches (``peak_patches`` of their body-frame positions, ``link``); beyond
     ``max_patches`` only the patches with the deepest nodes are kept. Per patch the overlap is
     ``fitted_overlap`` + ``bias`` (no contact if <= 0). The elastic force is minus the gradient
     of the Hertz potential 8/15 E* sqrt(R*) delta^2.5, node by node: with s_k = d delta / d d_k
-    (here by central differences of ``fitted_overlap``) and g_k the node's contact direction,
+    (here by central differences of ``fitted_overlap`` with its plane held, as the kernel's
+    derivatives hold it) and g_k the level set's gradient there,
     f_k = 4/3 E* sqrt(R*) delta^1.5 s_k g_k, F = sum f_k, T = sum (p_k - x_n) x f_k, normal
     F / |F|, point = c + h apex + (mean depth - delta / 2) normal.
 
@@ -432,8 +469,9 @@ def fitted_contacts(hits, body_nodes, link, x_n, e_star, r_star, band, bias, max
     index = np.array([h[0] for h in hits], dtype=np.int64)
     depth = -np.array([h[1] for h in hits])
     grad = np.array([h[2] for h in hits])
-    point = np.array([h[3] for h in hits])
-    patches = connected_patches(np.asarray(body_nodes)[index], link)
+    direction = np.array([h[3] for h in hits])
+    point = np.array([h[4] for h in hits])
+    patches = peak_patches(np.asarray(body_nodes)[index], -depth, link)
     if len(patches) > max_patches:
         rank = sorted(range(len(patches)), key=lambda p: (-max(depth[patches[p]]), p))
         patches = [patches[p] for p in sorted(rank[:max_patches])]
@@ -442,8 +480,8 @@ def fitted_contacts(hits, body_nodes, link, x_n, e_star, r_star, band, bias, max
     x_n = np.asarray(x_n, float)
     out = []
     for patch in patches:
-        d, g, p = depth[patch], grad[patch], point[patch]
-        delta, centre, plane, _, apex, lift = fitted_overlap(d, g, p, band, h, r_star)
+        d, g, a, p = depth[patch], grad[patch], direction[patch], point[patch]
+        delta, centre, plane, _, apex, lift = fitted_overlap(d, a, p, band, h, r_star)
         delta += bias
         if delta <= 0:
             continue
@@ -453,8 +491,8 @@ def fitted_contacts(hits, body_nodes, link, x_n, e_star, r_star, band, bias, max
             up, down = d.copy(), d.copy()
             up[k] += step
             down[k] -= step
-            sensitivity[k] = (fitted_overlap(up, g, p, band, h, r_star)[0]
-                              - fitted_overlap(down, g, p, band, h, r_star)[0]) / (2 * step)
+            sensitivity[k] = (fitted_overlap(up, a, p, band, h, r_star, frame=(centre, plane))[0]
+                              - fitted_overlap(down, a, p, band, h, r_star, frame=(centre, plane))[0]) / (2 * step)
         f_k = hertz * delta ** 1.5 * sensitivity[:, None] * g
         force = f_k.sum(axis=0)
         normal = force / np.linalg.norm(force)

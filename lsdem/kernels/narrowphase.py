@@ -2,30 +2,47 @@
 
 Node-to-level-set contact (Section 2.3): the nodes of the *node holder* are
 mapped into the body frame of the *grid holder* and phi, grad(phi) are
-interpolated there (Eqs. 5-9). Penetrating nodes (phi < 0) are grouped into
-patches: two penetrating nodes belong to the same patch when they are within
-``link`` of each other on the node holder (union-find over the few
-penetrating nodes). Each patch is one contact.
+interpolated there (Eqs. 5-9). Nodes with phi < band (a little outside the
+partner too, ``fit_band``) are grouped into patches: two nodes belong to the
+same patch when they are within ``link`` (1.5 node spacings h) of each other on
+the node holder (union-find). Each patch is one contact.
 
-The elastic force of a patch is distributed over its nodes: node k, with
-depth d_k = -phi_k and area share a_k, carries
+The overlap of a patch is that of the surfaces, not of the nearest node (the
+paper's delta_n = D_Pi of the deepest node jumps from node to node and misses
+up to (h / sqrt(3))^2 / (2 R*) of the overlap between them):
 
-    f_k = C sqrt(d_k) a_k grad(phi_k),   C = E* / (pi sqrt(R*)).
+* the window: the patch's nodes less than ``band`` = (1.24 link)^2 / (2 R*)
+  shallower than its deepest, weighted w = y^2, y = band - (phi - phi_min),
+  about the 13 nodes within ~2 h of the contact axis;
+* a weighted least-squares fit of the depths d = -phi over the tangent plane
+  (normal to the weighted mean of the node holder's normals, coordinates u, v
+  in units of h): d = c0 + c1 u + c2 v - c3 (u^2 + v^2) / 2;
+* delta = the fit's largest value within one h of the weighted centre (its
+  apex, or the circle's best point when the apex lies beyond or c3 <= 0),
+  held between the deepest node's depth d_max and d_max + h^2 / (2 R*); the
+  fit takes over from d_max as the sixth heaviest weight grows (FIT_MIN_NODES,
+  FIT_FULL_WEIGHT), so delta is continuous in the pose;
+* plus the grid holder's trilinear bias h_g^2 / 12 lap(phi) at the deepest
+  node (``levelset.interpolation_bias``: a convex grid's interpolated phi lies
+  ~1.5 um above the true one at 30 cells per diameter).
 
-For two spheres the depth over the overlap cap is d(r) = delta - r^2 / (2 R*)
-to first order, and the integral of C sqrt(d) over the cap is Table 1's
-4/3 E* sqrt(R*) delta^1.5 (exactly for a sphere on a plane; for two spheres
-to first order in delta/R: measured Hertz x (1 - 0.30 delta/R), 2 % low at
-the largest overlap of a 1 m/s impact of 4 mm spheres), so the patch follows
-the Hertz law for any orientation and, because the area shares sum to the
-surface area, without growing with the node count. The force is the gradient of the potential
-sum_k a_k (2/3) C d_k^1.5 (the trilinear gradient is the exact derivative of
-the trilinear phi), so undamped contacts conserve energy, and its torque is
-the sum over the nodes, so a node sitting off the line of centres adds no
-spurious spin. A single deepest node, by contrast, jumps from node to node.
-Damping and friction (Table 1) then act at the patch's centroid with the
-equivalent overlap delta = (|F_e| / (4/3 E* sqrt(R*)))^(2/3) and the normal
-F_e / |F_e|.
+The elastic force is minus the gradient of the Hertz potential 8/15 E*
+sqrt(R*) delta^2.5 (Table 1): delta depends on the pose only through the node
+depths (the nodes, their normals and hence the window, plane and fit are fixed
+in the node holder's frame), so node k carries f_k = 4/3 E* sqrt(R*)
+delta^1.5 (d delta / d d_k) grad(phi_k), with d delta / d d_k from the fit by
+the envelope theorem and the weights' derivatives (tests/naive.py checks them
+by central differences). Undamped contacts therefore conserve energy up to the
+terms left out: the tilt of the plane with the weights, the circle's centre
+in the boundary case and the bias's drift. Force and torque are sums over the
+nodes, and they do not grow with the node count (sum_k d delta / d d_k = 1).
+Damping and friction (Table 1) act at the apex, in the middle of the overlap,
+along F_e / |F_e|, with delta as the overlap.
+
+Measured on level-set spheres (tests/lsdem/test_impact.py): restitution and
+contact duration within 1 % of the Table 1 ODE at 500, 1000 and 2000 nodes in
+every pose, pairs and walls; the trilinear gradient's noise, weighted by the
+fit, tilts a pair's force by up to ~1 % (a wall's gradient is exact).
 
 Which body holds the grid: a sphere's level set is exact (|x - c| - R), so a
 sphere is the grid holder whenever one body is a sphere; otherwise the body
@@ -41,7 +58,7 @@ every node, see the tests):
    ``levelset_pair_binned`` skips bins facing away from the grid holder's
    bounding sphere;
 3. the solver's ``levelset_pair_cached`` keeps, per pair, the few candidate
-   nodes (``select_nodes``) that can reach phi < 0 while no node moves more
+   nodes (``select_nodes``) that can reach phi < band while no node moves more
    than a margin relative to the partner, using a Lipschitz bound of the
    interpolated phi; in a settled bed a pair then tests ~10 of 1000 nodes a
    step and chooses its candidates again every few hundred steps.
@@ -67,45 +84,69 @@ def _find(parent, a):
 
 @kernel
 def group_patches(m, node_index, depth, body_nodes, link, parent, label, patch_deepest, deepest):
-    """Group m penetrating nodes into patches; return the number kept (<= MAX_PATCHES).
+    """Group m recorded nodes into patches; return the number kept (<= MAX_PATCHES).
 
-    node_index (>= m,) global node indices; depth (>= m,) phi values (< 0);
+    node_index (>= m,) global node indices; depth (>= m,) phi values (< band);
     body_nodes (K, 3) node positions in the node holder's body frame; link (m)
     the grouping distance; parent, label, patch_deepest (>= m,) int scratch.
+
+    A patch grows from a local maximum of the depth: nodes are taken deepest
+    first and each joins the patch of its deepest neighbour within ``link``;
+    a node that links two patches merges them only if it is itself inside the
+    partner (phi < 0), so two touching regions of a concave pair stay two
+    contacts while the nearly touching band between them does not join them.
     On return label[a] in 0..count-1 is the patch of node a (-1: dropped) and
     deepest[p] the position of patch p's deepest node. Patches are numbered in
-    the order of their first node, so the result is deterministic; beyond
-    MAX_PATCHES only the deepest patches are kept.
+    the order of their deepest node's position, so the result is deterministic;
+    beyond MAX_PATCHES only the deepest patches are kept.
     """
     link2 = link * link
     for a in range(m):
         parent[a] = a
-    for a in range(m):
+        label[a] = a
+    for i in range(1, m):  # label: the nodes by depth, deepest first (stable)
+        x = label[i]
+        j = i - 1
+        while j >= 0 and depth[label[j]] > depth[x]:
+            label[j + 1] = label[j]
+            j -= 1
+        label[j + 1] = x
+    for i in range(m):
+        patch_deepest[label[i]] = i  # rank by depth
+    for i in range(1, m):
+        a = label[i]
         pa = body_nodes[node_index[a]]
-        for b in range(a + 1, m):
+        joined = False
+        for j in range(i):
+            b = label[j]
             pb = body_nodes[node_index[b]]
             d0 = pa[0] - pb[0]
             d1 = pa[1] - pb[1]
             d2 = pa[2] - pb[2]
-            if d0 * d0 + d1 * d1 + d2 * d2 < link2:
-                ra = _find(parent, a)
-                rb = _find(parent, b)
-                if ra != rb:  # the smaller index stays the root, so roots come first
-                    if ra < rb:
-                        parent[rb] = ra
-                    else:
-                        parent[ra] = rb
+            if d0 * d0 + d1 * d1 + d2 * d2 >= link2:
+                continue
+            rb = _find(parent, b)
+            if not joined:
+                parent[a] = rb
+                joined = True
+                continue
+            ra = _find(parent, a)
+            if ra != rb and depth[a] < 0.0:  # the deeper root (lower rank) stays the root
+                if patch_deepest[ra] < patch_deepest[rb]:
+                    parent[rb] = ra
+                else:
+                    parent[ra] = rb
+    # a root is its patch's deepest node; number the roots first, then label the others
     patches = 0
     for a in range(m):
-        root = _find(parent, a)
-        if root == a:
+        if _find(parent, a) == a:
             label[a] = patches
             patch_deepest[patches] = a
             patches += 1
-        else:
+    for a in range(m):
+        root = _find(parent, a)
+        if root != a:
             label[a] = label[root]
-            if depth[a] < depth[patch_deepest[label[a]]]:
-                patch_deepest[label[a]] = a
     if patches <= MAX_PATCHES:
         for p in range(patches):
             deepest[p] = patch_deepest[p]
@@ -137,7 +178,10 @@ those within 2 node spacings of the contact axis."""
 
 
 FIT_MIN_NODES = 6
-"""A patch's overlap is fitted once it has this many nodes in the band (4 unknowns, 2 spare)."""
+"""A patch's overlap is fitted once it has this many nodes in its window (4 unknowns, 2 spare)."""
+FIT_FULL_WEIGHT = 0.05
+"""The fit takes over from the deepest node as the FIT_MIN_NODES-th heaviest weight grows from 0
+to this share of the deepest node's (band^2): a node 0.22 band inside the window's edge."""
 
 
 @kernel
@@ -188,8 +232,10 @@ def fitted_contacts(m, count, label, node_index, depth, gradients, points, band,
                     sensitivity, out_delta, out_normal, out_point, out_force, out_torque):
     """One contact per patch whose fitted overlap is positive (the law of the module docstring).
 
-    m recorded nodes (phi = depth[a] < band) in ``count`` patches (label[a]); gradients (m, 3):
-    the contact direction at each node (minus the node holder's world normal; a wall's normal);
+    m recorded nodes (phi = depth[a] < band) in ``count`` patches (label[a]); gradients (m, 6):
+    world grad(phi) of the partner at each node (0:3: the force directions, d d_a / dx = -grad phi_a)
+    and the node's contact direction (3:6: minus the node holder's world normal, a wall's normal;
+    they set the tangent plane);
     points (m, 3) world node positions; bias (m) added to the fitted overlap; spacing (m) the
     node spacing h; sensitivity (>= m,) scratch for d delta / d d_a. Returns the number of
     contacts written.
@@ -220,9 +266,9 @@ def fitted_contacts(m, count, label, node_index, depth, gradients, points, band,
                 continue
             w = y * y
             weight += w
-            n0 += w * gradients[a, 0]
-            n1 += w * gradients[a, 1]
-            n2 += w * gradients[a, 2]
+            n0 += w * gradients[a, 3]
+            n1 += w * gradients[a, 4]
+            n2 += w * gradients[a, 5]
             r0 += w * points[a, 0]
             r1 += w * points[a, 1]
             r2 += w * points[a, 2]
@@ -262,8 +308,8 @@ def fitted_contacts(m, count, label, node_index, depth, gradients, points, band,
             sensitivity[a] = 0.0
         sensitivity[deepest] = 1.0
         # the fit takes over from the deepest node as the FIT_MIN_NODES-th heaviest node's
-        # weight grows to a quarter of the deepest one's (band^2), so delta stays continuous
-        share = min(1.0, 4.0 * heaviest[FIT_MIN_NODES - 1] / (band * band))
+        # weight grows to FIT_FULL_WEIGHT of the deepest one's (band^2), so delta stays continuous
+        share = min(1.0, heaviest[FIT_MIN_NODES - 1] / (FIT_FULL_WEIGHT * band * band))
         if share > 0.0:
             # weighted least squares of the depth d = c0 + c1 u + c2 v - c3 (u^2 + v^2) / 2
             for r in range(4):
@@ -329,7 +375,7 @@ def fitted_contacts(m, count, label, node_index, depth, gradients, points, band,
                 if share < 1.0:
                     a6 = holder[FIT_MIN_NODES - 1]
                     y6 = band - (depth[a6] - top)
-                    ds = 8.0 * y6 / (band * band) * (fitted - delta)
+                    ds = 2.0 * y6 / (FIT_FULL_WEIGHT * band * band) * (fitted - delta)
                     sensitivity[a6] += ds
                     if touching:
                         sensitivity[deepest] -= ds
@@ -380,14 +426,19 @@ def fitted_contacts(m, count, label, node_index, depth, gradients, points, band,
 
 
 @kernel
-def record_hit(m, k, phi, g0, g1, g2, p0, p1, p2, scratch_index, scratch_depth, scratch_normal, scratch_point):
-    """Store node k (phi < band, contact direction g (unit, out of the partner), world
-    position p) in scratch row m."""
+def record_hit(m, k, phi, g0, g1, g2, a0, a1, a2, p0, p1, p2, scratch_index, scratch_depth, scratch_normal,
+               scratch_point):
+    """Store node k (phi < band, world gradient g of the partner's phi, the node's contact
+    direction a (minus the node holder's world normal; a wall's normal), world position p)
+    in scratch row m."""
     scratch_index[m] = k
     scratch_depth[m] = phi
     scratch_normal[m, 0] = g0
     scratch_normal[m, 1] = g1
     scratch_normal[m, 2] = g2
+    scratch_normal[m, 3] = a0
+    scratch_normal[m, 4] = a1
+    scratch_normal[m, 5] = a2
     scratch_point[m, 0] = p0
     scratch_point[m, 1] = p1
     scratch_point[m, 2] = p2
@@ -434,22 +485,30 @@ def _node_hit(k, m, overflow, nodes, node_normals, transform, rn, rg, x_n, grid_
         phi = r - sphere_radius
         if phi >= band or r == 0.0:
             return m, overflow
+        h0, h1, h2 = b0 / r, b1 / r, b2 / r
     else:
         ok, phi = levelset.sample_phi(grid_values, grid_offset, nx, ny, nz,
                                       origin[0], origin[1], origin[2], spacing, b0, b1, b2)
         if not ok or phi >= band:
             return m, overflow
+        ok, phi, h0, h1, h2 = levelset.sample(grid_values, grid_offset, nx, ny, nz,
+                                              origin[0], origin[1], origin[2], spacing, b0, b1, b2)
     if m == scratch_index.shape[0]:
         return m, overflow + 1
-    # to the world, by R_n: the node and minus its normal (the contact direction at the apex)
+    # to the world: the gradient by R_g (|grad phi| ~ 1, unnormalised); the node and minus its
+    # normal (the contact direction at the apex) by R_n
+    g0 = rg[0] * h0 + rg[1] * h1 + rg[2] * h2
+    g1 = rg[3] * h0 + rg[4] * h1 + rg[5] * h2
+    g2 = rg[6] * h0 + rg[7] * h1 + rg[8] * h2
     c0, c1, c2 = node_normals[k, 0], node_normals[k, 1], node_normals[k, 2]
-    g0 = -(rn[0] * c0 + rn[1] * c1 + rn[2] * c2)
-    g1 = -(rn[3] * c0 + rn[4] * c1 + rn[5] * c2)
-    g2 = -(rn[6] * c0 + rn[7] * c1 + rn[8] * c2)
+    a0 = -(rn[0] * c0 + rn[1] * c1 + rn[2] * c2)
+    a1 = -(rn[3] * c0 + rn[4] * c1 + rn[5] * c2)
+    a2 = -(rn[6] * c0 + rn[7] * c1 + rn[8] * c2)
     p0 = x_n[0] + rn[0] * v0 + rn[1] * v1 + rn[2] * v2
     p1 = x_n[1] + rn[3] * v0 + rn[4] * v1 + rn[5] * v2
     p2 = x_n[2] + rn[6] * v0 + rn[7] * v1 + rn[8] * v2
-    record_hit(m, k, phi, g0, g1, g2, p0, p1, p2, scratch_index, scratch_depth, scratch_normal, scratch_point)
+    record_hit(m, k, phi, g0, g1, g2, a0, a1, a2, p0, p1, p2, scratch_index, scratch_depth, scratch_normal,
+               scratch_point)
     return m + 1, overflow
 
 

@@ -90,8 +90,8 @@ def _wall_node_hit(k, m, overflow, wall, x, rotation, nodes, band, scratch_index
         return m, overflow
     if m == scratch_index.shape[0]:
         return m, overflow + 1
-    narrowphase.record_hit(m, k, phi, g0, g1, g2, p0, p1, p2, scratch_index, scratch_depth, scratch_normal,
-                           scratch_point)
+    narrowphase.record_hit(m, k, phi, g0, g1, g2, g0, g1, g2, p0, p1, p2, scratch_index, scratch_depth,
+                           scratch_normal, scratch_point)
     return m + 1, overflow
 
 

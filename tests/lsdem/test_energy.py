@@ -145,14 +145,14 @@ def test_energy_conserved_with_a_few_level_set_bodies(templates):
 
 
 def test_energy_conserved_level_set_bodies_only(templates):
-    """12 level-set ellipsoids (300 nodes) in a 20 mm box, ~800 collisions, all of them
+    """12 level-set ellipsoids (300 nodes) in a 20 mm box, ~1000 collisions, all of them
     node-to-grid or node-to-plane."""
     sim = gas(templates, [1] * 12, 0.02, seed=3, material=FRICTIONLESS, dt=2e-6)
-    errors, starts = energy_run(sim, 0.6)
+    errors, starts = energy_run(sim, 0.75)
     drift = np.max(np.abs(errors))
-    print(f"\n12 level-set ellipsoids, dt 2e-6, 0.6 s: {starts} collisions, max |dE|/KE0 = {drift:.2e}, "
+    print(f"\n12 level-set ellipsoids, dt 2e-6, 0.75 s: {starts} collisions, max |dE|/KE0 = {drift:.2e}, "
           f"final {errors[-1]:+.2e}, overflow {sim.overflow}")
-    assert starts > 800
+    assert starts > 900
     assert drift < 5e-3
     assert sim.overflow == 0
 

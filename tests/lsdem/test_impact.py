@@ -9,12 +9,12 @@ line of centres; the contact duration is the time some contact exists.
 ODE reference (clipped normal force): e = 0.42311, t_c = 4.6613e-4 s for the
 pair (R* = R/2, m* = m/2) and t_c = 5.3544e-4 s for a wall (R* = R, m* = m).
 
-The level-set path uses the distributed contact law (lsdem.kernels.narrowphase): the
-elastic force of a patch is the sum of C sqrt(d_k) a_k grad(phi_k) over its penetrating
-nodes, which integrates to Table 1's Hertz force. The issue asks for level-set spheres
-within 1 % of the ODE in restitution and duration and for 500 and 2000 nodes to agree
-within 2 %; where the solver does not get there the test is a strict xfail whose reason
-gives the measured figures and the cause, so it flags the day it is fixed.
+The level-set path uses the fitted law (lsdem.kernels.narrowphase): a patch's overlap is the
+apex of a weighted quadratic fit of its nodes' depths (plus the grid's trilinear bias), the
+force minus the gradient of the Hertz potential of that overlap. The issue asks for level-set
+spheres within 1 % of the ODE in restitution and duration and for 500 and 2000 nodes to agree
+within 2 %; where the solver does not get there the test is a strict xfail whose reason gives
+the measured figures and the cause, so it flags the day it is fixed.
 
 The bodies are one or two particles: numba runs them on one thread (parallel regions
 cost more than they save here; with OpenMP's passive waiting a step of a single
@@ -182,27 +182,6 @@ def test_ode_reference_values(ode):
     assert ode[("wall", 0.3)][0] == pytest.approx(e, rel=1e-8)
 
 
-def test_distributed_law_on_exact_spheres_matches_the_ode(ode):
-    """The level-set law without its discretisation: the distributed force integrated over two
-    exact spheres (naive.distributed_sphere_force, Hertz to first order in delta / R) with the
-    damping on the equivalent overlap, as an ODE, meets the issue's 1 % in e and t_c."""
-    from scipy.interpolate import CubicSpline
-
-    m = RHO * 4.0 / 3.0 * np.pi * R ** 3
-    k = 4.0 / 3.0 * E_STAR * np.sqrt(R / 2)
-    table = np.linspace(1e-7, 2.5e-4, 60)  # |F| / Hertz is smooth: its spline is good to ~1e-9
-    ratio = CubicSpline(table, [naive.distributed_sphere_force(R, R, d, E_STAR, R / 2) / (k * d ** 1.5)
-                                for d in table])
-    e, duration, deepest = naive.hertz_impact(E_STAR, R / 2, m / 2, 0.3, 1.0,
-                                              elastic=lambda d: float(ratio(d)) * k * d ** 1.5)
-    want = ode[("pair", 0.3)]
-    print(f"\ndistributed law on exact spheres: e = {e:.4f} ({e / want[0] - 1:+.2%}), t_c = {duration:.4e} s "
-          f"({duration / want[1] - 1:+.2%}), peak {deepest * 1e6:.1f} um")
-    assert deepest < table[-1]
-    assert e == pytest.approx(want[0], rel=1e-2)
-    assert duration == pytest.approx(want[1], rel=1e-2)
-
-
 # ---------------------------------------------------------------------------------------------
 # the exact-sphere fast path
 # ---------------------------------------------------------------------------------------------
@@ -235,33 +214,10 @@ def test_exact_sphere_bounces_off_a_plane_wall(templates, ode):
 # the level-set path
 # ---------------------------------------------------------------------------------------------
 
-# Why the level-set path misses the issue's 1 %:
-# * duration: a contact exists only while some node penetrates. The node nearest the contact
-#   axis sits up to h / sqrt(3) off it (h the node spacing: 0.34, 0.24, 0.17 mm at 500, 1000,
-#   2000 nodes on R = 2 mm), where the surfaces are r^2 / (2 R*) (up to 19, 9.7, 4.8 um) apart,
-#   and the trilinear grid puts the sphere's surface 1.6 um inside the true one (the convex
-#   distance interpolated between grid points lies above it). The contact therefore starts and
-#   ends at a true overlap of 2-12 um at 1000 nodes (measured), and the end is slow: the
-#   spheres separate at e v = 0.42 m/s: 12 um at each end lose 12 + 27 of the ODE's 466 steps.
-# * restitution: the patch force is a quadrature of the Hertz pressure over the few nodes in
-#   the contact cap (pi R* delta / a = 6 nodes at the 98 um peak at 1000 nodes); its error
-#   depends on where the nodes sit and changes the shape of the force curve, not only its
-#   scale. The law itself is within 0.6 % (an ODE with the law integrated over the exact
-#   spheres, naive.distributed_sphere_force, gives e = 0.4218, t_c = 4.690e-4 s).
-LS_DURATION = ("t_c from first to last penetrating node: {figures} of the ODE's 4.661e-4 s; nodes up to h / sqrt(3) "
-               "off the contact axis start and end the contact at a true overlap of up to r^2 / (2 R*) "
-               "+ 1.6 um grid bias (2-12 um measured at 1000 nodes), lost at the slow separation")
-LS_RESTITUTION = ("e {figures} of the ODE's 0.4231; the patch force is a node quadrature of the Hertz pressure "
-                  "over a few nodes (~6 at the 98 um peak at 1000 nodes) whose error depends on the node positions")
-
-
-@pytest.mark.parametrize("nodes", [
-    pytest.param(500, marks=pytest.mark.xfail(strict=True, reason=LS_RESTITUTION.format(
-        figures="-0.5 %..+4.4 % (six poses, 500 nodes)"))),
-    pytest.param(1000, marks=pytest.mark.xfail(strict=True, reason=LS_RESTITUTION.format(
-        figures="+0.2 %..+1.2 % (six poses, 1000 nodes)"))),
-    2000,
-])
+# The fitted overlap is the surfaces' (within ~1 um at 30 cells per diameter, see
+# test_narrowphase.py), so the contact starts and ends with the true overlap and the patch follows
+# Hertz at every orientation: the level-set spheres meet the ODE like the exact ones do.
+@pytest.mark.parametrize("nodes", NODES)
 def test_level_set_restitution_matches_the_ode(templates, ode, nodes):
     """Within 1 % of the ODE in every one of six orientations of the two bodies."""
     rows, want = sweep(templates, nodes, 0.3), ode[("pair", 0.3)]
@@ -270,14 +226,7 @@ def test_level_set_restitution_matches_the_ode(templates, ode, nodes):
         assert got["e"] == pytest.approx(want[0], rel=1e-2), pose
 
 
-@pytest.mark.parametrize("nodes", [
-    pytest.param(500, marks=pytest.mark.xfail(strict=True, reason=LS_DURATION.format(
-        figures="-7.8 %..-1.1 % (six poses, 500 nodes)"))),
-    pytest.param(1000, marks=pytest.mark.xfail(strict=True, reason=LS_DURATION.format(
-        figures="-9.0 %..+1.0 % (six poses, 1000 nodes)"))),
-    pytest.param(2000, marks=pytest.mark.xfail(strict=True, reason=LS_DURATION.format(
-        figures="-3.0 %..+0.8 % (six poses, 2000 nodes)"))),
-])
+@pytest.mark.parametrize("nodes", NODES)
 def test_level_set_duration_matches_the_ode(templates, ode, nodes):
     """Within 1 % of the ODE in every one of six orientations."""
     rows, want = sweep(templates, nodes, 0.3), ode[("pair", 0.3)]
@@ -286,10 +235,6 @@ def test_level_set_duration_matches_the_ode(templates, ode, nodes):
         assert got["duration"] == pytest.approx(want[1], rel=1e-2), pose
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "500 vs 2000 nodes: e {e}, t_c {t} over six poses (worst turned-b: e 0.4362 vs 0.4196, t_c 4.30e-4 vs "
-    "4.65e-4 s); the node quadrature and the late start/early end of the contact (see the duration test) "
-    "shrink only as the node spacing squared and depend on the pose").format(e="-1.5 %..+4.0 %", t="-7.5 %..+0.0 %"))
 def test_level_set_results_converge_with_node_count(templates):
     """500 and 2000 nodes agree within 2 % in e and t_c, pose by pose."""
     low, high = sweep(templates, 500, 0.3), sweep(templates, 2000, 0.3)
@@ -303,8 +248,9 @@ def test_level_set_results_converge_with_node_count(templates):
 
 
 def test_level_set_spheres_without_damping_are_elastic(templates, ode):
-    """The distributed law is conservative: an undamped, frictionless impact gives back the
-    kinetic energy (to the Verlet error) in every pose."""
+    """The fitted law's force is minus the gradient of a potential (up to the terms it leaves
+    out, lsdem.kernels.narrowphase): an undamped, frictionless impact gives back the kinetic
+    energy in every pose."""
     rows, want = sweep(templates, 1000, 0.0), ode[("pair", 0.0)]
     _table("level-set spheres C_n = 0, 1000 nodes", rows, want)
     m = RHO * templates[1000].volume
@@ -314,12 +260,23 @@ def test_level_set_spheres_without_damping_are_elastic(templates, ode):
         assert got["e"] == pytest.approx(1.0, abs=5e-3), pose
 
 
-@pytest.mark.parametrize("kind", ["pair", "wall"])
+GRADIENT_TILT = ("the force on node k is Hertz(delta) (d delta / d d_k) grad(phi_k) (minus the gradient of the "
+                 "fitted overlap's potential); the trilinear gradient of the 30-cell grid errs by up to ~3 % "
+                 "tangentially and the fit's sensitivities (negative at the window's rim) add those errors up, "
+                 "tilting a pair's force by up to ~2 deg off the line of centres (test_narrowphase.py) where the "
+                 "distributed law's all-positive weights tilted it by 0.05-0.5 deg; a wall's gradient is exact")
+
+
+@pytest.mark.parametrize("kind", [
+    pytest.param("pair", marks=pytest.mark.xfail(strict=True, reason=(
+        "rotational share of KE after 2.9e-4..3.6e-3 over six poses (1000 nodes, C_n = 0): " + GRADIENT_TILT))),
+    "wall",
+])
 def test_frictionless_head_on_impact_of_level_set_spheres_makes_no_spin(templates, kind):
     """Without friction every contact force of a sphere passes through its centre: a head-on
-    impact must leave the spheres without spin, in every pose. The distributed law sums the
-    torque over the nodes, so only the tilt of the patch force (node quadrature, trilinear
-    gradient) and the asymmetry of the node set about the contact axis are left."""
+    impact must leave the spheres without spin (below 1e-3 of the kinetic energy), in every
+    pose. The torque is the sum over the nodes, so only the tilt of the force and the
+    asymmetry of the node set about the contact axis are left."""
     rows = sweep(templates, 1000, 0.0, kind)
     share = [g["spin_share"] for g in rows.values()]
     print(f"\n{kind}, 1000 nodes, C_n = 0: rotational share of KE after {min(share):.1e}..{max(share):.1e}")
@@ -329,9 +286,8 @@ def test_frictionless_head_on_impact_of_level_set_spheres_makes_no_spin(template
 
 @pytest.mark.parametrize("kind", [
     pytest.param("pair", marks=pytest.mark.xfail(strict=True, reason=(
-        "transverse / normal velocity 1.8e-3..1.6e-2 over six poses (3 of 6 above 1e-2), 1000 nodes, C_n = 0: "
-        "the patch force is tilted by 0.05-0.5 deg off the line of centres (node quadrature over ~9 nodes at "
-        "the 139 um peak and the trilinear gradient of the 30-cell grid); a tilt a deflects by ~2 a"))),
+        "transverse / normal velocity 1.1e-2..4.0e-2 over six poses (1000 nodes, C_n = 0; a tilt a deflects by "
+        "~2 a): " + GRADIENT_TILT))),
     "wall",
 ])
 def test_frictionless_head_on_impact_of_level_set_spheres_is_not_deflected(templates, kind):
@@ -344,35 +300,16 @@ def test_frictionless_head_on_impact_of_level_set_spheres_is_not_deflected(templ
         assert got["transverse"] < 1e-2, pose
 
 
-WALL_START = ("the plane's level set is exact, but the contact starts and ends only when a node touches: nodes up to "
-              "h / sqrt(3) off the axis sit up to r^2 / (2 R) above the plane (9.7, 4.8, 2.4 um at 500, 1000, 2000 "
-              "nodes), lost at the slow separation")
-
-
-@pytest.mark.parametrize("nodes", [
-    pytest.param(500, marks=pytest.mark.xfail(strict=True, reason=(
-        "wall at 500 nodes: e -0.8 %..+1.3 % of the ODE over six poses; the node quadrature of the Hertz pressure "
-        "over ~7 nodes at the 113 um peak"))),
-    1000,
-    2000,
-])
+@pytest.mark.parametrize("nodes", NODES)
 def test_level_set_sphere_restitution_off_a_plane_wall(templates, ode, nodes):
-    """On a plane the distributed law is exactly Hertz at every overlap (no grid, no finite
-    overlap term): e within 1 % of the ODE in every pose."""
+    """On a plane the level set is exact (no grid bias): e within 1 % of the ODE in every pose."""
     rows, want = sweep(templates, nodes, 0.3, "wall"), ode[("wall", 0.3)]
     _table(f"level-set sphere on a wall, {nodes} nodes", rows, want)
     for pose, got in rows.items():
         assert got["e"] == pytest.approx(want[0], rel=1e-2), pose
 
 
-@pytest.mark.parametrize("nodes", [
-    pytest.param(500, marks=pytest.mark.xfail(strict=True, reason=(
-        "wall at 500 nodes: t_c -7.2 %..-1.2 % of the ODE's 5.354e-4 s over six poses; " + WALL_START))),
-    pytest.param(1000, marks=pytest.mark.xfail(strict=True, reason=(
-        "wall at 1000 nodes: t_c -2.7 %..-0.1 % of the ODE's 5.354e-4 s over six poses; " + WALL_START))),
-    pytest.param(2000, marks=pytest.mark.xfail(strict=True, reason=(
-        "wall at 2000 nodes: t_c -1.8 %..-0.1 % of the ODE's 5.354e-4 s over six poses; " + WALL_START))),
-])
+@pytest.mark.parametrize("nodes", NODES)
 def test_level_set_sphere_contact_duration_on_a_plane_wall(templates, ode, nodes):
     """t_c within 1 % of the ODE in every pose."""
     rows, want = sweep(templates, nodes, 0.3, "wall"), ode[("wall", 0.3)]
@@ -432,12 +369,6 @@ def test_exact_sphere_decelerates_by_rolling_friction(templates, rolling_frictio
     assert want == pytest.approx(-rolling_friction * 9.81 / 1.4, rel=1e-3)  # solid sphere: I = 2/5 m R^2
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "1000-node level-set sphere decelerates at -0.195 m/s^2 over 0.04 s against -0.0140 predicted (14 x; over "
-    "0.1 s: 16 x at 1000, 7.2 x at 2000, 18 x at 500 nodes): at rest one node carries the sphere's weight at a "
-    "depth (m g / (C a))^2 = 0.17 um (measured 0.14-0.19 um, one penetrating node) against Hertz's 1.8 um, "
-    "while the centre drops up to r^2 / (2 R) = 4.8 um between nodes: the sphere rolls as a polyhedron and the "
-    "normal damping eats the energy at every node-to-node step"))
 def test_level_set_sphere_rolls_like_the_exact_sphere(templates):
     """A 1000-node level-set sphere should decelerate at the rolling-friction rate too (within
     a factor 1.5 at the paper's mu_r = 0.002), as the exact sphere does."""

@@ -1,12 +1,12 @@
 """Node-to-level-set contacts (lsdem.kernels.narrowphase, lsdem.kernels.walls) against the
-pure-Python distributed law of tests/naive.py, the law's physics (the gradient of a
-potential, Hertz for spheres, orientation independence), concave pairs with several
+pure-Python fitted law of tests/naive.py, the law's physics (the gradient of a potential,
+the true overlap of spheres, orientation independence), concave pairs with several
 contacts, and the normal mismatch between the two choices of node holder.
 
-The penetrating nodes the kernel found are read back from its scratch arrays (filled in
-node order, the first m slots) and compared with the naive search node by node; the
-contacts (equivalent overlap, normal, point, elastic force and torque per patch) are
-compared with ``naive.distributed_contacts`` to round-off.
+The nodes the kernel recorded (phi below the band) are read back from its scratch arrays
+(filled in node order, the first m slots) and compared with the naive search node by node;
+the contacts (overlap, normal, point, elastic force and torque per patch) are compared with
+``naive.fitted_contacts`` (whose derivatives are central differences) to ~1e-6.
 """
 
 import math
@@ -73,7 +73,7 @@ def r_star_of(tab, tn, tg):
 
 
 def _scratch():
-    return (np.full(CAPACITY, -1, np.int64), np.zeros(CAPACITY), np.zeros((CAPACITY, 3)), np.zeros((CAPACITY, 3)),
+    return (np.full(CAPACITY, -1, np.int64), np.zeros(CAPACITY), np.zeros((CAPACITY, 6)), np.zeros((CAPACITY, 3)),
             np.zeros(CAPACITY, np.int64), np.zeros(CAPACITY, np.int64), np.zeros(CAPACITY, np.int64),
             np.zeros(MP, np.int64), np.zeros(MP), np.zeros((MP, 3)), np.zeros((MP, 3)), np.zeros((MP, 3)),
             np.zeros((MP, 3)))
@@ -85,7 +85,8 @@ def _unpack(count, overflow, scratch, source):
     s_index, s_depth, s_grad, s_point, _, s_label, _, _, delta, normal, point, force, torque = scratch
     m = int(np.sum(s_index >= 0))
     return dict(count=count, overflow=overflow, nodes=source[s_index[:m]], depth=s_depth[:m].copy(),
-                grad=s_grad[:m].copy(), point=s_point[:m].copy(), label=s_label[:m].copy(),
+                grad=s_grad[:m, :3].copy(), direction=s_grad[:m, 3:].copy(), point=s_point[:m].copy(),
+                label=s_label[:m].copy(),
                 delta=delta[:count].copy(), contact_normal=normal[:count].copy(), contact_point=point[:count].copy(),
                 force=force[:count].copy(), torque=torque[:count].copy())
 
@@ -99,7 +100,7 @@ def kernel_pair(tab, tn, tg, x_n, q_n, x_g, q_g, e_star=E_STAR, r_star=None):
     r_star = r_star_of(tab, tn, tg) if r_star is None else r_star
     scratch = _scratch()
     count, overflow = narrowphase.levelset_pair(
-        tab.nodes, tab.node_areas, tab.node_offset[tn], tab.node_offset[tn + 1], tab.link[tn],
+        tab.nodes, tab.node_normals, tab.node_offset[tn], tab.node_offset[tn + 1], tab.link[tn],
         np.asarray(x_n, float), np.asarray(q_n, float), e_star, r_star, tab.is_sphere[tg], tab.radius[tg],
         tab.grid_values, tab.grid_offset[tg], *(int(d) for d in tab.grid_dims[tg]), tab.grid_origin[tg],
         tab.grid_spacing[tg], tab.bounding_radius[tg], np.asarray(x_g, float), np.asarray(q_g, float), *scratch)
@@ -110,7 +111,7 @@ def kernel_wall(tab, tn, wall, x, q, e_star=E_STAR):
     scratch = _scratch()
     count, overflow = wall_kernels.wall_contacts(
         np.asarray(wall, float), tab.is_sphere[tn], tab.radius[tn], tab.bounding_radius[tn], np.asarray(x, float),
-        np.asarray(q, float), tab.nodes, tab.node_areas, tab.node_offset[tn], tab.node_offset[tn + 1], tab.link[tn],
+        np.asarray(q, float), tab.nodes, tab.node_normals, tab.node_offset[tn], tab.node_offset[tn + 1], tab.link[tn],
         e_star, *scratch)
     return _unpack(count, overflow, scratch, tab.node_source)
 
@@ -123,15 +124,27 @@ def level_set(templates, tg, x_g, q_g):
     return naive.grid_phi(t.grid.values, t.grid.origin, t.grid.spacing, x_g, q_g)
 
 
+def pair_band(templates, tab, tn, tg, r_star):
+    t = templates[tg]
+    return naive.fit_band(tab.link[tn], r_star, math.inf if t.is_sphere else 1.5 * t.grid.spacing)
+
+
 def naive_pair(templates, tab, tn, tg, x_n, q_n, x_g, q_g, e_star=E_STAR, r_star=None):
     """The same search and law in plain Python."""
     r_star = r_star_of(tab, tn, tg) if r_star is None else r_star
-    t = templates[tn]
-    hits = naive.penetrating_nodes(t.nodes, x_n, q_n, level_set(templates, tg, x_g, q_g))
+    t, g = templates[tn], templates[tg]
+    band = pair_band(templates, tab, tn, tg, r_star)
+    hits = naive.banded_nodes(t.nodes, x_n, q_n, level_set(templates, tg, x_g, q_g), band, normals=t.node_normals)
+    bias = 0.0
+    if hits and not g.is_sphere:  # the grid's trilinear bias at the deepest node, in its frame
+        deepest = min(hits, key=lambda h: h[1])
+        bias = naive.interpolation_bias(g.grid.values, g.grid.origin, g.grid.spacing,
+                                        naive.quaternion_matrix(q_g).T @ (deepest[4] - np.asarray(x_g, float)))
     return dict(nodes=np.array([h[0] for h in hits], dtype=np.int64), depth=np.array([h[1] for h in hits]),
-                grad=np.array([h[2] for h in hits]).reshape(-1, 3), point=np.array([h[3] for h in hits]).reshape(-1, 3),
-                hits=hits, contacts=naive.distributed_contacts(hits, t.nodes, t.node_areas, tab.link[tn], x_n, e_star,
-                                                               r_star))
+                grad=np.array([h[2] for h in hits]).reshape(-1, 3),
+                direction=np.array([h[3] for h in hits]).reshape(-1, 3),
+                point=np.array([h[4] for h in hits]).reshape(-1, 3), hits=hits, band=band, bias=bias,
+                contacts=naive.fitted_contacts(hits, t.nodes, tab.link[tn], x_n, e_star, r_star, band, bias))
 
 
 def random_overlap(rng, tab, tn, tg, target, q_n=None, q_g=None, direction=None):
@@ -159,20 +172,21 @@ def random_overlap(rng, tab, tn, tg, target, q_n=None, q_g=None, direction=None)
 
 
 def assert_contacts_match(got, contacts):
-    """Kernel contacts against naive.distributed_contacts, to round-off. Contacts are
-    matched by their nodes (patch numbering follows the node order, which differs)."""
+    """Kernel contacts against naive.fitted_contacts. Contacts are matched by their overlap
+    (patches without overlap write no contact, so contact and patch numbers differ). The overlap
+    and point agree to round-off; force and torque to 1e-5 of |F| (the naive derivatives are
+    central differences of 1e-12 m)."""
     assert got["count"] == len(contacts)
     for want in contacts:
         matches = [c for c in range(got["count"])
-                   if sorted(got["nodes"][got["label"] == c].tolist()) == sorted(want["nodes"].tolist())]
-        assert len(matches) == 1, "a naive contact has no kernel contact with the same nodes"
+                   if got["delta"][c] == pytest.approx(want["delta"], rel=1e-9, abs=1e-15)]
+        assert len(matches) == 1, "a naive contact has no kernel contact with the same overlap"
         c = matches[0]
         scale = np.linalg.norm(want["force"])
-        assert got["force"][c] == pytest.approx(want["force"], rel=1e-12, abs=1e-12 * scale)
-        assert got["torque"][c] == pytest.approx(want["torque"], rel=1e-12, abs=1e-12 * scale * R)
-        assert got["delta"][c] == pytest.approx(want["delta"], rel=1e-12)
-        assert got["contact_normal"][c] == pytest.approx(want["normal"], abs=1e-12)
-        assert got["contact_point"][c] == pytest.approx(want["point"], abs=1e-12 * R)
+        assert got["force"][c] == pytest.approx(want["force"], abs=1e-5 * scale)
+        assert got["torque"][c] == pytest.approx(want["torque"], abs=1e-5 * scale * R)
+        assert got["contact_normal"][c] == pytest.approx(want["normal"], abs=1e-6)
+        assert got["contact_point"][c] == pytest.approx(want["point"], abs=1e-6 * R)  # along the normal
 
 
 # ---------------------------------------------------------------------------------------------
@@ -219,10 +233,10 @@ def test_direction_bins_skip_only_nodes_that_cannot_touch(table, rng):
                 out = scratch[8:]
                 if binned:
                     result = narrowphase.levelset_pair_binned(
-                        tab.nodes, tab.node_areas, tab.bins[tn], tab.bins[tn + 1], tab.bin_axis, tab.bin_angle,
+                        tab.nodes, tab.node_normals, tab.bins[tn], tab.bins[tn + 1], tab.bin_axis, tab.bin_angle,
                         tab.bin_nodes, tab.link[tn], x_n, q_n, 1e7, 1e-3, *grid, np.zeros(3), q_g, *scratch)
                 else:
-                    result = narrowphase.levelset_pair(tab.nodes, tab.node_areas, *node_range, tab.link[tn], x_n, q_n,
+                    result = narrowphase.levelset_pair(tab.nodes, tab.node_normals, *node_range, tab.link[tn], x_n, q_n,
                                                        1e7, 1e-3, *grid, np.zeros(3), q_g, *scratch)
                 outputs.append((result, [a[:result[0]].copy() for a in out]))
             (r0, o0), (r1, o1) = outputs
@@ -246,7 +260,7 @@ def _cached_pair(tab, tn, tg, x_n, q_n, q_g, cache, margin):
             *(int(d) for d in tab.grid_dims[tg]), tab.grid_origin[tg], tab.grid_spacing[tg], tab.bounding_radius[tg])
     scratch = _scratch()
     result = narrowphase.levelset_pair_cached(
-        tab.nodes, tab.node_areas, tab.bins[tn], tab.bins[tn + 1], tab.bin_axis, tab.bin_angle, tab.bin_nodes,
+        tab.nodes, tab.node_normals, tab.bins[tn], tab.bins[tn + 1], tab.bin_axis, tab.bin_angle, tab.bin_nodes,
         tab.bin_centre, tab.bin_radius, tab.link[tn], x_n, q_n, tab.bounding_radius[tn], margin, 1e7, 1e-3, *grid,
         np.zeros(3), q_g, *cache, *scratch)
     return result, [a[:result[0]].copy() for a in scratch[8:]]
@@ -257,7 +271,7 @@ def _binned_pair(tab, tn, tg, x_n, q_n, q_g):
             *(int(d) for d in tab.grid_dims[tg]), tab.grid_origin[tg], tab.grid_spacing[tg], tab.bounding_radius[tg])
     scratch = _scratch()
     result = narrowphase.levelset_pair_binned(
-        tab.nodes, tab.node_areas, tab.bins[tn], tab.bins[tn + 1], tab.bin_axis, tab.bin_angle, tab.bin_nodes,
+        tab.nodes, tab.node_normals, tab.bins[tn], tab.bins[tn + 1], tab.bin_axis, tab.bin_angle, tab.bin_nodes,
         tab.link[tn], x_n, q_n, 1e7, 1e-3, *grid, np.zeros(3), q_g, *scratch)
     return result, [a[:result[0]].copy() for a in scratch[8:]]
 
@@ -387,13 +401,13 @@ def test_cached_wall_candidates_give_the_full_result_along_a_trajectory(table, r
             before = cache[0].copy()
             scratch = _scratch()
             got = wall_kernels.wall_contacts_cached(
-                wall, tab.is_sphere[tn], tab.radius[tn], bound, x, q, tab.nodes, tab.node_areas, tab.bins[tn],
+                wall, tab.is_sphere[tn], tab.radius[tn], bound, x, q, tab.nodes, tab.node_normals, tab.bins[tn],
                 tab.bins[tn + 1], tab.bin_nodes, tab.bin_centre, tab.bin_radius, tab.link[tn], E_STAR, margin,
                 *cache, *scratch)
             got_out = [a[:got[0]].copy() for a in scratch[8:]]
             scratch = _scratch()
             want = wall_kernels.wall_contacts(
-                wall, tab.is_sphere[tn], tab.radius[tn], bound, x, q, tab.nodes, tab.node_areas,
+                wall, tab.is_sphere[tn], tab.radius[tn], bound, x, q, tab.nodes, tab.node_normals,
                 tab.node_offset[tn], tab.node_offset[tn + 1], tab.link[tn], E_STAR, *scratch)
             want_out = [a[:want[0]].copy() for a in scratch[8:]]
             assert got == want and all(np.array_equal(a, b) for a, b in zip(got_out, want_out)), (tn, step)
@@ -440,11 +454,11 @@ def test_bin_centres_and_radii_cover_their_nodes(table):
 
 
 # ---------------------------------------------------------------------------------------------
-# levelset_pair and wall_contacts against the naive distributed law
+# levelset_pair and wall_contacts against the naive fitted law
 # ---------------------------------------------------------------------------------------------
 
 @pytest.mark.parametrize("tn, tg", [(0, 1), (1, 0), (2, 1), (3, 2), (1, 4)])
-def test_levelset_pair_matches_naive_distributed_law(table, rng, tn, tg):
+def test_levelset_pair_matches_naive_fitted_law(table, rng, tn, tg):
     templates, tab = table
     compared = 0
     for target in (2e-5, 8e-5, 2e-4, 5e-4):
@@ -453,18 +467,20 @@ def test_levelset_pair_matches_naive_distributed_law(table, rng, tn, tg):
             got = kernel_pair(tab, tn, tg, x_n, q_n, x_g, q_g)
             want = naive_pair(templates, tab, tn, tg, x_n, q_n, x_g, q_g)
             assert got["overflow"] == 0 and got["count"] >= 1
-            # the same penetrating nodes (up to nodes within round-off of the surface)
+            # the same nodes below the band (up to nodes within round-off of its edge)
             mine, theirs = set(got["nodes"].tolist()), set(want["nodes"].tolist())
             phi = level_set(templates, tg, x_g, q_g)
             rn = naive.quaternion_matrix(q_n)
             for k in mine ^ theirs:
                 value, _ = phi(x_n + rn @ templates[tn].nodes[k])
-                assert value is not None and abs(value) < 1e-15, f"node {k} found by only one search (phi={value})"
+                assert value is not None and abs(value - want["band"]) < 1e-15, \
+                    f"node {k} found by only one search (phi={value})"
             common = sorted(mine & theirs)
             ik = [got["nodes"].tolist().index(k) for k in common]
             iw = [want["nodes"].tolist().index(k) for k in common]
             assert got["depth"][ik] == pytest.approx(want["depth"][iw], abs=1e-12 * R)
             assert got["grad"][ik] == pytest.approx(want["grad"][iw], abs=1e-11)
+            assert got["direction"][ik] == pytest.approx(want["direction"][iw], abs=1e-12)
             assert got["point"][ik] == pytest.approx(want["point"][iw], abs=1e-15)
             if mine == theirs:
                 assert_contacts_match(got, want["contacts"])
@@ -473,7 +489,7 @@ def test_levelset_pair_matches_naive_distributed_law(table, rng, tn, tg):
 
 
 @pytest.mark.parametrize("kind", ["plane", "cylinder"])
-def test_wall_contacts_match_naive_distributed_law(table, rng, kind):
+def test_wall_contacts_match_naive_fitted_law(table, rng, kind):
     """A level-set body (lumpy SH, LS sphere) against a static plane and the drum cylinder:
     R* is the particle's radius (a wall is flat)."""
     templates, tab = table
@@ -505,10 +521,10 @@ def test_wall_contacts_match_naive_distributed_law(table, rng, kind):
                     far = mid
             x = place(near)
             got = kernel_wall(tab, tn, wall, x, q)
-            hits = naive.penetrating_nodes(t.nodes, x, q, phi)
+            band = naive.fit_band(tab.link[tn], t.equivalent_radius)
+            hits = naive.banded_nodes(t.nodes, x, q, phi, band)
             assert sorted(got["nodes"].tolist()) == [h[0] for h in hits]
-            contacts = naive.distributed_contacts(hits, t.nodes, t.node_areas, tab.link[tn], x, E_STAR,
-                                                  t.equivalent_radius)
+            contacts = naive.fitted_contacts(hits, t.nodes, tab.link[tn], x, E_STAR, t.equivalent_radius, band, 0.0)
             assert_contacts_match(got, contacts)
 
 
@@ -534,13 +550,15 @@ def test_separated_pair_has_no_contact(table, rng):
 
 
 def test_exact_sphere_grid_holder_is_analytic(table, rng):
-    """A sphere grid holder uses phi = |x - c| - R exactly: depths and (unit) gradients of every node."""
+    """A sphere grid holder uses phi = |x - c| - R exactly: depths and (unit) gradients of every
+    node below the band."""
     templates, tab = table
     x_n, q_n, x_g, q_g = random_overlap(rng, tab, 1, 4, 1e-4)
     got = kernel_pair(tab, 1, 4, x_n, q_n, x_g, q_g)
     world = x_n + templates[1].nodes @ naive.quaternion_matrix(q_n).T
     r = np.linalg.norm(world - x_g, axis=1)
-    inside = np.nonzero(r < 1.5e-3)[0]
+    band = naive.fit_band(tab.link[1], r_star_of(tab, 1, 4))
+    inside = np.nonzero(r - 1.5e-3 < band)[0]
     assert sorted(got["nodes"].tolist()) == inside.tolist()
     assert got["depth"] == pytest.approx(r[got["nodes"]] - 1.5e-3, abs=1e-18)
     expected = (world[got["nodes"]] - x_g) / r[got["nodes"], None]
@@ -548,7 +566,7 @@ def test_exact_sphere_grid_holder_is_analytic(table, rng):
 
 
 # ---------------------------------------------------------------------------------------------
-# the distributed law: a conservative force, Hertz for spheres
+# the fitted law: a conservative force, the true overlap of spheres
 # ---------------------------------------------------------------------------------------------
 
 def _turn(q, axis, angle):
@@ -560,21 +578,21 @@ def _turn(q, axis, angle):
 @pytest.mark.parametrize("tn, tg", [(0, 1), (2, 1), (3, 3), (1, 4)])
 def test_force_and_torque_are_minus_the_gradient_of_the_potential(table, rng, tn, tg):
     """The elastic force on the node holder is -dU/dx_n and its torque about x_n is -dU/dtheta,
-    U = sum_k a_k (2/3) C d_k^1.5 (naive.distributed_potential), by central differences:
-    moving the node holder by h = 0.1 nm (turning it by h / R), far below a grid cell, so the
-    trilinear pieces do not change."""
+    U = sum over its contacts of 8/15 E* sqrt(R*) delta^2.5 with delta the naive fitted overlap
+    (naive.fitted_contacts), by central differences: moving the node holder by h = 0.1 nm
+    (turning it by h / R), far below a grid cell, so the trilinear pieces do not change. The
+    law leaves out the weights' tilt of the tangent plane and the drift of the grid bias: the
+    force is held to 1e-3 of |F| and the torque to 1e-3 |F| R."""
     templates, tab = table
-    t = templates[tn]
     r_star = r_star_of(tab, tn, tg)
     for target in (3e-5, 2e-4):
         x_n, q_n, x_g, q_g = random_overlap(rng, tab, tn, tg, target)
         got = kernel_pair(tab, tn, tg, x_n, q_n, x_g, q_g)
         force, torque = got["force"].sum(axis=0), got["torque"].sum(axis=0)
-        phi = level_set(templates, tg, x_g, q_g)
 
         def energy(x, q):
-            return naive.distributed_potential(naive.penetrating_nodes(t.nodes, x, q, phi), t.node_areas, E_STAR,
-                                               r_star)
+            contacts = naive_pair(templates, tab, tn, tg, x, q, x_g, q_g)["contacts"]
+            return sum(8.0 / 15.0 * E_STAR * math.sqrt(r_star) * c["delta"] ** 2.5 for c in contacts)
 
         h = 1e-10
         grad_x = np.array([(energy(x_n + h * e, q_n) - energy(x_n - h * e, q_n)) / (2 * h) for e in np.eye(3)])
@@ -582,27 +600,10 @@ def test_force_and_torque_are_minus_the_gradient_of_the_potential(table, rng, tn
         grad_t = np.array([(energy(x_n, _turn(q_n, e, a)) - energy(x_n, _turn(q_n, e, -a))) / (2 * a)
                            for e in np.eye(3)])
         size = np.linalg.norm(force)
-        assert -grad_x == pytest.approx(force, abs=1e-6 * size)
-        assert -grad_t == pytest.approx(torque, abs=1e-6 * size * R)
-
-
-def _sphere_pair_forces(tab, tn, tg, overlap, poses, rng):
-    """Total elastic force of node holder tn on grid holder tg, two spheres of radius 1.5 mm at a
-    true overlap ``overlap`` (centre distance 3 mm - overlap), random orientations and
-    directions. Returns |F| / Hertz and the angle (deg) of F from the line of centres."""
-    ratio, angle = [], []
-    r_star = 0.75e-3
-    hertz = 4.0 / 3.0 * E_STAR * math.sqrt(r_star) * overlap ** 1.5
-    for _ in range(poses):
-        d = rng.normal(size=3)
-        d /= np.linalg.norm(d)
-        q = Rotation.random(2, random_state=rng.integers(2**31)).as_quat(scalar_first=True)
-        x_g = rng.uniform(-1e-3, 1e-3, 3)
-        got = kernel_pair(tab, tn, tg, x_g + (3e-3 - overlap) * d, q[0], x_g, q[1], r_star=r_star)
-        f = got["force"].sum(axis=0)
-        ratio.append(np.linalg.norm(f) / hertz)
-        angle.append(np.degrees(np.arccos(np.clip(f @ d / max(np.linalg.norm(f), 1e-300), -1, 1))))
-    return np.array(ratio), np.array(angle)
+        print(f"\n{tn} on {tg} at {target * 1e6:.0f} um: |F + dU/dx| / |F| = {np.linalg.norm(force + grad_x) / size:.1e}, "
+              f"|T + dU/dtheta| / (|F| R) = {np.linalg.norm(torque + grad_t) / (size * R):.1e}")
+        assert -grad_x == pytest.approx(force, abs=1e-3 * size)
+        assert -grad_t == pytest.approx(torque, abs=1e-3 * size * R)
 
 
 def test_area_shares_sum_to_the_surface_area(table):
@@ -610,27 +611,6 @@ def test_area_shares_sum_to_the_surface_area(table):
     for t in templates[:4]:
         assert t.node_areas.sum() == pytest.approx(t.surface_area, rel=1e-12)
         assert np.all(t.node_areas > 0)
-
-
-def test_distributed_law_on_exact_geometry_is_hertz_to_first_order():
-    """The law integrated over exact spheres (naive.distributed_sphere_force): a sphere on a
-    plane gets Table 1's Hertz force at every overlap; a sphere pair only to first order in
-    delta / R: |F| / Hertz = 1 - c delta / R with c ~ 0.3 for equal spheres, 2.2 % low at the
-    139 um peak of test_impact's undamped 1 m/s collision of 2 mm spheres."""
-    r = 2e-3
-    for delta in (1e-6, 1e-5, 1.39e-4, 5e-4):
-        plane = naive.distributed_sphere_force(r, np.inf, delta, E_STAR, r)
-        assert plane == pytest.approx(4.0 / 3.0 * E_STAR * math.sqrt(r) * delta ** 1.5, rel=1e-9)
-    slope = {}
-    for delta in (1e-6, 1e-5, 1.39e-4):
-        hertz = 4.0 / 3.0 * E_STAR * math.sqrt(r / 2) * delta ** 1.5
-        ratio = naive.distributed_sphere_force(r, r, delta, E_STAR, r / 2) / hertz
-        slope[delta] = (1.0 - ratio) / (delta / r)
-        print(f"\nequal 2 mm spheres, delta {delta * 1e6:.0f} um: distributed / Hertz = {ratio:.5f} "
-              f"(1 - {slope[delta]:.3f} delta/R)")
-    assert slope[1e-6] == pytest.approx(slope[1e-5], rel=0.05)  # first order: a constant slope
-    assert 0.1 < slope[1e-6] < 0.5
-    assert 1.0 - slope[1.39e-4] * 1.39e-4 / r == pytest.approx(0.978, abs=1e-3)
 
 
 def _grid_bias(template, rng, count=4000):
@@ -642,30 +622,56 @@ def _grid_bias(template, rng, count=4000):
     return float(np.mean(phi))
 
 
-@pytest.mark.parametrize("overlap", [3e-5, 1.04e-4, 3e-4], ids=["30um", "104um", "300um"])
-@pytest.mark.parametrize("tg", [4, 3], ids=["exact-grid", "level-set-grid"])
-def test_level_set_sphere_force_is_the_distributed_law(table, rng, tg, overlap):
-    """800-node level-set sphere nodes against the exact sphere (only the node quadrature errs)
-    and against the level-set sphere's own grid (30 cells per diameter), 60 random poses.
-
-    A uniformly random rotation puts every node uniformly on the sphere, so the mean over poses
-    of sum_k a_k f(x_k) is the surface integral: the mean force must be the law integrated over
-    the exact geometry (naive.distributed_sphere_force) within 4 standard errors, with the
-    overlap reduced by the grid's mean phi on the true surface for the level-set grid. 104 um is
-    the peak of test_impact.py's undamped 1 m/s impact scaled to these spheres (139 um x 0.75)."""
+def test_interpolation_bias_is_the_mean_trilinear_error_on_a_sphere(table, rng):
+    """levelset.interpolation_bias (h^2 / 12 lap(phi)) at points of a level-set sphere's true
+    surface averages to the grid's measured mean phi there (~1.5 um at 30 cells per diameter),
+    within 10 %, and matches naive.interpolation_bias point by point."""
     templates, tab = table
-    ratio, angle = _sphere_pair_forces(tab, 3, tg, overlap, 60, rng)
-    bias = 0.0 if tg == 4 else _grid_bias(templates[3], rng)
-    hertz = 4.0 / 3.0 * E_STAR * math.sqrt(0.75e-3) * overlap ** 1.5
-    law = naive.distributed_sphere_force(1.5e-3, 1.5e-3, overlap - bias, E_STAR, 0.75e-3) / hertz
-    error = ratio.std(ddof=1) / math.sqrt(len(ratio))
-    per_node = templates[3].surface_area / len(templates[3].nodes)
-    print(f"\nLS sphere nodes on {'exact sphere' if tg == 4 else 'LS grid'} at {overlap * 1e6:.0f} um "
-          f"({math.pi * 0.75e-3 * overlap / per_node:.1f} nodes in the cap, grid bias {bias * 1e6:.2f} um): "
-          f"|F|/Hertz mean {ratio.mean():.4f} +- {error:.4f}, std {ratio.std():.4f}, range {ratio.min():.3f}.."
-          f"{ratio.max():.3f}; the law on the exact geometry {law:.4f}; angle from the line of centres mean "
-          f"{angle.mean():.2f} deg, max {angle.max():.2f}")
-    assert ratio.mean() == pytest.approx(law, abs=4 * error)
+    t = templates[3]
+    u = rng.normal(size=(2000, 3))
+    u /= np.linalg.norm(u, axis=1)[:, None]
+    points = u * t.equivalent_radius
+    got = np.array([ls_kernel.interpolation_bias(tab.grid_values, tab.grid_offset[3],
+                                                 *(int(d) for d in tab.grid_dims[3]), *tab.grid_origin[3],
+                                                 tab.grid_spacing[3], *p) for p in points])
+    want = np.array([naive.interpolation_bias(t.grid.values, t.grid.origin, t.grid.spacing, p) for p in points[:50]])
+    np.testing.assert_allclose(got[:50], want, rtol=1e-12, atol=1e-18)
+    measured = _grid_bias(t, rng)
+    print(f"\nLS sphere grid: mean trilinear phi on the surface {measured * 1e6:.3f} um, mean estimate "
+          f"{got.mean() * 1e6:.3f} um (h^2 / (6 R) = {t.grid.spacing ** 2 / (6 * 1.5e-3) * 1e6:.3f} um)")
+    assert got.mean() == pytest.approx(measured, rel=0.1)
+
+
+@pytest.mark.parametrize("overlap", [3e-6, 3e-5, 1.04e-4, 3e-4], ids=["3um", "30um", "104um", "300um"])
+@pytest.mark.parametrize("tg", [4, 3], ids=["exact-grid", "level-set-grid"])
+def test_level_set_sphere_overlap_is_the_true_overlap(table, rng, tg, overlap):
+    """800-node level-set sphere nodes against the exact sphere and against the level-set
+    sphere's own grid (30 cells per diameter), 40 random poses: the fitted overlap is the
+    spheres' true overlap (3 mm - centre distance) within 1 um at every overlap from 3 to
+    300 um (a node sits up to (h / sqrt(3))^2 / (2 R*) = 13 um above the contact axis here,
+    which the deepest node of the paper's law misses) and the force is Hertz's within 1.5 % of
+    it and within 1 deg of the line of centres."""
+    templates, tab = table
+    r_star = 0.75e-3
+    errors, ratio, angle = [], [], []
+    for _ in range(40):
+        d = rng.normal(size=3)
+        d /= np.linalg.norm(d)
+        q = Rotation.random(2, random_state=rng.integers(2**31)).as_quat(scalar_first=True)
+        x_g = rng.uniform(-1e-3, 1e-3, 3)
+        got = kernel_pair(tab, 3, tg, x_g + (3e-3 - overlap) * d, q[0], x_g, q[1], r_star=r_star)
+        assert got["count"] == 1
+        errors.append(got["delta"][0] - overlap)
+        f = got["force"][0]
+        ratio.append(np.linalg.norm(f) / (4.0 / 3.0 * E_STAR * math.sqrt(r_star) * overlap ** 1.5))
+        angle.append(np.degrees(np.arccos(np.clip(f @ d / np.linalg.norm(f), -1, 1))))
+    errors, ratio, angle = np.array(errors), np.array(ratio), np.array(angle)
+    print(f"\nLS sphere nodes on {'exact sphere' if tg == 4 else 'LS grid'} at {overlap * 1e6:.0f} um: fitted - true "
+          f"{errors.min() * 1e6:+.2f}..{errors.max() * 1e6:+.2f} um, |F|/Hertz(true) {ratio.min():.4f}..{ratio.max():.4f}, "
+          f"angle from the line of centres max {angle.max():.2f} deg")
+    assert np.abs(errors).max() < 1e-6
+    assert np.abs(ratio - 1).max() < 0.015 + 1.5 * 1e-6 / overlap
+    assert angle.max() < 1.0
 
 
 # ---------------------------------------------------------------------------------------------
@@ -822,13 +828,16 @@ def test_level_set_sphere_normal_against_line_of_centres(table, rng, target):
 # helpers the kernel relies on
 # ---------------------------------------------------------------------------------------------
 
-def test_group_patches_matches_connected_components(rng):
-    """Random clusters of points: patch count, labels and deepest member per patch as the naive BFS."""
-    for trial in range(20):
+def test_group_patches_matches_naive_peak_patches(rng):
+    """Random clusters of points with depths both sides of phi = 0: patches, labels and deepest
+    member per patch as naive.peak_patches (grown from depth maxima, merged only through
+    penetrating nodes); chains of nodes outside the partner join nothing."""
+    merged_through_band = 0
+    for trial in range(40):
         centres = rng.uniform(-1, 1, (rng.integers(1, 7), 3))
         pts = np.concatenate([c + 0.05 * rng.normal(size=(rng.integers(1, 15), 3)) for c in centres])
         m = len(pts)
-        depth = -rng.uniform(0.0, 1.0, m)
+        depth = rng.uniform(-1.0, 0.3, m)  # phi: some nodes only within the band
         index = np.arange(m, dtype=np.int64)
         parent = np.zeros(m, np.int64)
         label = np.zeros(m, np.int64)
@@ -836,16 +845,17 @@ def test_group_patches_matches_connected_components(rng):
         deepest = np.zeros(MP, np.int64)
         link = 0.12
         count = narrowphase.group_patches(m, index, depth, pts, link, parent, label, patch, deepest)
-        patches = naive.connected_patches(pts, link)
-        if len(patches) > MP:  # only the deepest MAX_PATCHES patches are kept, in their order
+        patches = naive.peak_patches(pts, depth, link)
+        merged_through_band += len(patches) > len(naive.connected_patches(pts, link))
+        if len(patches) > MP:  # only the deepest MAX_PATCHES patches are kept
             rank = sorted(range(len(patches)), key=lambda p: (min(depth[patches[p]]), p))
             patches = [patches[p] for p in sorted(rank[:MP])]
         assert count == len(patches)
-        assert deepest[:count].tolist() == [p[int(np.argmin(depth[p]))] for p in patches]
-        want = np.full(m, -1)
-        for c, p in enumerate(patches):
-            want[p] = c
-        assert label[:m].tolist() == want.tolist()
+        got = {frozenset(np.nonzero(label[:m] == c)[0].tolist()): int(deepest[c]) for c in range(count)}
+        want = {frozenset(p): p[int(np.argmin(depth[p]))] for p in patches}
+        assert got == want
+        assert np.all((label[:m] >= 0) | ~np.isin(np.arange(m), np.concatenate(patches)))
+    assert merged_through_band > 5  # the band splits what plain connectivity would join
 
 
 def test_rotate_matches_naive_matrix(rng):
