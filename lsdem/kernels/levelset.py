@@ -113,3 +113,48 @@ def interpolation_bias(values, offset, nx, ny, nz, ox, oy, oz, spacing, x, y, z)
                 wc = tz if c else 1.0 - tz
                 total += wa * wb * wc * _corner_laplacian(values, offset, nx, ny, nz, i + a, j + b, k + c)
     return total / 12.0
+
+
+@kernel
+def _catmull_rom(t):
+    """Catmull-Rom weights of the 4 grid points i-1 .. i+2 at fraction t of cell i, and their derivatives."""
+    t2 = t * t
+    t3 = t2 * t
+    return ((-t3 + 2.0 * t2 - t) * 0.5, (3.0 * t3 - 5.0 * t2 + 2.0) * 0.5, (-3.0 * t3 + 4.0 * t2 + t) * 0.5,
+            (t3 - t2) * 0.5, (-3.0 * t2 + 4.0 * t - 1.0) * 0.5, (9.0 * t2 - 10.0 * t) * 0.5,
+            (-9.0 * t2 + 8.0 * t + 1.0) * 0.5, (3.0 * t2 - 2.0 * t) * 0.5)
+
+
+@kernel
+def sample_cubic(values, offset, nx, ny, nz, ox, oy, oz, spacing, x, y, z):
+    """phi and grad(phi) by tricubic (Catmull-Rom) interpolation: C1, with the exact value at the
+    grid points and third-order accuracy, where trilinear phi is only C0 with a gradient off by
+    O(h) curvature. Grid points beyond the border repeat the border. Returns (inside_grid, phi,
+    gx, gy, gz) like ``sample``."""
+    fx = (x - ox) / spacing
+    fy = (y - oy) / spacing
+    fz = (z - oz) / spacing
+    if fx < 0.0 or fy < 0.0 or fz < 0.0 or fx > nx - 1 or fy > ny - 1 or fz > nz - 1:
+        return False, 0.0, 0.0, 0.0, 0.0
+    i = min(int(fx), nx - 2)
+    j = min(int(fy), ny - 2)
+    k = min(int(fz), nz - 2)
+    wx = _catmull_rom(fx - i)
+    wy = _catmull_rom(fy - j)
+    wz = _catmull_rom(fz - k)
+    phi = gx = gy = gz = 0.0
+    for a in range(4):
+        ia = min(max(i - 1 + a, 0), nx - 1)
+        for b in range(4):
+            jb = min(max(j - 1 + b, 0), ny - 1)
+            row = offset + (ia * ny + jb) * nz
+            pz = dz = 0.0
+            for c in range(4):
+                v = values[row + min(max(k - 1 + c, 0), nz - 1)]
+                pz += wz[c] * v
+                dz += wz[4 + c] * v
+            phi += wx[a] * wy[b] * pz
+            gx += wx[4 + a] * wy[b] * pz
+            gy += wx[a] * wy[4 + b] * pz
+            gz += wx[a] * wy[b] * dz
+    return True, phi, gx / spacing, gy / spacing, gz / spacing

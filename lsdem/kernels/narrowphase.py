@@ -177,6 +177,10 @@ FIT_REACH = 1.24
 those within 2 node spacings of the contact axis."""
 
 
+WINDOW = 0.9
+"""The fit's window reaches WINDOW band above the deepest node: nodes are recorded by trilinear
+phi < band but weighed by tricubic phi, which differ by ~h^2 / (8 R) (a few um), far less than
+the 0.1 band margin, so no node enters the window with a weight."""
 FIT_MIN_NODES = 6
 """A patch's overlap is fitted once it has this many nodes in its window (4 unknowns, 2 spare)."""
 FIT_FULL_WEIGHT = 0.05
@@ -261,7 +265,7 @@ def fitted_contacts(m, count, label, node_index, depth, gradients, points, band,
             heaviest[r] = 0.0
             holder[r] = -1
         for a in range(m):
-            y = band - (depth[a] - top)
+            y = WINDOW * band - (depth[a] - top)
             if label[a] != c or y <= 0.0:
                 continue
             w = y * y
@@ -309,7 +313,7 @@ def fitted_contacts(m, count, label, node_index, depth, gradients, points, band,
         sensitivity[deepest] = 1.0
         # the fit takes over from the deepest node as the FIT_MIN_NODES-th heaviest node's
         # weight grows to FIT_FULL_WEIGHT of the deepest one's (band^2), so delta stays continuous
-        share = min(1.0, heaviest[FIT_MIN_NODES - 1] / (FIT_FULL_WEIGHT * band * band))
+        share = min(1.0, heaviest[FIT_MIN_NODES - 1] / (FIT_FULL_WEIGHT * (WINDOW * band) ** 2))
         if share > 0.0:
             # weighted least squares of the depth d = c0 + c1 u + c2 v - c3 (u^2 + v^2) / 2
             for r in range(4):
@@ -317,7 +321,7 @@ def fitted_contacts(m, count, label, node_index, depth, gradients, points, band,
                     gram[r, e] = 0.0
                 system[r, 4] = 0.0
             for a in range(m):
-                y = band - (depth[a] - top)
+                y = WINDOW * band - (depth[a] - top)
                 if label[a] != c or y <= 0.0:
                     continue
                 w = y * y
@@ -358,7 +362,7 @@ def fitted_contacts(m, count, label, node_index, depth, gradients, points, band,
                 if free and _solve4(system):
                     through_top = 0.0
                     for a in range(m):
-                        y = band - (depth[a] - top)
+                        y = WINDOW * band - (depth[a] - top)
                         if label[a] != c or y <= 0.0:
                             continue
                         q0 = points[a, 0] - r0
@@ -374,8 +378,8 @@ def fitted_contacts(m, count, label, node_index, depth, gradients, points, band,
                 # the blend's own dependence on the sixth node's weight
                 if share < 1.0:
                     a6 = holder[FIT_MIN_NODES - 1]
-                    y6 = band - (depth[a6] - top)
-                    ds = 2.0 * y6 / (FIT_FULL_WEIGHT * band * band) * (fitted - delta)
+                    y6 = WINDOW * band - (depth[a6] - top)
+                    ds = 2.0 * y6 / (FIT_FULL_WEIGHT * (WINDOW * band) ** 2) * (fitted - delta)
                     sensitivity[a6] += ds
                     if touching:
                         sensitivity[deepest] -= ds
@@ -491,8 +495,10 @@ def _node_hit(k, m, overflow, nodes, node_normals, transform, rn, rg, x_n, grid_
                                       origin[0], origin[1], origin[2], spacing, b0, b1, b2)
         if not ok or phi >= band:
             return m, overflow
-        ok, phi, h0, h1, h2 = levelset.sample(grid_values, grid_offset, nx, ny, nz,
-                                              origin[0], origin[1], origin[2], spacing, b0, b1, b2)
+        # the node's depth and force direction from the tricubic phi (smooth, no interpolation
+        # bias); trilinear phi only chose it, and the window stays WINDOW band clear of that choice
+        ok, phi, h0, h1, h2 = levelset.sample_cubic(grid_values, grid_offset, nx, ny, nz,
+                                                    origin[0], origin[1], origin[2], spacing, b0, b1, b2)
     if m == scratch_index.shape[0]:
         return m, overflow + 1
     # to the world: the gradient by R_g (|grad phi| ~ 1, unnormalised); the node and minus its
@@ -572,8 +578,7 @@ def levelset_pair_binned(nodes, node_normals, bin_lo, bin_hi, bin_axis, bin_angl
             m, overflow = _node_hit(k, m, overflow, nodes, node_normals, transform, rn, rg, x_n, grid_is_sphere, sphere_radius,
                                     grid_values, grid_offset, nx, ny, nz, origin, spacing, bound2, band,
                                     scratch_index, scratch_depth, scratch_normal, scratch_point)
-    bias = grid_bias(m, scratch_index, scratch_depth, nodes, transform, grid_is_sphere, grid_values, grid_offset,
-                     nx, ny, nz, origin, spacing)
+    bias = 0.0
     return contacts_of_hits(m, overflow, nodes, link, x_n, e_star, r_star, band, bias, scratch_index, scratch_depth,
                             scratch_normal, scratch_point, scratch_parent, scratch_label, scratch_patch, deepest,
                             out_delta, out_normal, out_point, out_force, out_torque)
@@ -757,8 +762,7 @@ def levelset_pair_cached(nodes, node_normals, bin_lo, bin_hi, bin_axis, bin_angl
             m, overflow = _node_hit(first + cache_nodes[a], m, overflow, nodes, node_normals, transform, rn, rg, x_n,
                                     grid_is_sphere, sphere_radius, grid_values, grid_offset, nx, ny, nz, origin,
                                     spacing, bound2, band, scratch_index, scratch_depth, scratch_normal, scratch_point)
-    bias = grid_bias(m, scratch_index, scratch_depth, nodes, transform, grid_is_sphere, grid_values, grid_offset,
-                     nx, ny, nz, origin, spacing)
+    bias = 0.0
     return contacts_of_hits(m, overflow, nodes, link, x_n, e_star, r_star, band, bias, scratch_index, scratch_depth,
                             scratch_normal, scratch_point, scratch_parent, scratch_label, scratch_patch, deepest,
                             out_delta, out_normal, out_point, out_force, out_torque)
