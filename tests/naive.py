@@ -248,15 +248,46 @@ def trilinear(values, origin, spacing, point):
     return phi, grad / spacing
 
 
-def grid_phi(values, origin, spacing, x_g, q_g):
+def tricubic(values, origin, spacing, point):
+    """phi and grad phi at one point by Catmull-Rom interpolation over the 4 x 4 x 4 grid points
+    around its cell (indices beyond the border repeat the border). (None, None) outside."""
+    local = (np.asarray(point, dtype=float) - np.asarray(origin, dtype=float)) / spacing
+    shape = values.shape
+    if np.any(local < 0) or np.any(local > np.array(shape) - 1):
+        return None, None
+    cell = [min(int(math.floor(local[a])), shape[a] - 2) for a in range(3)]
+
+    def weights(t):  # Catmull-Rom: (w, dw/dt) for offsets -1, 0, 1, 2
+        return ([0.5 * (-t ** 3 + 2 * t ** 2 - t), 0.5 * (3 * t ** 3 - 5 * t ** 2 + 2), 0.5 * (-3 * t ** 3 + 4 * t ** 2 + t),
+                 0.5 * (t ** 3 - t ** 2)],
+                [0.5 * (-3 * t ** 2 + 4 * t - 1), 0.5 * (9 * t ** 2 - 10 * t), 0.5 * (-9 * t ** 2 + 8 * t + 1),
+                 0.5 * (3 * t ** 2 - 2 * t)])
+
+    w = [weights(local[a] - cell[a]) for a in range(3)]
+    phi = 0.0
+    grad = np.zeros(3)
+    for a in range(4):
+        for b in range(4):
+            for c in range(4):
+                idx = [min(max(cell[d] - 1 + o, 0), shape[d] - 1) for d, o in enumerate((a, b, c))]
+                v = values[idx[0], idx[1], idx[2]]
+                phi += v * w[0][0][a] * w[1][0][b] * w[2][0][c]
+                grad[0] += v * w[0][1][a] * w[1][0][b] * w[2][0][c]
+                grad[1] += v * w[0][0][a] * w[1][1][b] * w[2][0][c]
+                grad[2] += v * w[0][0][a] * w[1][0][b] * w[2][1][c]
+    return phi, grad / spacing
+
+
+def grid_phi(values, origin, spacing, x_g, q_g, interpolate=None):
     """phi(world point) -> (phi, world grad phi) of a template grid (values (nx, ny, nz)) held
     by a body at x_g, q_g: the point is mapped into the body frame, sampled by ``trilinear``
     and the gradient turned back to the world frame (not normalised). (None, None) outside."""
     rg = quaternion_matrix(q_g)
     x_g = np.asarray(x_g, float)
+    interpolate = trilinear if interpolate is None else interpolate
 
     def phi(world):
-        value, grad = trilinear(values, origin, spacing, rg.T @ (world - x_g))
+        value, grad = interpolate(values, origin, spacing, rg.T @ (world - x_g))
         return (None, None) if value is None else (value, rg @ grad)
 
     return phi
@@ -362,22 +393,27 @@ def peak_patches(points, phi, link):
 MAX_PATCHES = 4  # contacts kept per pair, the deepest patches (lsdem.kernels.narrowphase.MAX_PATCHES)
 
 
-def banded_nodes(nodes, x_n, q_n, phi, band, normals=None):
+def banded_nodes(nodes, x_n, q_n, phi, band, normals=None, value=None):
     """The nodes of a node holder (body frame ``nodes``, pose x_n, q_n) at which the other body's
     level set ``phi`` (one of the ``*_phi`` functions above) is below ``band``.
 
     Returns a list of (node index, phi, world grad phi (3,), contact direction (3,), world node
     position (3,)); the contact direction is minus the node holder's own world normal when
-    ``normals`` (K, 3) are given (a pair), else the level set's gradient (a wall)."""
+    ``normals`` (K, 3) are given (a pair), else the level set's gradient (a wall). ``value``:
+    another level set that gives the recorded phi and gradient (a grid's tricubic phi, while
+    ``phi`` (trilinear) chooses the nodes)."""
     rn = quaternion_matrix(q_n)
     x_n = np.asarray(x_n, float)
     out = []
     for k, node in enumerate(np.asarray(nodes, dtype=float)):
         world = x_n + rn @ node
-        value, grad = phi(world)
-        if value is None or not value < band:
+        chosen, grad = phi(world)
+        if chosen is None or not chosen < band:
             continue
-        out.append((k, value, grad, grad if normals is None else -(rn @ np.asarray(normals[k], float)), world))
+        depth = chosen
+        if value is not None:
+            depth, grad = value(world)
+        out.append((k, depth, grad, grad if normals is None else -(rn @ np.asarray(normals[k], float)), world))
     return out
 
 
@@ -397,14 +433,15 @@ def interpolation_bias(values, origin, spacing, point):
     return 0.0 if value is None else value / 12.0
 
 
-def fitted_overlap(depth, normals, points, band, h, r_star, min_nodes=6, full_weight=0.05, frame=None):
+def fitted_overlap(depth, normals, points, band, h, r_star, min_nodes=6, full_weight=0.05, frame=None, window=0.9):
     """The fitted overlap of one patch and its apex, from plain arrays: depth (M,) d_k = -phi_k,
     normals (M, 3) contact directions (they set the plane), points (M, 3) world positions; ``band`` (m), node
     spacing h (m). Returns (delta, centre, plane (3, 2), normal of the plane, apex (2,) in
     units of h, mean depth of the window).
 
     The window holds the nodes less than ``band`` shallower than the deepest (than d = 0
-    before any node is inside), weights w = y^2, y = band - (top - d_k), top = max(d_max, 0):
+    before any node is inside), weights w = y^2, y = window band - (top - d_k),
+    top = max(d_max, 0):
     - a tangent plane at the weighted centre c, normal to the weighted mean direction (any
       in-plane axes: the fit is isotropic);
     - the weighted least-squares fit d = c0 + c1 u + c2 v - c3 (u^2 + v^2) / 2 over the plane
@@ -419,9 +456,11 @@ def fitted_overlap(depth, normals, points, band, h, r_star, min_nodes=6, full_we
     depth, normals, points = (np.asarray(a, dtype=float) for a in (depth, normals, points))
     deepest = int(np.argmax(depth))
     top = max(depth[deepest], 0.0)
-    y = band - (top - depth)
+    y = window * band - (top - depth)
     inside = y > 0
     w = np.where(inside, y, 0.0) ** 2
+    if not w.any():  # no node within the window: no contact
+        return -math.inf, None, None, None, None, None
     mean_normal = (w[:, None] * normals).sum(axis=0)
     mean_normal /= np.linalg.norm(mean_normal)
     centre = (w[:, None] * points).sum(axis=0) / w.sum()
@@ -433,7 +472,7 @@ def fitted_overlap(depth, normals, points, band, h, r_star, min_nodes=6, full_we
     uv = (points - centre) @ plane / h
     delta, apex = depth[deepest], uv[deepest]
     heavy = np.sort(w)[::-1]
-    share = min(1.0, heavy[min_nodes - 1] / (full_weight * band ** 2)) if len(w) >= min_nodes else 0.0
+    share = min(1.0, heavy[min_nodes - 1] / (full_weight * (window * band) ** 2)) if len(w) >= min_nodes else 0.0
     design = np.column_stack([np.ones(len(w)), uv, -0.5 * (uv ** 2).sum(axis=1)])
     root = np.sqrt(w)
     if share > 0 and np.linalg.matrix_rank(design * root[:, None]) == 4:

@@ -134,12 +134,11 @@ def naive_pair(templates, tab, tn, tg, x_n, q_n, x_g, q_g, e_star=E_STAR, r_star
     r_star = r_star_of(tab, tn, tg) if r_star is None else r_star
     t, g = templates[tn], templates[tg]
     band = pair_band(templates, tab, tn, tg, r_star)
-    hits = naive.banded_nodes(t.nodes, x_n, q_n, level_set(templates, tg, x_g, q_g), band, normals=t.node_normals)
+    value = None if g.is_sphere else naive.grid_phi(g.grid.values, g.grid.origin, g.grid.spacing, x_g, q_g,
+                                                    interpolate=naive.tricubic)
+    hits = naive.banded_nodes(t.nodes, x_n, q_n, level_set(templates, tg, x_g, q_g), band, normals=t.node_normals,
+                              value=value)
     bias = 0.0
-    if hits and not g.is_sphere:  # the grid's trilinear bias at the deepest node, in its frame
-        deepest = min(hits, key=lambda h: h[1])
-        bias = naive.interpolation_bias(g.grid.values, g.grid.origin, g.grid.spacing,
-                                        naive.quaternion_matrix(q_g).T @ (deepest[4] - np.asarray(x_g, float)))
     return dict(nodes=np.array([h[0] for h in hits], dtype=np.int64), depth=np.array([h[1] for h in hits]),
                 grad=np.array([h[2] for h in hits]).reshape(-1, 3),
                 direction=np.array([h[3] for h in hits]).reshape(-1, 3),
