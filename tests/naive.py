@@ -496,8 +496,8 @@ def fitted_contacts(hits, body_nodes, link, x_n, e_star, r_star, band, bias, max
     ``max_patches`` only the patches with the deepest nodes are kept. Per patch the overlap is
     ``fitted_overlap`` + ``bias`` (no contact if <= 0). The elastic force is minus the gradient
     of the Hertz potential 8/15 E* sqrt(R*) delta^2.5, node by node: with s_k = d delta / d d_k
-    (here by central differences of ``fitted_overlap`` with its plane held, as the kernel's
-    derivatives hold it) and g_k the level set's gradient there,
+    (here by central differences of ``fitted_overlap``, the plane moving with the weights) and
+    g_k the level set's gradient there,
     f_k = 4/3 E* sqrt(R*) delta^1.5 s_k g_k, F = sum f_k, T = sum (p_k - x_n) x f_k, normal
     F / |F|, point = c + h apex + (mean depth - delta / 2) normal.
 
@@ -530,8 +530,8 @@ def fitted_contacts(hits, body_nodes, link, x_n, e_star, r_star, band, bias, max
             up, down = d.copy(), d.copy()
             up[k] += step
             down[k] -= step
-            sensitivity[k] = (fitted_overlap(up, a, p, band, h, r_star, frame=(centre, plane))[0]
-                              - fitted_overlap(down, a, p, band, h, r_star, frame=(centre, plane))[0]) / (2 * step)
+            sensitivity[k] = (fitted_overlap(up, a, p, band, h, r_star)[0]
+                              - fitted_overlap(down, a, p, band, h, r_star)[0]) / (2 * step)
         f_k = hertz * delta ** 1.5 * sensitivity[:, None] * g
         force = f_k.sum(axis=0)
         normal = force / np.linalg.norm(force)

@@ -361,6 +361,10 @@ def fitted_contacts(m, count, label, node_index, depth, gradients, points, band,
                     system[r, 4] = xs[r]
                 if free and _solve4(system):
                     through_top = 0.0
+                    # the plane's dependence on the weights: delta moves with a node's plane coordinates
+                    # by beta = w (residual z - (z . x) c) . dx/d(u, v) (envelope of the fit); the centre
+                    # shifts them all (sum of beta, 0 for an inner apex), the tilt by -height / h
+                    b0 = b1 = s0 = s1 = 0.0
                     for a in range(m):
                         y = WINDOW * band - (depth[a] - top)
                         if label[a] != c or y <= 0.0:
@@ -368,11 +372,39 @@ def fitted_contacts(m, count, label, node_index, depth, gradients, points, band,
                         q0 = points[a, 0] - r0
                         q1 = points[a, 1] - r1
                         q2 = points[a, 2] - r2
-                        x = _basis((q0 * e0 + q1 * e1 + q2 * e2) / spacing, (q0 * f0 + q1 * f1 + q2 * f2) / spacing)
+                        u = (q0 * e0 + q1 * e1 + q2 * e2) / spacing
+                        v = (q0 * f0 + q1 * f1 + q2 * f2) / spacing
+                        x = _basis(u, v)
                         zx = system[0, 4] * x[0] + system[1, 4] * x[1] + system[2, 4] * x[2] + system[3, 4] * x[3]
                         residual = -depth[a] - (c0 * x[0] + c1 * x[1] + c2 * x[2] + c3 * x[3])
                         sensitivity[a] = share * zx * (y * y + 2.0 * y * residual)
                         through_top -= zx * 2.0 * y * residual
+                        w = y * y
+                        g1 = w * (residual * system[1, 4] - zx * c1)
+                        g2 = w * (residual * system[2, 4] - zx * c2)
+                        g3 = w * (residual * system[3, 4] - zx * c3)
+                        beta_u = g1 - g3 * u
+                        beta_v = g2 - g3 * v
+                        height = q0 * n0 + q1 * n1 + q2 * n2
+                        b0 += height * beta_u
+                        b1 += height * beta_v
+                        s0 += beta_u
+                        s1 += beta_v
+                    for a in range(m):
+                        y = WINDOW * band - (depth[a] - top)
+                        if label[a] != c or y <= 0.0:
+                            continue
+                        q0 = points[a, 0] - r0
+                        q1 = points[a, 1] - r1
+                        q2 = points[a, 2] - r2
+                        ae = gradients[a, 3] * e0 + gradients[a, 4] * e1 + gradients[a, 5] * e2
+                        af = gradients[a, 3] * f0 + gradients[a, 4] * f1 + gradients[a, 5] * f2
+                        # d delta / d w_a through the plane's tilt and centre
+                        dw = (-(b0 * ae + b1 * af) / (spacing * norm)
+                              - (s0 * (q0 * e0 + q1 * e1 + q2 * e2) + s1 * (q0 * f0 + q1 * f1 + q2 * f2))
+                              / (spacing * weight))
+                        sensitivity[a] += share * 2.0 * y * dw
+                        through_top -= 2.0 * y * dw
                     sensitivity[deepest] += 1.0 - share + (share * through_top if touching else 0.0)
                 # else: held at a bound that moves with the deepest node (sensitivity there 1)
                 # the blend's own dependence on the sixth node's weight

@@ -579,9 +579,7 @@ def test_force_and_torque_are_minus_the_gradient_of_the_potential(table, rng, tn
     """The elastic force on the node holder is -dU/dx_n and its torque about x_n is -dU/dtheta,
     U = sum over its contacts of 8/15 E* sqrt(R*) delta^2.5 with delta the naive fitted overlap
     (naive.fitted_contacts), by central differences: moving the node holder by h = 0.1 nm
-    (turning it by h / R), far below a grid cell, so the trilinear pieces do not change. The
-    law leaves out the weights' tilt of the tangent plane and the drift of the grid bias: the
-    force is held to 1e-3 of |F| and the torque to 1e-3 |F| R."""
+    (turning it by h / R), far below a grid cell."""
     templates, tab = table
     r_star = r_star_of(tab, tn, tg)
     for target in (3e-5, 2e-4):
@@ -601,8 +599,8 @@ def test_force_and_torque_are_minus_the_gradient_of_the_potential(table, rng, tn
         size = np.linalg.norm(force)
         print(f"\n{tn} on {tg} at {target * 1e6:.0f} um: |F + dU/dx| / |F| = {np.linalg.norm(force + grad_x) / size:.1e}, "
               f"|T + dU/dtheta| / (|F| R) = {np.linalg.norm(torque + grad_t) / (size * R):.1e}")
-        assert -grad_x == pytest.approx(force, abs=1e-3 * size)
-        assert -grad_t == pytest.approx(torque, abs=1e-3 * size * R)
+        assert -grad_x == pytest.approx(force, abs=1e-6 * size)
+        assert -grad_t == pytest.approx(torque, abs=1e-6 * size * R)
 
 
 def test_area_shares_sum_to_the_surface_area(table):
