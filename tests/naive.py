@@ -433,7 +433,7 @@ def interpolation_bias(values, origin, spacing, point):
     return 0.0 if value is None else value / 12.0
 
 
-def fitted_overlap(depth, normals, points, band, h, r_star, min_nodes=6, full_weight=0.05, frame=None, window=0.9):
+def fitted_overlap(depth, normals, points, band, h, r_star, min_nodes=6, full_weight=0.011, frame=None, window=0.9):
     """The fitted overlap of one patch and its apex, from plain arrays: depth (M,) d_k = -phi_k,
     normals (M, 3) contact directions (they set the plane), points (M, 3) world positions; ``band`` (m), node
     spacing h (m). Returns (delta, centre, plane (3, 2), normal of the plane, apex (2,) in
@@ -458,7 +458,7 @@ def fitted_overlap(depth, normals, points, band, h, r_star, min_nodes=6, full_we
     top = max(depth[deepest], 0.0)
     y = window * band - (top - depth)
     inside = y > 0
-    w = np.where(inside, y, 0.0) ** 2
+    w = np.where(inside, y, 0.0) ** 3
     if not w.any():  # no node within the window: no contact
         return -math.inf, None, None, None, None, None
     mean_normal = (w[:, None] * normals).sum(axis=0)
@@ -472,7 +472,7 @@ def fitted_overlap(depth, normals, points, band, h, r_star, min_nodes=6, full_we
     uv = (points - centre) @ plane / h
     delta, apex = depth[deepest], uv[deepest]
     heavy = np.sort(w)[::-1]
-    share = min(1.0, heavy[min_nodes - 1] / (full_weight * (window * band) ** 2)) if len(w) >= min_nodes else 0.0
+    share = min(1.0, heavy[min_nodes - 1] / (full_weight * (window * band) ** 3)) if len(w) >= min_nodes else 0.0
     design = np.column_stack([np.ones(len(w)), uv, -0.5 * (uv ** 2).sum(axis=1)])
     root = np.sqrt(w)
     if share > 0 and np.linalg.matrix_rank(design * root[:, None]) == 4:

@@ -183,7 +183,7 @@ phi < band but weighed by tricubic phi, which differ by ~h^2 / (8 R) (a few um),
 the 0.1 band margin, so no node enters the window with a weight."""
 FIT_MIN_NODES = 6
 """A patch's overlap is fitted once it has this many nodes in its window (4 unknowns, 2 spare)."""
-FIT_FULL_WEIGHT = 0.05
+FIT_FULL_WEIGHT = 0.011
 """The fit takes over from the deepest node as the FIT_MIN_NODES-th heaviest weight grows from 0
 to this share of the deepest node's (band^2): a node 0.22 band inside the window's edge."""
 
@@ -268,7 +268,7 @@ def fitted_contacts(m, count, label, node_index, depth, gradients, points, band,
             y = WINDOW * band - (depth[a] - top)
             if label[a] != c or y <= 0.0:
                 continue
-            w = y * y
+            w = y * y * y
             weight += w
             n0 += w * gradients[a, 3]
             n1 += w * gradients[a, 4]
@@ -313,7 +313,7 @@ def fitted_contacts(m, count, label, node_index, depth, gradients, points, band,
         sensitivity[deepest] = 1.0
         # the fit takes over from the deepest node as the FIT_MIN_NODES-th heaviest node's
         # weight grows to FIT_FULL_WEIGHT of the deepest one's (band^2), so delta stays continuous
-        share = min(1.0, heaviest[FIT_MIN_NODES - 1] / (FIT_FULL_WEIGHT * (WINDOW * band) ** 2))
+        share = min(1.0, heaviest[FIT_MIN_NODES - 1] / (FIT_FULL_WEIGHT * (WINDOW * band) ** 3))
         if share > 0.0:
             # weighted least squares of the depth d = c0 + c1 u + c2 v - c3 (u^2 + v^2) / 2
             for r in range(4):
@@ -324,7 +324,7 @@ def fitted_contacts(m, count, label, node_index, depth, gradients, points, band,
                 y = WINDOW * band - (depth[a] - top)
                 if label[a] != c or y <= 0.0:
                     continue
-                w = y * y
+                w = y * y * y
                 q0 = points[a, 0] - r0
                 q1 = points[a, 1] - r1
                 q2 = points[a, 2] - r2
@@ -377,9 +377,9 @@ def fitted_contacts(m, count, label, node_index, depth, gradients, points, band,
                         x = _basis(u, v)
                         zx = system[0, 4] * x[0] + system[1, 4] * x[1] + system[2, 4] * x[2] + system[3, 4] * x[3]
                         residual = -depth[a] - (c0 * x[0] + c1 * x[1] + c2 * x[2] + c3 * x[3])
-                        sensitivity[a] = share * zx * (y * y + 2.0 * y * residual)
-                        through_top -= zx * 2.0 * y * residual
-                        w = y * y
+                        sensitivity[a] = share * zx * (y * y * y + 3.0 * y * y * residual)
+                        through_top -= zx * 3.0 * y * y * residual
+                        w = y * y * y
                         g1 = w * (residual * system[1, 4] - zx * c1)
                         g2 = w * (residual * system[2, 4] - zx * c2)
                         g3 = w * (residual * system[3, 4] - zx * c3)
@@ -403,15 +403,15 @@ def fitted_contacts(m, count, label, node_index, depth, gradients, points, band,
                         dw = (-(b0 * ae + b1 * af) / (spacing * norm)
                               - (s0 * (q0 * e0 + q1 * e1 + q2 * e2) + s1 * (q0 * f0 + q1 * f1 + q2 * f2))
                               / (spacing * weight))
-                        sensitivity[a] += share * 2.0 * y * dw
-                        through_top -= 2.0 * y * dw
+                        sensitivity[a] += share * 3.0 * y * y * dw
+                        through_top -= 3.0 * y * y * dw
                     sensitivity[deepest] += 1.0 - share + (share * through_top if touching else 0.0)
                 # else: held at a bound that moves with the deepest node (sensitivity there 1)
                 # the blend's own dependence on the sixth node's weight
                 if share < 1.0:
                     a6 = holder[FIT_MIN_NODES - 1]
                     y6 = WINDOW * band - (depth[a6] - top)
-                    ds = 2.0 * y6 / (FIT_FULL_WEIGHT * (WINDOW * band) ** 2) * (fitted - delta)
+                    ds = 3.0 * y6 * y6 / (FIT_FULL_WEIGHT * (WINDOW * band) ** 3) * (fitted - delta)
                     sensitivity[a6] += ds
                     if touching:
                         sensitivity[deepest] -= ds

@@ -14,7 +14,7 @@ apex of a weighted quadratic fit of its nodes' depths (plus the grid's trilinear
 force minus the gradient of the Hertz potential of that overlap. The issue asks for level-set
 spheres within 1 % of the ODE in restitution and duration and for 500 and 2000 nodes to agree
 within 2 %; where the solver does not get there the test is a strict xfail whose reason gives
-the measured figures and the cause, so it flags the day it is fixed.
+the measured figures and the cause, so it flags the day it is fixed (none is left).
 
 The bodies are one or two particles: numba runs them on one thread (parallel regions
 cost more than they save here; with OpenMP's passive waiting a step of a single
@@ -260,18 +260,7 @@ def test_level_set_spheres_without_damping_are_elastic(templates, ode):
         assert got["e"] == pytest.approx(1.0, abs=5e-3), pose
 
 
-GRADIENT_TILT = ("the force on node k is Hertz(delta) (d delta / d d_k) grad(phi_k) (minus the gradient of the "
-                 "fitted overlap's potential); the trilinear gradient of the 30-cell grid errs by up to ~3 % "
-                 "tangentially and the fit's sensitivities (negative at the window's rim) add those errors up, "
-                 "tilting a pair's force by up to ~2 deg off the line of centres (test_narrowphase.py) where the "
-                 "distributed law's all-positive weights tilted it by 0.05-0.5 deg; a wall's gradient is exact")
-
-
-@pytest.mark.parametrize("kind", [
-    pytest.param("pair", marks=pytest.mark.xfail(strict=True, reason=(
-        "rotational share of KE after 2.9e-4..3.6e-3 over six poses (1000 nodes, C_n = 0): " + GRADIENT_TILT))),
-    "wall",
-])
+@pytest.mark.parametrize("kind", ["pair", "wall"])
 def test_frictionless_head_on_impact_of_level_set_spheres_makes_no_spin(templates, kind):
     """Without friction every contact force of a sphere passes through its centre: a head-on
     impact must leave the spheres without spin (below 1e-3 of the kinetic energy), in every
@@ -284,15 +273,11 @@ def test_frictionless_head_on_impact_of_level_set_spheres_makes_no_spin(template
         assert got["spin_share"] < 1e-3, pose
 
 
-@pytest.mark.parametrize("kind", [
-    pytest.param("pair", marks=pytest.mark.xfail(strict=True, reason=(
-        "transverse / normal velocity 1.1e-2..4.0e-2 over six poses (1000 nodes, C_n = 0; a tilt a deflects by "
-        "~2 a): " + GRADIENT_TILT))),
-    "wall",
-])
+@pytest.mark.parametrize("kind", ["pair", "wall"])
 def test_frictionless_head_on_impact_of_level_set_spheres_is_not_deflected(templates, kind):
     """No sideways velocity after a frictionless head-on impact (below 1 % of the normal
-    velocity) in every pose. A wall's gradient is the exact plane normal: none at all."""
+    velocity) in every pose. A wall's gradient is the exact plane normal: none at all; a pair's
+    force follows the tricubic gradient of the grid."""
     rows = sweep(templates, 1000, 0.0, kind)
     transverse = [g["transverse"] for g in rows.values()]
     print(f"\n{kind}, 1000 nodes, C_n = 0: transverse/normal velocity {min(transverse):.1e}..{max(transverse):.1e}")
