@@ -291,9 +291,13 @@ def test_ellipsoid_lands_and_rests_flat_in_yade_and_lsdem(floor_runs):
     triangle (h_n the node spacing) across the 2.5 mm cross-section radius (~2 %), less the Hertz
     overlap under its weight (~4 um) and the grid's bias: [b - s - 10 um, b + 1 um]. Flat: the
     long axis within h_n / rho of horizontal, rho = c^2 / b = 10 mm the radius of curvature along it
-    (one node facet). Both at rest (speed below 1 mm/s after 1.2 s).
-    Measured: landing 21.2 ms in both (t0 20.3 ms); rest height YADE 2.467 mm, lsdem 2.473 mm; long
-    axis 0.035 vs 0.0003 (sine of its tilt).
+    (one node facet). Both at rest (speed below 1 mm/s) after 3 s. Lying on its side the spheroid
+    rocks along its length (on the radius rho) and rolls about its circular cross-section; without
+    slip only rolling friction stops that, at a ~ mu_r r g / (1.4 b) ~ 0.018 m/s^2 (r = 3.15 mm the
+    volume-equivalent radius the law uses): lsdem, from ~0.03 m/s at 0.6 s, rests near 2.2 s. YADE's
+    contact on the deepest node stops it at once (the node polytope's own rolling resistance).
+    Measured: landing 21.2 ms in both (t0 20.3 ms); rest height YADE 2.467 mm, lsdem 2.471 mm; long
+    axis -0.035 vs -0.012 (sine of its tilt); final speed 2.0e-5 and 3.4e-6 m/s.
     """
     import numpy as np
 
