@@ -83,11 +83,11 @@ def _find(parent, a):
 
 
 @kernel
-def group_patches(m, node_index, depth, body_nodes, link, parent, label, patch_deepest, deepest):
+def group_patches(m, points, depth, link, parent, label, patch_deepest, deepest):
     """Group m recorded nodes into patches; return the number kept (<= MAX_PATCHES).
 
-    node_index (>= m,) global node indices; depth (>= m,) phi values (< band);
-    body_nodes (K, 3) node positions in the node holder's body frame; link (m)
+    points (>= m, 3) the nodes' positions (any one frame of the node holder: the world's, so
+    that they are the contiguous scratch rows); depth (>= m,) phi values (< band); link (m)
     the grouping distance; parent, label, patch_deepest (>= m,) int scratch.
 
     A patch grows from a local maximum of the depth: nodes are taken deepest
@@ -115,14 +115,13 @@ def group_patches(m, node_index, depth, body_nodes, link, parent, label, patch_d
         patch_deepest[label[i]] = i  # rank by depth
     for i in range(1, m):
         a = label[i]
-        pa = body_nodes[node_index[a]]
+        x0, x1, x2 = points[a, 0], points[a, 1], points[a, 2]
         joined = False
         for j in range(i):
             b = label[j]
-            pb = body_nodes[node_index[b]]
-            d0 = pa[0] - pb[0]
-            d1 = pa[1] - pb[1]
-            d2 = pa[2] - pb[2]
+            d0 = x0 - points[b, 0]
+            d1 = x1 - points[b, 1]
+            d2 = x2 - points[b, 2]
             if d0 * d0 + d1 * d1 + d2 * d2 >= link2:
                 continue
             rb = _find(parent, b)
@@ -188,6 +187,10 @@ FIT_FULL_WEIGHT = 0.011
 to this share of the deepest node's (band^2): a node 0.22 band inside the window's edge."""
 
 
+FIT_WORK = 36 + FIT_MIN_NODES
+"""Floats of scratch ``fitted_contacts`` needs: the 4 x 4 Gram matrix, a 4 x 5 system, the heaviest weights."""
+
+
 @kernel
 def fit_band(link, r_star, cap):
     """How far outside the partner (phi, m) a node still takes part in its patch's fit."""
@@ -233,7 +236,7 @@ def _basis(u, v):
 
 @kernel
 def fitted_contacts(m, count, label, node_index, depth, gradients, points, band, bias, spacing, x_n, e_star, r_star,
-                    sensitivity, out_delta, out_normal, out_point, out_force, out_torque):
+                    sensitivity, work, holder, out_delta, out_normal, out_point, out_force, out_torque):
     """One contact per patch whose fitted overlap is positive (the law of the module docstring).
 
     m recorded nodes (phi = depth[a] < band) in ``count`` patches (label[a]); gradients (m, 6):
@@ -241,14 +244,14 @@ def fitted_contacts(m, count, label, node_index, depth, gradients, points, band,
     and the node's contact direction (3:6: minus the node holder's world normal, a wall's normal;
     they set the tangent plane);
     points (m, 3) world node positions; bias (m) added to the fitted overlap; spacing (m) the
-    node spacing h; sensitivity (>= m,) scratch for d delta / d d_a. Returns the number of
+    node spacing h; sensitivity (>= m,) scratch for d delta / d d_a; work (>= FIT_WORK,) float and
+    holder (>= FIT_MIN_NODES,) int scratch (no allocation per call). Returns the number of
     contacts written.
     """
     hertz = 4.0 / 3.0 * e_star * np.sqrt(r_star)
-    gram = np.empty((4, 4))
-    system = np.empty((4, 5))
-    heaviest = np.empty(FIT_MIN_NODES)
-    holder = np.empty(FIT_MIN_NODES, np.int64)
+    gram = work[:16].reshape((4, 4))
+    system = work[16:36].reshape((4, 5))
+    heaviest = work[36:36 + FIT_MIN_NODES]
     kept = 0
     for c in range(count):
         deepest = -1
@@ -624,11 +627,13 @@ def contacts_of_hits(m, overflow, nodes, link, x_n, e_star, r_star, band, bias, 
     bias (m) is added to every depth (``grid_bias``). Returns (count, overflow)."""
     if m == 0:
         return 0, overflow
-    count = group_patches(m, scratch_index, scratch_depth, nodes, link, scratch_parent, scratch_label,
-                          scratch_patch, deepest)
+    count = group_patches(m, scratch_point, scratch_depth, link, scratch_parent, scratch_label, scratch_patch,
+                          deepest)
+    # scratch_patch is free once the patches are grouped (their deepest nodes are in ``deepest``)
     count = fitted_contacts(m, count, scratch_label, scratch_index, scratch_depth, scratch_normal, scratch_point,
-                            band, bias, link / LINK_SPACINGS, x_n, e_star, r_star, np.empty(m), out_delta,
-                            out_normal, out_point, out_force, out_torque)
+                            band, bias, link / LINK_SPACINGS, x_n, e_star, r_star, np.empty(m),
+                            np.empty(FIT_WORK), scratch_patch, out_delta, out_normal, out_point, out_force,
+                            out_torque)
     return count, overflow
 
 

@@ -840,13 +840,12 @@ def test_group_patches_matches_naive_peak_patches(rng):
         pts = np.concatenate([c + 0.05 * rng.normal(size=(rng.integers(1, 15), 3)) for c in centres])
         m = len(pts)
         depth = rng.uniform(-1.0, 0.3, m)  # phi: some nodes only within the band
-        index = np.arange(m, dtype=np.int64)
         parent = np.zeros(m, np.int64)
         label = np.zeros(m, np.int64)
         patch = np.zeros(m, np.int64)
         deepest = np.zeros(MP, np.int64)
         link = 0.12
-        count = narrowphase.group_patches(m, index, depth, pts, link, parent, label, patch, deepest)
+        count = narrowphase.group_patches(m, pts, depth, link, parent, label, patch, deepest)
         patches = naive.peak_patches(pts, depth, link)
         merged_through_band += len(patches) > len(naive.connected_patches(pts, link))
         if len(patches) > MP:  # only the deepest MAX_PATCHES patches are kept
