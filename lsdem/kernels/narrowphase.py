@@ -3,46 +3,51 @@
 Node-to-level-set contact (Section 2.3): the nodes of the *node holder* are
 mapped into the body frame of the *grid holder* and phi, grad(phi) are
 interpolated there (Eqs. 5-9). Nodes with phi < band (a little outside the
-partner too, ``fit_band``) are grouped into patches: two nodes belong to the
-same patch when they are within ``link`` (1.5 node spacings h) of each other on
-the node holder (union-find). Each patch is one contact.
+partner too, ``fit_band``) are grouped into patches (``group_patches``): a
+patch grows from a local maximum of the depth through nodes within ``link``
+(1.5 node spacings h) of each other, and two patches merge only through a node
+inside the partner, so the two touching lobes of a concave pair stay two
+contacts. Each patch is one contact.
 
 The overlap of a patch is that of the surfaces, not of the nearest node (the
 paper's delta_n = D_Pi of the deepest node jumps from node to node and misses
 up to (h / sqrt(3))^2 / (2 R*) of the overlap between them):
 
-* the window: the patch's nodes less than ``band`` = (1.24 link)^2 / (2 R*)
-  shallower than its deepest, weighted w = y^2, y = band - (phi - phi_min),
-  about the 13 nodes within ~2 h of the contact axis;
-* a weighted least-squares fit of the depths d = -phi over the tangent plane
-  (normal to the weighted mean of the node holder's normals, coordinates u, v
-  in units of h): d = c0 + c1 u + c2 v - c3 (u^2 + v^2) / 2;
+* depths d = -phi and gradients from the grid holder's tricubic (Catmull-Rom)
+  phi, C1 and without the trilinear bias (``levelset.sample_cubic``); the
+  cheap trilinear phi only decides which nodes are recorded (phi < band);
+* the window: the patch's nodes less than WINDOW band shallower than its
+  deepest (band = (1.24 link)^2 / (2 R*), ``fit_band``), weighted w = y^3,
+  y = WINDOW band - (phi - phi_min): about the 13 nodes within ~2 h of the
+  contact axis, each entering with zero weight and slope;
+* a weighted least-squares fit of the depths over the tangent plane (normal
+  to the weighted mean of the node holder's normals, coordinates u, v in
+  units of h about the weighted centre): d = c0 + c1 u + c2 v - c3 (u^2 + v^2) / 2;
 * delta = the fit's largest value within one h of the weighted centre (its
   apex, or the circle's best point when the apex lies beyond or c3 <= 0),
   held between the deepest node's depth d_max and d_max + h^2 / (2 R*); the
   fit takes over from d_max as the sixth heaviest weight grows (FIT_MIN_NODES,
-  FIT_FULL_WEIGHT), so delta is continuous in the pose;
-* plus the grid holder's trilinear bias h_g^2 / 12 lap(phi) at the deepest
-  node (``levelset.interpolation_bias``: a convex grid's interpolated phi lies
-  ~1.5 um above the true one at 30 cells per diameter).
+  FIT_FULL_WEIGHT), so delta is continuous in the pose.
 
 The elastic force is minus the gradient of the Hertz potential 8/15 E*
 sqrt(R*) delta^2.5 (Table 1): delta depends on the pose only through the node
-depths (the nodes, their normals and hence the window, plane and fit are fixed
-in the node holder's frame), so node k carries f_k = 4/3 E* sqrt(R*)
-delta^1.5 (d delta / d d_k) grad(phi_k), with d delta / d d_k from the fit by
-the envelope theorem and the weights' derivatives (tests/naive.py checks them
-by central differences). Undamped contacts therefore conserve energy up to the
-terms left out: the tilt of the plane with the weights, the circle's centre
-in the boundary case and the bias's drift. Force and torque are sums over the
-nodes, and they do not grow with the node count (sum_k d delta / d d_k = 1).
-Damping and friction (Table 1) act at the apex, in the middle of the overlap,
-along F_e / |F_e|, with delta as the overlap.
+depths (the nodes and their normals are fixed in the node holder's frame), so
+node k carries f_k = 4/3 E* sqrt(R*) delta^1.5 (d delta / d d_k) grad(phi_k).
+d delta / d d_k holds every path: the fit (envelope theorem), the weights, the
+tangent plane's tilt and its centre, and the blend; tests/naive.py
+differentiates the whole naive fit by central differences, and kernel force
+and torque equal -dU/dx and -dU/dtheta to 1e-9, so undamped contacts conserve
+energy. Force and torque are sums over the nodes, and they do not grow with
+the node count. Damping and friction (Table 1) act at the apex, in the middle
+of the overlap, along F_e / |F_e|, with delta as the overlap.
 
-Measured on level-set spheres (tests/lsdem/test_impact.py): restitution and
-contact duration within 1 % of the Table 1 ODE at 500, 1000 and 2000 nodes in
-every pose, pairs and walls; the trilinear gradient's noise, weighted by the
-fit, tilts a pair's force by up to ~1 % (a wall's gradient is exact).
+Measured on level-set spheres (tests/lsdem/test_impact.py): restitution within
+0.1 % and contact duration within 0.25 % of the Table 1 ODE at 500, 1000 and
+2000 nodes in every pose, pairs and walls; a sphere's force tilts by at most
+0.14 deg from the line of centres; rolling decelerates at the rolling-friction
+rate (the node polytope's own rolling resistance is gone). The price: ~15-25
+nodes of a contact are sampled tricubically and fitted each step, about 2 x
+the cost per contact of a law on the penetrating nodes alone (bench/solver.py).
 
 Which body holds the grid: a sphere's level set is exact (|x - c| - R), so a
 sphere is the grid holder whenever one body is a sphere; otherwise the body
