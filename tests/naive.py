@@ -448,8 +448,8 @@ def fitted_overlap(depth, normals, points, band, h, r_star, min_nodes=6, full_we
       coordinates in units of h, and its largest value within one h of c, held between the
       deepest node's depth d_max and d_max + h^2 / (2 R*);
     - delta = d_max + s (fit - d_max), the apex likewise between the deepest node's place and
-      the fit's, s = min(1, w_6 / (full_weight band^2)), w_6 the sixth largest weight (0 below 6
-      nodes).
+      the fit's, s = smoothstep(min(1, w_6 / (full_weight (window band)^3))), w_6 the sixth
+      largest weight (0 below 6 nodes).
 
     ``frame`` = (centre, plane) holds the tangent plane instead of taking it from the weights
     (the kernel's derivatives leave out the plane's dependence on them)."""
@@ -472,7 +472,8 @@ def fitted_overlap(depth, normals, points, band, h, r_star, min_nodes=6, full_we
     uv = (points - centre) @ plane / h
     delta, apex = depth[deepest], uv[deepest]
     heavy = np.sort(w)[::-1]
-    share = min(1.0, heavy[min_nodes - 1] / (full_weight * (window * band) ** 3)) if len(w) >= min_nodes else 0.0
+    ramp = min(1.0, heavy[min_nodes - 1] / (full_weight * (window * band) ** 3)) if len(w) >= min_nodes else 0.0
+    share = ramp * ramp * (3.0 - 2.0 * ramp)
     design = np.column_stack([np.ones(len(w)), uv, -0.5 * (uv ** 2).sum(axis=1)])
     root = np.sqrt(w)
     if share > 0 and np.linalg.matrix_rank(design * root[:, None]) == 4:

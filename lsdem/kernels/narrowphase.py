@@ -189,7 +189,13 @@ FIT_MIN_NODES = 6
 """A patch's overlap is fitted once it has this many nodes in its window (4 unknowns, 2 spare)."""
 FIT_FULL_WEIGHT = 0.011
 """The fit takes over from the deepest node as the FIT_MIN_NODES-th heaviest weight grows from 0
-to this share of the deepest node's (band^2): a node 0.22 band inside the window's edge."""
+to this share of the deepest node's ((WINDOW band)^3): a node 0.22 of the window inside its edge.
+The share is the smoothstep of that ratio, so the force has no kink where the fit takes over.
+The share linear in the ratio roughened delta where few nodes are in the window: 300-node
+ellipsoids in deep (~70 um) collisions, 8 nodes in the band, gave energy steps of 1.8e-3 of the
+kinetic energy in one collision and 5.1e-3 over the run (tests/lsdem/test_energy.py); the
+smoothstep 6e-4 and 3.7e-3. A slower ramp (0.05) smooths more (2.5e-3) but holds shallow
+contacts to the deepest node longer: a pair's contact time fell 1.3 % short of the ODE."""
 
 
 FIT_WORK = 36 + FIT_MIN_NODES
@@ -320,8 +326,9 @@ def fitted_contacts(m, count, label, node_index, depth, gradients, points, band,
             sensitivity[a] = 0.0
         sensitivity[deepest] = 1.0
         # the fit takes over from the deepest node as the FIT_MIN_NODES-th heaviest node's
-        # weight grows to FIT_FULL_WEIGHT of the deepest one's (band^2), so delta stays continuous
-        share = min(1.0, heaviest[FIT_MIN_NODES - 1] / (FIT_FULL_WEIGHT * (WINDOW * band) ** 3))
+        # weight grows to FIT_FULL_WEIGHT of the deepest one's, so delta stays continuous
+        ramp = min(1.0, heaviest[FIT_MIN_NODES - 1] / (FIT_FULL_WEIGHT * (WINDOW * band) ** 3))
+        share = ramp * ramp * (3.0 - 2.0 * ramp)  # smoothstep: no kink where the fit takes over fully
         if share > 0.0:
             # weighted least squares of the depth d = c0 + c1 u + c2 v - c3 (u^2 + v^2) / 2
             for r in range(4):
@@ -419,7 +426,8 @@ def fitted_contacts(m, count, label, node_index, depth, gradients, points, band,
                 if share < 1.0:
                     a6 = holder[FIT_MIN_NODES - 1]
                     y6 = WINDOW * band - (depth[a6] - top)
-                    ds = 3.0 * y6 * y6 / (FIT_FULL_WEIGHT * (WINDOW * band) ** 3) * (fitted - delta)
+                    ds = (6.0 * ramp * (1.0 - ramp) * 3.0 * y6 * y6 / (FIT_FULL_WEIGHT * (WINDOW * band) ** 3)
+                          * (fitted - delta))
                     sensitivity[a6] += ds
                     if touching:
                         sensitivity[deepest] -= ds
