@@ -3,14 +3,15 @@ ellipsoids 2.5/2.5/5 mm, rho = 1150 kg/m^3, Table 2's E = 1e7 Pa instead of 1e8,
 drum at 30 rpm, settle 0.5 s, turn 2.4 s): lsdem's level-set ellipsoids (1000 nodes) against LIGGGHTS' multisphere
 clumps of the same ellipsoid (20 spheres, ``shtools.multisphere`` edt fit, volume error -1.3 %,
 Dice 0.994, mass corrected to the ellipsoid's), both from lsdem's seeded packing, compared by
-``reference compare`` (slow: ~7 min for lsdem and ~25 min for LIGGGHTS here, run side by side).
+``reference compare`` (slow: ~19 min for lsdem and ~25 min for LIGGGHTS here, run side by side).
 
 Tolerances are the sphere drum's (never widened to pass): angle of repose within 2 deg,
 Lacey curves within 0.05 RMS, coordination number and mean kinetic energy within 10 %.
 The models differ more than for spheres: a clump's surface is bumpy (its spheres meet in
-grooves up to ~0.2 mm deep), and a level-set contact exists only while a surface node is
-inside the partner: with 1000 nodes (spacing h ~ 0.35 mm) an overlap below about
-h^2 / (8 R*) ~ 12 um can go unseen, and the bed's typical overlaps at E = 1e7 Pa are ~7 um.
+grooves up to ~0.2 mm deep). lsdem's fitted contact sees the surfaces' overlap between nodes
+(the bed's typical overlaps at E = 1e7 Pa, ~7 um, are below the ~12 um a node-based contact
+can miss at 1000 nodes): with the law on the penetrating nodes alone the coordination number
+was 2.75 against LIGGGHTS' 3.78, with the fitted law 3.86.
 """
 
 import pytest
@@ -40,13 +41,14 @@ def rows(runs):
     return {r["measure"].split(" (")[0]: r for r in rows}, tmp
 
 
-MEASURED = ("measured once (2026-12-12): Lacey curves 0.059 RMS apart (tolerance 0.05; M_r 0.310 against 0.339 "
-            "1/s) and coordination number 2.75 against LIGGGHTS' 3.78 (+37 %). lsdem's level-set contacts exist "
-            "only while a node is inside the partner; at 1000 nodes overlaps below ~12 um (the bed's typical "
-            "~7 um) can go unseen, so settled contacts flicker (see test_levelset's ellipsoid bed); unresolved")
+MEASURED = ("measured (2026-12-12, lsdem at d8798aa): Lacey curves 0.063 RMS apart (tolerance 0.05): M_r "
+            "0.317 against LIGGGHTS' 0.339 1/s, final M 0.633 against 0.728; repose 43.12 / 43.98 deg, "
+            "coordination 3.856 / 3.775 and kinetic energy -2.0 % agree. Not the contact count (fixed by the "
+            "fitted law, the gap stayed: 0.059 before it); unresolved, the untested candidate is the clumps' "
+            "bumpy surface (grooves ~0.2 mm deep between its spheres)")
 
 
-@pytest.mark.parametrize("measure", ["angle of repose", "mean kinetic energy"])
+@pytest.mark.parametrize("measure", ["angle of repose", "coordination number", "mean kinetic energy"])
 def test_ellipsoid_drum_agrees_with_liggghts_clumps(rows, measure):
     table, tmp = rows
     assert table[measure]["passed"] is True, f"{measure}: {table[measure]} (see {tmp}/compare/report.md)"
@@ -54,7 +56,7 @@ def test_ellipsoid_drum_agrees_with_liggghts_clumps(rows, measure):
 
 @pytest.mark.parametrize("measure", [pytest.param(m, marks=pytest.mark.xfail(strict=True, raises=AssertionError,
                                                                               reason=MEASURED))
-                                     for m in ("Lacey curve", "coordination number")])
+                                     for m in ("Lacey curve",)])
 def test_ellipsoid_drum_mixing_and_contacts_against_liggghts_clumps(rows, measure):
     table, tmp = rows
     assert table[measure]["passed"] is True, f"{measure}: {table[measure]} (see {tmp}/compare/report.md)"

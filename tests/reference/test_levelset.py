@@ -36,7 +36,8 @@ precesses alike in both (YADE's angular momentum set from lsdem's inertia and sp
 Slow: a settling bed of 12 level-set spheres in a box of five ``Wall``s
 (cases/reference/levelset_bed.toml), and one of 12 ellipsoids
 (cases/reference/levelset_bed_ellipsoids.toml): final bed height and coordination number per
-engine (for the ellipsoids a strict xfail records that lsdem's settled contacts chatter).
+engine; lsdem lists exactly the spheres' touching pairs, YADE misses some (a strict xfail
+records that the spheres' coordination numbers differ for it).
 """
 
 import math
@@ -403,29 +404,74 @@ def bed_measures(run_dir):
     pairs = {(min(a, b), max(a, b)) for a, b, f in zip(i.tolist(), j.tolist(), force.tolist()) if b >= 0 and f > 0}
     walls = {(a, b) for a, b, f in zip(i.tolist(), j.tolist(), force.tolist()) if b < 0 and f > 0}
     return {"mean_height": float(y.mean()), "heights": np.sort(y), "coordination": 2.0 * len(pairs) / len(y),
-            "wall_contacts": len(walls), "kinetic": float(0.5 * np.sum(mass * np.sum(v * v, axis=1)) / len(y))}
+            "pairs": pairs, "wall_contacts": len(walls),
+            "kinetic": float(0.5 * np.sum(mass * np.sum(v * v, axis=1)) / len(y))}
+
+
+def touching_pairs(run_dir, slack=0.0):
+    """Sphere pairs of the last frame whose centres are closer than their radii' sum (+ slack, m),
+    with that overlap (m): the geometric truth for level-set spheres, whatever contacts an engine
+    lists."""
+    import numpy as np
+
+    from lsdem.write.trajectory import read_trajectory
+
+    data = read_trajectory(Path(run_dir) / "trajectory.h5")
+    x, r = data["frames/position"][-1], data["particles/radius"]
+    overlap = r[:, None] + r[None, :] - np.linalg.norm(x[:, None] - x[None, :], axis=2)
+    return {(a, b): float(overlap[a, b]) for a in range(len(x)) for b in range(a + 1, len(x)) if overlap[a, b] > -slack}
+
+
+@pytest.fixture(scope="module")
+def sphere_bed(tmp_path_factory, engines_installed):
+    out = tmp_path_factory.mktemp("levelset_bed")
+    ours, theirs = run_lsdem(BED, out / "lsdem"), run_engine(BED, "yade", out / "yade", model="levelset")[1]
+    got = {"lsdem": bed_measures(ours), "yade": bed_measures(theirs)}
+    for name, folder in (("lsdem", ours), ("yade", theirs)):
+        measures = got[name]
+        touching = touching_pairs(folder)
+        unlisted = sorted(round(v * 1e6, 1) for k, v in touching.items() if k not in measures["pairs"])
+        print(f"\nbed {name:5s}: mean centre height {measures['mean_height'] * 1e3:.3f} mm, coordination "
+              f"{measures['coordination']:.3f} ({len(measures['pairs'])} pairs listed, {len(touching)} touching, "
+              f"unlisted overlaps {unlisted} um), wall contacts {measures['wall_contacts']}, "
+              f"KE {measures['kinetic']:.3g} J/particle")
+        measures["touching"], measures["near"] = touching, touching_pairs(folder, slack=1e-6)
+    return got
 
 
 @pytest.mark.slow
-def test_level_set_bed_settles_alike_in_yade_and_lsdem(tmp_path, engines_installed):
+def test_level_set_bed_settles_alike_in_yade_and_lsdem(sphere_bed):
     """12 level-set spheres (200 nodes, 20 cells per diameter) dropped into a 2.5 d x 2.5 d box.
 
     The box fits a 2 x 2 floor layer, so both engines must put 4 spheres on the floor (centre
     within 5 % of r: overlap under the bed's weight); the 8 above find their seats by a chaotic
     path, so the mean centre height is held to 0.1 d (one sphere seated a diameter lower moves it
-    by d / 12) and the coordination number to 0.5 (3 of ~12 contacts). Both must be settled
-    (kinetic energy below lsdem's default settle_energy, 1e-9 J per particle).
-    Measured: mean height lsdem 5.25 mm, YADE 5.28 mm; Z 2.00 vs 1.83 (12 vs 11 pairs).
+    by d / 12). Both must be settled (kinetic energy below lsdem's default settle_energy, 1e-9 J
+    per particle). lsdem's contacts are the touching pairs, no more and no fewer: a pair is
+    listed exactly when the spheres' centres are closer than 2 r, down to the bed's lightest
+    contacts (~1.6 um), up to the grid's error of the sphere (1 um either way).
+    Measured (lsdem at 488560e): mean height lsdem 5.151 mm, YADE 5.285 mm; lsdem lists 16 pairs,
+    all 16 touching ones (overlaps 1.6..53 um).
     """
-    ours = bed_measures(run_lsdem(BED, tmp_path / "lsdem"))
-    theirs = bed_measures(run_engine(BED, "yade", tmp_path / "yade", model="levelset")[1])
-    for name, got in (("lsdem", ours), ("yade", theirs)):
-        print(f"\nbed {name:5s}: mean centre height {got['mean_height'] * 1e3:.3f} mm, coordination "
-              f"{got['coordination']:.3f}, wall contacts {got['wall_contacts']}, KE {got['kinetic']:.3g} J/particle")
+    ours, theirs = sphere_bed["lsdem"], sphere_bed["yade"]
+    for got in (ours, theirs):
         assert got["kinetic"] < 1e-9
         assert sum(abs(h - BED_D / 2) < 0.05 * BED_D / 2 for h in got["heights"]) == 4
     assert theirs["mean_height"] == pytest.approx(ours["mean_height"], abs=0.1 * BED_D)
-    assert theirs["coordination"] == pytest.approx(ours["coordination"], abs=0.5)
+    assert {k for k, v in ours["touching"].items() if v > 1e-6} <= ours["pairs"] <= set(ours["near"])
+    assert len(ours["pairs"]) >= 10
+
+
+@pytest.mark.slow
+@pytest.mark.xfail(strict=True, raises=AssertionError,
+                   reason="measured (lsdem at 488560e): coordination 2.67 (16 pairs) against YADE's 1.83 (11): "
+                          "YADE's contact at the deepest node misses overlaps that fall between its nodes (2 of its "
+                          "13 touching pairs unlisted, overlaps 10.5 and 16.3 um, below the ~30 um sag of 200 "
+                          "nodes), so its spheres sink deeper (overlaps 30-70 um against lsdem's 1.6-53) and seat "
+                          "otherwise; lsdem lists every touching pair")
+def test_level_set_bed_coordination_alike_in_yade_and_lsdem(sphere_bed):
+    """The coordination number (listed pairs carrying a force) within 0.5 (3 of ~12 contacts)."""
+    assert sphere_bed["yade"]["coordination"] == pytest.approx(sphere_bed["lsdem"]["coordination"], abs=0.5)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -489,38 +535,30 @@ def test_level_set_ellipsoid_bed_settles_alike_in_yade_and_lsdem(ellipsoid_bed):
 
     YADE's bodies are lsdem's grids and nodes (the deck's grid path). Both engines make one-sided
     node-to-grid contacts (the lower index's nodes in the other's grid, ties of equal bodies);
-    YADE puts Hertz at the deepest node, lsdem spreads C sqrt(d_k) a_k over the penetrating nodes.
+    YADE puts Hertz at the deepest node, lsdem at the apex of the fitted overlap (narrowphase).
     Seating is chaotic: the mean centre height is held to 0.1 d (a particle re-seated by one layer,
     the 5 mm short diameter, moves it by 0.42 mm = 0.066 d), the coordination number to 0.5 (3 of
-    ~16 pairs). The network is the union of pairs that carried a force in the last 10 frames (0.1 s):
-    lsdem's pair contacts open and close from frame to frame in the settled bed (its node depths are
-    ~10 nm, where one node's C sqrt(d) a_k already carries a particle's weight, below the bed's
-    residual jitter; see the xfail below), so a single frame undercounts them. The window must hold
-    one network: no centre moves more than 0.1 mm over it (a re-seating moves one by > 1 mm), and both
-    beds are settled (kinetic energy below lsdem's settle_energy, 1e-9 J per particle). YADE's
-    contacts are steady (the mean per-frame Z within 10 % of the union's).
-    Measured (this case, the first orientation draw, at fda137c): mean height lsdem 3.471 mm, YADE
-    3.426 mm; Z (union) 2.67 vs 2.50, last frame 1.33 vs 2.50. Three more orientation draws (lsdem of
-    c8099fd) gave mean heights
-    3.37/3.64/3.72 (lsdem) vs 4.08/3.61/3.65 mm (YADE) and Z (union) 2.50/2.83/2.50 vs 2.50/2.17/2.50:
-    one of the three beyond each tolerance (0.71 mm, 0.67), as chaotic seating allows.
+    ~16 pairs). The network is the union of pairs that carried a force in the last 10 frames (0.1 s),
+    which must be one network: no centre moves more than 0.1 mm over it (a re-seating moves one by
+    > 1 mm), and both beds are settled (kinetic energy below lsdem's settle_energy, 1e-9 J per
+    particle). Both engines' contacts are steady (the mean per-frame Z within 10 % of the union's).
+    Measured (lsdem at 488560e): mean height lsdem 3.401 mm, YADE 3.426 mm; Z (union) 2.50 vs 2.50,
+    per frame 2.33-2.50 (lsdem) and 2.50 (YADE). With the law on the penetrating nodes only (before
+    the fitted law) lsdem's contacts opened and closed from frame to frame: per-frame Z 1.17-1.67,
+    union 2.67, residual speeds 0.1-0.4 mm/s.
     """
     ours, theirs = ellipsoid_bed["lsdem"], ellipsoid_bed["yade"]
     for got in (ours, theirs):
         assert got["kinetic"] < 1e-9
         assert got["excursion"] < 1e-4
-    assert theirs["coordination_mean"] >= 0.9 * theirs["coordination_union"]
+    for got in (ours, theirs):
+        assert got["coordination_mean"] >= 0.9 * got["coordination_union"]
     assert theirs["mean_height"] == pytest.approx(ours["mean_height"], abs=0.1 * ELLIPSOID_D)
     assert theirs["coordination_union"] == pytest.approx(ours["coordination_union"], abs=0.5)
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason="lsdem's pair contacts in the settled ellipsoid bed open and close from frame "
-                   "to frame (measured at fda137c: per-frame Z 1.17-1.67 over the last 10 frames, mean 1.43, union "
-                   "2.67; residual speeds 0.1-0.4 mm/s, seen also before the node caches of c8099fd), YADE's stay "
-                   "closed (2.50 in every frame, speeds ~1e-3 mm/s): the final frame's Z is 1.33 (lsdem) vs 2.50 (YADE)")
 def test_level_set_ellipsoid_bed_contacts_hold_in_lsdem_as_in_yade(ellipsoid_bed):
-    """The brief's final-frame coordination number, and a settled network that stays closed in lsdem too."""
+    """The brief's final-frame coordination number (measured 2.33 lsdem, 2.50 YADE)."""
     ours, theirs = ellipsoid_bed["lsdem"], ellipsoid_bed["yade"]
-    assert ours["coordination_mean"] >= 0.9 * ours["coordination_union"]
     assert theirs["coordination"] == pytest.approx(ours["coordination"], abs=0.5)

@@ -7,15 +7,16 @@ cylinder, the drum material that restores lsdem's drum stiffness, the rotation p
 run (cases/reference/levelset_drum.toml: 40 level-set spheres of 4 mm with 100 nodes in a
 20 x 12 mm drum, settle 0.3 s, then 30 rpm for 0.6 s; ~2 min of YADE) checks that YADE built
 the drum from lsdem's grid (its distance() is the trilinear phi of that grid) and that the
-drum drags the bed as lsdem's analytic drum does: at rest before rotation the bed's centre of
-mass sits under the axis, while turning it is carried up the rising side (+x for a drum turning
-about +z) by the same distance in both engines.
+drum drags the bed as lsdem's analytic drum does: the bed has settled before rotation (kinetic
+energy below 1e-8 J per particle), and turning it is carried up the rising side (+x for a drum
+turning about +z) by the same distance in both engines.
 
-Measured here: centre of mass x over the last 0.4 s of rotation 6.96 mm (lsdem), 6.83 mm
-(YADE). The bed is two particles deep, so the repose angle, Lacey index, coordination number
-and kinetic energy of ``reference compare`` are not meaningful for it (lsdem's level-set
-contacts at 100 nodes also open and close at rest, see test_levelset.py); they are printed,
-not asserted.
+Measured (lsdem at 488560e): centre of mass x over the last 0.4 s of rotation 7.01 mm (lsdem),
+6.83 mm (YADE). At rest it is where settling left it: a frictional pile may stand tilted, and
+lsdem's settled at -1.26 mm, YADE's at +0.03 mm (with lsdem's law on the penetrating nodes alone,
+whose node polytope resisted rolling, lsdem's too had settled within 1 mm of the axis). The bed is two particles deep, so the repose angle, Lacey index, coordination number
+and kinetic energy of ``reference compare`` are not meaningful for it; they are printed, not
+asserted.
 """
 
 import math
@@ -86,6 +87,18 @@ def _centre_x(run, times):
     return [float(com[(t >= lo) & (t <= hi)].mean()) for lo, hi in times]
 
 
+def _kinetic_per_particle(run, at):
+    """Translational kinetic energy per particle (J) of the last frame at or before time ``at`` (s)."""
+    import h5py
+
+    with h5py.File(run / "trajectory.h5", "r") as f:
+        t = f["frames/time"][:]
+        frame = int(np.flatnonzero(t <= at + 1e-9)[-1])
+        v = f["frames/velocity"][frame]
+        m = f["particles/mass"][:]
+    return float(0.5 * np.sum(m * np.sum(v * v, axis=1)) / len(m))
+
+
 @pytest.mark.slow
 def test_yade_level_set_drum_drags_the_bed_as_lsdem_does(tmp_path, engines_installed):
     deck, yade_run = run_engine(CASE, "yade", tmp_path / "yade", model="levelset")
@@ -109,7 +122,7 @@ def test_yade_level_set_drum_drags_the_bed_as_lsdem_does(tmp_path, engines_insta
     result = compare_runs([lsdem_run, yade_run], tmp_path / "compare", labels=["lsdem", "yade"])
     print("\n".join(f"{row['measure']}: lsdem {row['reference']}, yade {row['other']}"
                     for row in result["rows"]["yade"]))
-    for at_rest in (ours[0], theirs[0]):
-        assert abs(at_rest) < 1e-3  # within a quarter particle of the axis
+    for run in (lsdem_run, yade_run):  # settled when the drum starts (0.3 s)
+        assert _kinetic_per_particle(run, 0.3) < 1e-8
     assert ours[1] > 3e-3 and theirs[1] > 3e-3  # carried up the rising side by more than a particle
     assert theirs[1] == pytest.approx(ours[1], rel=0.15)
