@@ -248,15 +248,46 @@ def trilinear(values, origin, spacing, point):
     return phi, grad / spacing
 
 
-def grid_phi(values, origin, spacing, x_g, q_g):
+def tricubic(values, origin, spacing, point):
+    """phi and grad phi at one point by Catmull-Rom interpolation over the 4 x 4 x 4 grid points
+    around its cell (indices beyond the border repeat the border). (None, None) outside."""
+    local = (np.asarray(point, dtype=float) - np.asarray(origin, dtype=float)) / spacing
+    shape = values.shape
+    if np.any(local < 0) or np.any(local > np.array(shape) - 1):
+        return None, None
+    cell = [min(int(math.floor(local[a])), shape[a] - 2) for a in range(3)]
+
+    def weights(t):  # Catmull-Rom: (w, dw/dt) for offsets -1, 0, 1, 2
+        return ([0.5 * (-t ** 3 + 2 * t ** 2 - t), 0.5 * (3 * t ** 3 - 5 * t ** 2 + 2), 0.5 * (-3 * t ** 3 + 4 * t ** 2 + t),
+                 0.5 * (t ** 3 - t ** 2)],
+                [0.5 * (-3 * t ** 2 + 4 * t - 1), 0.5 * (9 * t ** 2 - 10 * t), 0.5 * (-9 * t ** 2 + 8 * t + 1),
+                 0.5 * (3 * t ** 2 - 2 * t)])
+
+    w = [weights(local[a] - cell[a]) for a in range(3)]
+    phi = 0.0
+    grad = np.zeros(3)
+    for a in range(4):
+        for b in range(4):
+            for c in range(4):
+                idx = [min(max(cell[d] - 1 + o, 0), shape[d] - 1) for d, o in enumerate((a, b, c))]
+                v = values[idx[0], idx[1], idx[2]]
+                phi += v * w[0][0][a] * w[1][0][b] * w[2][0][c]
+                grad[0] += v * w[0][1][a] * w[1][0][b] * w[2][0][c]
+                grad[1] += v * w[0][0][a] * w[1][1][b] * w[2][0][c]
+                grad[2] += v * w[0][0][a] * w[1][0][b] * w[2][1][c]
+    return phi, grad / spacing
+
+
+def grid_phi(values, origin, spacing, x_g, q_g, interpolate=None):
     """phi(world point) -> (phi, world grad phi) of a template grid (values (nx, ny, nz)) held
     by a body at x_g, q_g: the point is mapped into the body frame, sampled by ``trilinear``
     and the gradient turned back to the world frame (not normalised). (None, None) outside."""
     rg = quaternion_matrix(q_g)
     x_g = np.asarray(x_g, float)
+    interpolate = trilinear if interpolate is None else interpolate
 
     def phi(world):
-        value, grad = trilinear(values, origin, spacing, rg.T @ (world - x_g))
+        value, grad = interpolate(values, origin, spacing, rg.T @ (world - x_g))
         return (None, None) if value is None else (value, rg @ grad)
 
     return phi
@@ -329,20 +360,147 @@ def connected_patches(points, link):
     return sorted(patches)
 
 
+def peak_patches(points, phi, link):
+    """Patches grown from the depth's local maxima: points (M, 3) taken by increasing phi (M,)
+    join the patch of their deepest neighbour closer than ``link``; a point that links two
+    patches merges them only when phi < 0 there. Returns lists of indices into points, each
+    sorted, ordered by their smallest member."""
+    points, phi = np.asarray(points, dtype=float), np.asarray(phi, dtype=float)
+    order = sorted(range(len(phi)), key=lambda a: (phi[a], a))
+    patch_of = {}
+    members = {}
+    for position, a in enumerate(order):
+        near = [b for b in order[:position] if np.linalg.norm(points[a] - points[b]) < link]
+        if not near:
+            patch_of[a] = a
+            members[a] = [a]
+            continue
+        home = patch_of[near[0]]  # the deepest neighbour's patch
+        patch_of[a] = home
+        members[home].append(a)
+        if phi[a] < 0:
+            for b in near[1:]:
+                other = patch_of[b]
+                if other != home:
+                    keep, gone = (home, other) if phi[home] <= phi[other] else (other, home)
+                    for c in members[gone]:
+                        patch_of[c] = keep
+                    members[keep] += members.pop(gone)
+                    home = keep
+    return sorted(sorted(group) for group in members.values())
+
+
 MAX_PATCHES = 4  # contacts kept per pair, the deepest patches (lsdem.kernels.narrowphase.MAX_PATCHES)
 
 
-def distributed_contacts(hits, body_nodes, node_areas, link, x_n, e_star, r_star, max_patches=MAX_PATCHES):
-    """The distributed Hertz law of one node holder against one level set, in plain Python.
+def banded_nodes(nodes, x_n, q_n, phi, band, normals=None, value=None):
+    """The nodes of a node holder (body frame ``nodes``, pose x_n, q_n) at which the other body's
+    level set ``phi`` (one of the ``*_phi`` functions above) is below ``band``.
 
-    hits: the list from ``penetrating_nodes``; body_nodes (K, 3) and node_areas (K,) of the node
-    holder. Penetrating nodes are grouped into patches (``connected_patches`` of their body-frame
-    positions, ``link``); beyond ``max_patches`` only the patches with the deepest nodes are kept,
-    in their order. Per patch, node k (depth d_k = -phi_k, area a_k, gradient g_k, position p_k):
+    Returns a list of (node index, phi, world grad phi (3,), contact direction (3,), world node
+    position (3,)); the contact direction is minus the node holder's own world normal when
+    ``normals`` (K, 3) are given (a pair), else the level set's gradient (a wall). ``value``:
+    another level set that gives the recorded phi and gradient (a grid's tricubic phi, while
+    ``phi`` (trilinear) chooses the nodes)."""
+    rn = quaternion_matrix(q_n)
+    x_n = np.asarray(x_n, float)
+    out = []
+    for k, node in enumerate(np.asarray(nodes, dtype=float)):
+        world = x_n + rn @ node
+        chosen, grad = phi(world)
+        if chosen is None or not chosen < band:
+            continue
+        depth = chosen
+        if value is not None:
+            depth, grad = value(world)
+        out.append((k, depth, grad, grad if normals is None else -(rn @ np.asarray(normals[k], float)), world))
+    return out
 
-        f_k = C sqrt(d_k) a_k g_k,  C = E* / (pi sqrt(R*));  F = sum f_k,  T = sum (p_k - x_n) x f_k,
-        delta = (|F| / (4/3 E* sqrt(R*)))^(2/3),  n = F / |F|,
-        point = sum w_k p_k / sum w_k + delta / 2 n,  w_k = sqrt(d_k) a_k.
+
+def fit_band(link, r_star, cap=math.inf, reach=1.24):
+    """The band of the fitted law: min((reach link)^2 / (2 R*), cap)."""
+    return min((reach * link) ** 2 / (2.0 * r_star), cap)
+
+
+def interpolation_bias(values, origin, spacing, point):
+    """h^2 / 12 lap(phi) at a body-frame point: the 7-point Laplacian of every grid point (the
+    border's taken from the point one inside), interpolated trilinearly."""
+    values = np.asarray(values, dtype=float)
+    inner = (values[2:, 1:-1, 1:-1] + values[:-2, 1:-1, 1:-1] + values[1:-1, 2:, 1:-1] + values[1:-1, :-2, 1:-1]
+             + values[1:-1, 1:-1, 2:] + values[1:-1, 1:-1, :-2] - 6.0 * values[1:-1, 1:-1, 1:-1])
+    lap = np.pad(inner, 1, mode="edge")
+    value, _ = trilinear(lap, origin, spacing, point)
+    return 0.0 if value is None else value / 12.0
+
+
+def fitted_overlap(depth, normals, points, band, h, r_star, min_nodes=6, full_weight=0.011, frame=None, window=0.9):
+    """The fitted overlap of one patch and its apex, from plain arrays: depth (M,) d_k = -phi_k,
+    normals (M, 3) contact directions (they set the plane), points (M, 3) world positions; ``band`` (m), node
+    spacing h (m). Returns (delta, centre, plane (3, 2), normal of the plane, apex (2,) in
+    units of h, mean depth of the window).
+
+    The window holds the nodes less than ``band`` shallower than the deepest (than d = 0
+    before any node is inside), weights w = y^2, y = window band - (top - d_k),
+    top = max(d_max, 0):
+    - a tangent plane at the weighted centre c, normal to the weighted mean direction (any
+      in-plane axes: the fit is isotropic);
+    - the weighted least-squares fit d = c0 + c1 u + c2 v - c3 (u^2 + v^2) / 2 over the plane
+      coordinates in units of h, and its largest value within one h of c, held between the
+      deepest node's depth d_max and d_max + h^2 / (2 R*);
+    - delta = d_max + s (fit - d_max), the apex likewise between the deepest node's place and
+      the fit's, s = smoothstep(min(1, w_6 / (full_weight (window band)^3))), w_6 the sixth
+      largest weight (0 below 6 nodes).
+
+    ``frame`` = (centre, plane) holds the tangent plane instead of taking it from the weights
+    (the kernel's derivatives leave out the plane's dependence on them)."""
+    depth, normals, points = (np.asarray(a, dtype=float) for a in (depth, normals, points))
+    deepest = int(np.argmax(depth))
+    top = max(depth[deepest], 0.0)
+    y = window * band - (top - depth)
+    inside = y > 0
+    w = np.where(inside, y, 0.0) ** 3
+    if not w.any():  # no node within the window: no contact
+        return -math.inf, None, None, None, None, None
+    mean_normal = (w[:, None] * normals).sum(axis=0)
+    mean_normal /= np.linalg.norm(mean_normal)
+    centre = (w[:, None] * points).sum(axis=0) / w.sum()
+    lift = float(w @ depth / w.sum())
+    basis = np.linalg.qr(np.column_stack([mean_normal, np.eye(3)]))[0]  # first column +- the normal
+    plane = basis[:, 1:3]
+    if frame is not None:
+        centre, plane = frame
+    uv = (points - centre) @ plane / h
+    delta, apex = depth[deepest], uv[deepest]
+    heavy = np.sort(w)[::-1]
+    ramp = min(1.0, heavy[min_nodes - 1] / (full_weight * (window * band) ** 3)) if len(w) >= min_nodes else 0.0
+    share = ramp * ramp * (3.0 - 2.0 * ramp)
+    design = np.column_stack([np.ones(len(w)), uv, -0.5 * (uv ** 2).sum(axis=1)])
+    root = np.sqrt(w)
+    if share > 0 and np.linalg.matrix_rank(design * root[:, None]) == 4:
+        c0, c1, c2, c3 = np.linalg.lstsq(design * root[:, None], depth * root, rcond=None)[0]
+        slope = math.hypot(c1, c2)
+        if slope < c3:
+            top_uv = np.array([c1, c2]) / c3
+        else:
+            top_uv = np.array([c1, c2]) / slope if slope > 0 else np.array([1.0, 0.0])
+        fitted = c0 + c1 * top_uv[0] + c2 * top_uv[1] - 0.5 * c3 * (top_uv @ top_uv)
+        fitted = float(np.clip(fitted, delta, delta + h * h / (2.0 * r_star)))
+        delta, apex = delta + share * (fitted - delta), apex + share * (top_uv - apex)
+    return delta, centre, plane, mean_normal, apex, lift
+
+
+def fitted_contacts(hits, body_nodes, link, x_n, e_star, r_star, band, bias, max_patches=MAX_PATCHES):
+    """The fitted Hertz law of one node holder against one level set, in plain Python.
+
+    hits: the list from ``banded_nodes``; body_nodes (K, 3) of the node holder. Nodes are grouped
+    into patches (``peak_patches`` of their body-frame positions, ``link``); beyond
+    ``max_patches`` only the patches with the deepest nodes are kept. Per patch the overlap is
+    ``fitted_overlap`` + ``bias`` (no contact if <= 0). The elastic force is minus the gradient
+    of the Hertz potential 8/15 E* sqrt(R*) delta^2.5, node by node: with s_k = d delta / d d_k
+    (here by central differences of ``fitted_overlap``, the plane moving with the weights) and
+    g_k the level set's gradient there,
+    f_k = 4/3 E* sqrt(R*) delta^1.5 s_k g_k, F = sum f_k, T = sum (p_k - x_n) x f_k, normal
+    F / |F|, point = c + h apex + (mean depth - delta / 2) normal.
 
     Returns a list of dicts (delta, normal, point, force, torque, nodes: the node indices).
     """
@@ -351,65 +509,37 @@ def distributed_contacts(hits, body_nodes, node_areas, link, x_n, e_star, r_star
     index = np.array([h[0] for h in hits], dtype=np.int64)
     depth = -np.array([h[1] for h in hits])
     grad = np.array([h[2] for h in hits])
-    point = np.array([h[3] for h in hits])
-    patches = connected_patches(np.asarray(body_nodes)[index], link)
+    direction = np.array([h[3] for h in hits])
+    point = np.array([h[4] for h in hits])
+    patches = peak_patches(np.asarray(body_nodes)[index], -depth, link)
     if len(patches) > max_patches:
         rank = sorted(range(len(patches)), key=lambda p: (-max(depth[patches[p]]), p))
         patches = [patches[p] for p in sorted(rank[:max_patches])]
-    stiffness = e_star / (math.pi * math.sqrt(r_star))
     hertz = 4.0 / 3.0 * e_star * math.sqrt(r_star)
+    h = link / 1.5
     x_n = np.asarray(x_n, float)
     out = []
     for patch in patches:
-        w = np.sqrt(depth[patch]) * np.asarray(node_areas)[index[patch]]
-        f_k = stiffness * w[:, None] * grad[patch]
+        d, g, a, p = depth[patch], grad[patch], direction[patch], point[patch]
+        delta, centre, plane, _, apex, lift = fitted_overlap(d, a, p, band, h, r_star)
+        delta += bias
+        if delta <= 0:
+            continue
+        step = 1e-12
+        sensitivity = np.zeros(len(patch))
+        for k in range(len(patch)):
+            up, down = d.copy(), d.copy()
+            up[k] += step
+            down[k] -= step
+            sensitivity[k] = (fitted_overlap(up, a, p, band, h, r_star)[0]
+                              - fitted_overlap(down, a, p, band, h, r_star)[0]) / (2 * step)
+        f_k = hertz * delta ** 1.5 * sensitivity[:, None] * g
         force = f_k.sum(axis=0)
-        torque = np.cross(point[patch] - x_n, f_k).sum(axis=0)
-        size = float(np.linalg.norm(force))
-        delta = (size / hertz) ** (2.0 / 3.0)
-        normal = force / size
-        centre = (w[:, None] * point[patch]).sum(axis=0) / w.sum()
-        out.append(dict(delta=delta, normal=normal, point=centre + 0.5 * delta * normal, force=force,
-                        torque=torque, nodes=index[patch]))
+        normal = force / np.linalg.norm(force)
+        where = centre + h * (plane @ apex) + (lift - 0.5 * delta) * normal
+        out.append(dict(delta=delta, normal=normal, point=where, force=force,
+                        torque=np.cross(p - x_n, f_k).sum(axis=0), nodes=index[patch], sensitivity=sensitivity))
     return out
-
-
-def distributed_potential(hits, node_areas, e_star, r_star):
-    """Elastic energy of the distributed law: sum over penetrating nodes of a_k (2/3) C d_k^1.5,
-    whose gradient with respect to the node holder's position is minus the force above."""
-    stiffness = e_star / (math.pi * math.sqrt(r_star))
-    return sum(2.0 / 3.0 * stiffness * node_areas[k] * (-phi) ** 1.5 for k, phi, _, _ in hits)
-
-
-def distributed_sphere_force(r_n, r_g, delta, e_star, r_star):
-    """The distributed law integrated over the exact geometry: the force between a node-holding
-    sphere of radius r_n and a grid-holding sphere r_g (r_g = inf: a plane) at overlap delta,
-    |F| = int C sqrt(d) (grad phi . e) dA over the node holder's surface inside the other body,
-    d = -phi = r_g - |p - c_g|, e the line of centres (scipy quad to 1e-12).
-
-    For a plane d = delta - r_n (1 - cos t) and the integral is 4/3 E* sqrt(R*) delta^1.5
-    exactly; for two spheres the law is Hertz only to first order in delta / R."""
-    from scipy.integrate import quad
-
-    stiffness = e_star / (math.pi * math.sqrt(r_star))
-    if math.isinf(r_g):
-        def integrand(t):
-            d = delta - r_n * (1.0 - math.cos(t))
-            return stiffness * math.sqrt(max(d, 0.0)) * 2.0 * math.pi * r_n ** 2 * math.sin(t)
-
-        edge = math.acos(1.0 - delta / r_n)
-    else:
-        gap = r_n + r_g - delta  # centre distance; the node holder's centre at +gap on the axis
-
-        def integrand(t):  # t: polar angle on the node holder, from the axis towards the other centre
-            z = gap - r_n * math.cos(t)
-            rho = r_n * math.sin(t)
-            r = math.hypot(z, rho)
-            d = r_g - r
-            return stiffness * math.sqrt(max(d, 0.0)) * (z / r) * 2.0 * math.pi * r_n ** 2 * math.sin(t)
-
-        edge = math.acos((gap ** 2 + r_n ** 2 - r_g ** 2) / (2.0 * gap * r_n))
-    return quad(integrand, 0.0, edge, limit=200, epsabs=0.0, epsrel=1e-12)[0]
 
 
 def table1_normal(delta, v_n, e_star, r_star, m_star, c_n):

@@ -2,30 +2,52 @@
 
 Node-to-level-set contact (Section 2.3): the nodes of the *node holder* are
 mapped into the body frame of the *grid holder* and phi, grad(phi) are
-interpolated there (Eqs. 5-9). Penetrating nodes (phi < 0) are grouped into
-patches: two penetrating nodes belong to the same patch when they are within
-``link`` of each other on the node holder (union-find over the few
-penetrating nodes). Each patch is one contact.
+interpolated there (Eqs. 5-9). Nodes with phi < band (a little outside the
+partner too, ``fit_band``) are grouped into patches (``group_patches``): a
+patch grows from a local maximum of the depth through nodes within ``link``
+(1.5 node spacings h) of each other, and two patches merge only through a node
+inside the partner, so the two touching lobes of a concave pair stay two
+contacts. Each patch is one contact.
 
-The elastic force of a patch is distributed over its nodes: node k, with
-depth d_k = -phi_k and area share a_k, carries
+The overlap of a patch is that of the surfaces, not of the nearest node (the
+paper's delta_n = D_Pi of the deepest node jumps from node to node and misses
+up to (h / sqrt(3))^2 / (2 R*) of the overlap between them):
 
-    f_k = C sqrt(d_k) a_k grad(phi_k),   C = E* / (pi sqrt(R*)).
+* depths d = -phi and gradients from the grid holder's tricubic (Catmull-Rom)
+  phi, C1 and without the trilinear bias (``levelset.sample_cubic``); the
+  cheap trilinear phi only decides which nodes are recorded (phi < band);
+* the window: the patch's nodes less than WINDOW band shallower than its
+  deepest (band = (1.24 link)^2 / (2 R*), ``fit_band``), weighted w = y^3,
+  y = WINDOW band - (phi - phi_min): about the 13 nodes within ~2 h of the
+  contact axis, each entering with zero weight and slope;
+* a weighted least-squares fit of the depths over the tangent plane (normal
+  to the weighted mean of the node holder's normals, coordinates u, v in
+  units of h about the weighted centre): d = c0 + c1 u + c2 v - c3 (u^2 + v^2) / 2;
+* delta = the fit's largest value within one h of the weighted centre (its
+  apex, or the circle's best point when the apex lies beyond or c3 <= 0),
+  held between the deepest node's depth d_max and d_max + h^2 / (2 R*); the
+  fit takes over from d_max as the sixth heaviest weight grows (FIT_MIN_NODES,
+  FIT_FULL_WEIGHT), so delta is continuous in the pose.
 
-For two spheres the depth over the overlap cap is d(r) = delta - r^2 / (2 R*)
-to first order, and the integral of C sqrt(d) over the cap is Table 1's
-4/3 E* sqrt(R*) delta^1.5 (exactly for a sphere on a plane; for two spheres
-to first order in delta/R: measured Hertz x (1 - 0.30 delta/R), 2 % low at
-the largest overlap of a 1 m/s impact of 4 mm spheres), so the patch follows
-the Hertz law for any orientation and, because the area shares sum to the
-surface area, without growing with the node count. The force is the gradient of the potential
-sum_k a_k (2/3) C d_k^1.5 (the trilinear gradient is the exact derivative of
-the trilinear phi), so undamped contacts conserve energy, and its torque is
-the sum over the nodes, so a node sitting off the line of centres adds no
-spurious spin. A single deepest node, by contrast, jumps from node to node.
-Damping and friction (Table 1) then act at the patch's centroid with the
-equivalent overlap delta = (|F_e| / (4/3 E* sqrt(R*)))^(2/3) and the normal
-F_e / |F_e|.
+The elastic force is minus the gradient of the Hertz potential 8/15 E*
+sqrt(R*) delta^2.5 (Table 1): delta depends on the pose only through the node
+depths (the nodes and their normals are fixed in the node holder's frame), so
+node k carries f_k = 4/3 E* sqrt(R*) delta^1.5 (d delta / d d_k) grad(phi_k).
+d delta / d d_k holds every path: the fit (envelope theorem), the weights, the
+tangent plane's tilt and its centre, and the blend; tests/naive.py
+differentiates the whole naive fit by central differences, and kernel force
+and torque equal -dU/dx and -dU/dtheta to 1e-9, so undamped contacts conserve
+energy. Force and torque are sums over the nodes, and they do not grow with
+the node count. Damping and friction (Table 1) act at the apex, in the middle
+of the overlap, along F_e / |F_e|, with delta as the overlap.
+
+Measured on level-set spheres (tests/lsdem/test_impact.py): restitution within
+0.1 % and contact duration within 0.25 % of the Table 1 ODE at 500, 1000 and
+2000 nodes in every pose, pairs and walls; a sphere's force tilts by at most
+0.14 deg from the line of centres; rolling decelerates at the rolling-friction
+rate (the node polytope's own rolling resistance is gone). The price: ~15-25
+nodes of a contact are sampled tricubically and fitted each step, about 2 x
+the cost per contact of a law on the penetrating nodes alone (bench/solver.py).
 
 Which body holds the grid: a sphere's level set is exact (|x - c| - R), so a
 sphere is the grid holder whenever one body is a sphere; otherwise the body
@@ -41,7 +63,7 @@ every node, see the tests):
    ``levelset_pair_binned`` skips bins facing away from the grid holder's
    bounding sphere;
 3. the solver's ``levelset_pair_cached`` keeps, per pair, the few candidate
-   nodes (``select_nodes``) that can reach phi < 0 while no node moves more
+   nodes (``select_nodes``) that can reach phi < band while no node moves more
    than a margin relative to the partner, using a Lipschitz bound of the
    interpolated phi; in a settled bed a pair then tests ~10 of 1000 nodes a
    step and chooses its candidates again every few hundred steps.
@@ -53,6 +75,8 @@ from . import levelset, quaternion
 from ._jit import inline_kernel, kernel
 
 MAX_PATCHES = 4
+LINK_SPACINGS = 1.5
+"""A patch joins nodes closer than 1.5 node spacings (``lsdem.templates``)."""
 
 
 @kernel
@@ -64,46 +88,69 @@ def _find(parent, a):
 
 
 @kernel
-def group_patches(m, node_index, depth, body_nodes, link, parent, label, patch_deepest, deepest):
-    """Group m penetrating nodes into patches; return the number kept (<= MAX_PATCHES).
+def group_patches(m, points, depth, link, parent, label, patch_deepest, deepest):
+    """Group m recorded nodes into patches; return the number kept (<= MAX_PATCHES).
 
-    node_index (>= m,) global node indices; depth (>= m,) phi values (< 0);
-    body_nodes (K, 3) node positions in the node holder's body frame; link (m)
+    points (>= m, 3) the nodes' positions (any one frame of the node holder: the world's, so
+    that they are the contiguous scratch rows); depth (>= m,) phi values (< band); link (m)
     the grouping distance; parent, label, patch_deepest (>= m,) int scratch.
+
+    A patch grows from a local maximum of the depth: nodes are taken deepest
+    first and each joins the patch of its deepest neighbour within ``link``;
+    a node that links two patches merges them only if it is itself inside the
+    partner (phi < 0), so two touching regions of a concave pair stay two
+    contacts while the nearly touching band between them does not join them.
     On return label[a] in 0..count-1 is the patch of node a (-1: dropped) and
     deepest[p] the position of patch p's deepest node. Patches are numbered in
-    the order of their first node, so the result is deterministic; beyond
-    MAX_PATCHES only the deepest patches are kept.
+    the order of their deepest node's position, so the result is deterministic;
+    beyond MAX_PATCHES only the deepest patches are kept.
     """
     link2 = link * link
     for a in range(m):
         parent[a] = a
-    for a in range(m):
-        pa = body_nodes[node_index[a]]
-        for b in range(a + 1, m):
-            pb = body_nodes[node_index[b]]
-            d0 = pa[0] - pb[0]
-            d1 = pa[1] - pb[1]
-            d2 = pa[2] - pb[2]
-            if d0 * d0 + d1 * d1 + d2 * d2 < link2:
-                ra = _find(parent, a)
-                rb = _find(parent, b)
-                if ra != rb:  # the smaller index stays the root, so roots come first
-                    if ra < rb:
-                        parent[rb] = ra
-                    else:
-                        parent[ra] = rb
+        label[a] = a
+    for i in range(1, m):  # label: the nodes by depth, deepest first (stable)
+        x = label[i]
+        j = i - 1
+        while j >= 0 and depth[label[j]] > depth[x]:
+            label[j + 1] = label[j]
+            j -= 1
+        label[j + 1] = x
+    for i in range(m):
+        patch_deepest[label[i]] = i  # rank by depth
+    for i in range(1, m):
+        a = label[i]
+        x0, x1, x2 = points[a, 0], points[a, 1], points[a, 2]
+        joined = False
+        for j in range(i):
+            b = label[j]
+            d0 = x0 - points[b, 0]
+            d1 = x1 - points[b, 1]
+            d2 = x2 - points[b, 2]
+            if d0 * d0 + d1 * d1 + d2 * d2 >= link2:
+                continue
+            rb = _find(parent, b)
+            if not joined:
+                parent[a] = rb
+                joined = True
+                continue
+            ra = _find(parent, a)
+            if ra != rb and depth[a] < 0.0:  # the deeper root (lower rank) stays the root
+                if patch_deepest[ra] < patch_deepest[rb]:
+                    parent[rb] = ra
+                else:
+                    parent[ra] = rb
+    # a root is its patch's deepest node; number the roots first, then label the others
     patches = 0
     for a in range(m):
-        root = _find(parent, a)
-        if root == a:
+        if _find(parent, a) == a:
             label[a] = patches
             patch_deepest[patches] = a
             patches += 1
-        else:
+    for a in range(m):
+        root = _find(parent, a)
+        if root != a:
             label[a] = label[root]
-            if depth[a] < depth[patch_deepest[label[a]]]:
-                patch_deepest[label[a]] = a
     if patches <= MAX_PATCHES:
         for p in range(patches):
             deepest[p] = patch_deepest[p]
@@ -129,60 +176,321 @@ def group_patches(m, node_index, depth, body_nodes, link, parent, label, patch_d
     return kept
 
 
+FIT_REACH = 1.24
+"""The band: nodes up to (FIT_REACH link)^2 / (2 R*) outside the partner take part in a fit, about
+those within 2 node spacings of the contact axis."""
+
+
+WINDOW = 0.9
+"""The fit's window reaches WINDOW band above the deepest node: nodes are recorded by trilinear
+phi < band but weighed by tricubic phi, which differ by ~h^2 / (8 R) (a few um), far less than
+the 0.1 band margin, so no node enters the window with a weight."""
+FIT_MIN_NODES = 6
+"""A patch's overlap is fitted once it has this many nodes in its window (4 unknowns, 2 spare)."""
+FIT_FULL_WEIGHT = 0.011
+"""The fit takes over from the deepest node as the FIT_MIN_NODES-th heaviest weight grows from 0
+to this share of the deepest node's ((WINDOW band)^3): a node 0.22 of the window inside its edge.
+The share is the smoothstep of that ratio, so the force has no kink where the fit takes over.
+The share linear in the ratio roughened delta where few nodes are in the window: 300-node
+ellipsoids in deep (~70 um) collisions, 8 nodes in the band, gave energy steps of 1.8e-3 of the
+kinetic energy in one collision and 5.1e-3 over the run (tests/lsdem/test_energy.py); the
+smoothstep 6e-4 and 3.7e-3. A slower ramp (0.05) smooths more (2.5e-3) but holds shallow
+contacts to the deepest node longer: a pair's contact time fell 1.3 % short of the ODE."""
+
+
+FIT_WORK = 36 + FIT_MIN_NODES
+"""Floats of scratch ``fitted_contacts`` needs: the 4 x 4 Gram matrix, a 4 x 5 system, the heaviest weights."""
+
+
 @kernel
-def patch_contacts(m, count, label, node_index, depth, gradients, points, node_areas, x_n, e_star, r_star,
-                   out_delta, out_normal, out_point, out_force, out_torque):
-    """One contact per patch from its penetrating nodes (the distributed law of the module docstring)."""
-    stiffness = e_star / (np.pi * np.sqrt(r_star))
+def fit_band(link, r_star, cap):
+    """How far outside the partner (phi, m) a node still takes part in its patch's fit."""
+    return min((FIT_REACH * link) ** 2 / (2.0 * r_star), cap)
+
+
+@kernel
+def _solve4(a):
+    """Solve the 4 x 4 system a[:, :4] x = a[:, 4] in place by Gaussian elimination with
+    partial pivoting (the solution in a[:, 4]); returns False when a pivot is below 1e-12 of
+    the largest diagonal."""
+    scale = 0.0
+    for r in range(4):
+        scale = max(scale, abs(a[r, r]))
+    if scale == 0.0:
+        return False
+    for col in range(4):
+        pivot = col
+        for r in range(col + 1, 4):
+            if abs(a[r, col]) > abs(a[pivot, col]):
+                pivot = r
+        if abs(a[pivot, col]) < 1e-12 * scale:
+            return False
+        if pivot != col:
+            for e in range(5):
+                a[col, e], a[pivot, e] = a[pivot, e], a[col, e]
+        for r in range(col + 1, 4):
+            f = a[r, col] / a[col, col]
+            for e in range(col, 5):
+                a[r, e] -= f * a[col, e]
+    for col in range(3, -1, -1):
+        s = a[col, 4]
+        for e in range(col + 1, 4):
+            s -= a[col, e] * a[e, 4]
+        a[col, 4] = s / a[col, col]
+    return True
+
+
+@kernel
+def _basis(u, v):
+    return 1.0, u, v, -0.5 * (u * u + v * v)
+
+
+@kernel
+def fitted_contacts(m, count, label, node_index, depth, gradients, points, band, bias, spacing, x_n, e_star, r_star,
+                    sensitivity, work, holder, out_delta, out_normal, out_point, out_force, out_torque):
+    """One contact per patch whose fitted overlap is positive (the law of the module docstring).
+
+    m recorded nodes (phi = depth[a] < band) in ``count`` patches (label[a]); gradients (m, 6):
+    world grad(phi) of the partner at each node (0:3: the force directions, d d_a / dx = -grad phi_a)
+    and the node's contact direction (3:6: minus the node holder's world normal, a wall's normal;
+    they set the tangent plane);
+    points (m, 3) world node positions; bias (m) added to the fitted overlap; spacing (m) the
+    node spacing h; sensitivity (>= m,) scratch for d delta / d d_a; work (>= FIT_WORK,) float and
+    holder (>= FIT_MIN_NODES,) int scratch (no allocation per call). Returns the number of
+    contacts written.
+    """
     hertz = 4.0 / 3.0 * e_star * np.sqrt(r_star)
+    gram = work[:16].reshape((4, 4))
+    system = work[16:36].reshape((4, 5))
+    heaviest = work[36:36 + FIT_MIN_NODES]
+    kept = 0
     for c in range(count):
-        weight = f0 = f1 = f2 = t0 = t1 = t2 = p0 = p1 = p2 = 0.0
+        deepest = -1
         for a in range(m):
-            if label[a] != c:
+            if label[a] == c and (deepest < 0 or depth[a] < depth[deepest]):
+                deepest = a
+        # the window: nodes less than ``band`` shallower than the deepest (or than phi = 0 before
+        # any node is inside: every node of the window is then recorded), weight y^2 with
+        # y = band - (phi - top) (band at the deepest node, 0 at the window's edge)
+        touching = depth[deepest] < 0.0
+        top = depth[deepest] if touching else 0.0
+        weight = n0 = n1 = n2 = r0 = r1 = r2 = lift = 0.0
+        for r in range(FIT_MIN_NODES):
+            heaviest[r] = 0.0
+            holder[r] = -1
+        for a in range(m):
+            y = WINDOW * band - (depth[a] - top)
+            if label[a] != c or y <= 0.0:
                 continue
-            w = np.sqrt(-depth[a]) * node_areas[node_index[a]]
-            k0 = stiffness * w * gradients[a, 0]
-            k1 = stiffness * w * gradients[a, 1]
-            k2 = stiffness * w * gradients[a, 2]
-            r0 = points[a, 0] - x_n[0]
-            r1 = points[a, 1] - x_n[1]
-            r2 = points[a, 2] - x_n[2]
-            f0 += k0
-            f1 += k1
-            f2 += k2
-            t0 += r1 * k2 - r2 * k1
-            t1 += r2 * k0 - r0 * k2
-            t2 += r0 * k1 - r1 * k0
+            w = y * y * y
             weight += w
-            p0 += w * points[a, 0]
-            p1 += w * points[a, 1]
-            p2 += w * points[a, 2]
-        magnitude = np.sqrt(f0 * f0 + f1 * f1 + f2 * f2)
-        delta = (magnitude / hertz) ** (2.0 / 3.0)
-        n0, n1, n2 = f0 / magnitude, f1 / magnitude, f2 / magnitude
-        out_delta[c] = delta
-        out_normal[c, 0] = n0
-        out_normal[c, 1] = n1
-        out_normal[c, 2] = n2
-        out_point[c, 0] = p0 / weight + 0.5 * delta * n0
-        out_point[c, 1] = p1 / weight + 0.5 * delta * n1
-        out_point[c, 2] = p2 / weight + 0.5 * delta * n2
-        out_force[c, 0] = f0
-        out_force[c, 1] = f1
-        out_force[c, 2] = f2
-        out_torque[c, 0] = t0
-        out_torque[c, 1] = t1
-        out_torque[c, 2] = t2
+            n0 += w * gradients[a, 3]
+            n1 += w * gradients[a, 4]
+            n2 += w * gradients[a, 5]
+            r0 += w * points[a, 0]
+            r1 += w * points[a, 1]
+            r2 += w * points[a, 2]
+            lift -= w * depth[a]
+            r = FIT_MIN_NODES - 1  # keep the FIT_MIN_NODES largest weights, descending
+            if w > heaviest[r]:
+                while r > 0 and heaviest[r - 1] < w:
+                    heaviest[r] = heaviest[r - 1]
+                    holder[r] = holder[r - 1]
+                    r -= 1
+                heaviest[r] = w
+                holder[r] = a
+        norm = np.sqrt(n0 * n0 + n1 * n1 + n2 * n2)
+        if norm == 0.0:
+            continue
+        n0, n1, n2 = n0 / norm, n1 / norm, n2 / norm
+        r0, r1, r2 = r0 / weight, r1 / weight, r2 / weight
+        lift /= weight
+        # tangent frame (e, f) at the weighted centre, from the axis least aligned with n
+        if abs(n0) <= abs(n1) and abs(n0) <= abs(n2):
+            e0, e1, e2 = 0.0, n2, -n1
+        elif abs(n1) <= abs(n2):
+            e0, e1, e2 = -n2, 0.0, n0
+        else:
+            e0, e1, e2 = n1, -n0, 0.0
+        size = np.sqrt(e0 * e0 + e1 * e1 + e2 * e2)
+        e0, e1, e2 = e0 / size, e1 / size, e2 / size
+        f0, f1, f2 = n1 * e2 - n2 * e1, n2 * e0 - n0 * e2, n0 * e1 - n1 * e0
+        # the deepest node (the paper's overlap) and its place in the plane, in units of h
+        q0 = points[deepest, 0] - r0
+        q1 = points[deepest, 1] - r1
+        q2 = points[deepest, 2] - r2
+        su = (q0 * e0 + q1 * e1 + q2 * e2) / spacing
+        sv = (q0 * f0 + q1 * f1 + q2 * f2) / spacing
+        delta = -depth[deepest]
+        for a in range(m):
+            sensitivity[a] = 0.0
+        sensitivity[deepest] = 1.0
+        # the fit takes over from the deepest node as the FIT_MIN_NODES-th heaviest node's
+        # weight grows to FIT_FULL_WEIGHT of the deepest one's, so delta stays continuous
+        ramp = min(1.0, heaviest[FIT_MIN_NODES - 1] / (FIT_FULL_WEIGHT * (WINDOW * band) ** 3))
+        share = ramp * ramp * (3.0 - 2.0 * ramp)  # smoothstep: no kink where the fit takes over fully
+        if share > 0.0:
+            # weighted least squares of the depth d = c0 + c1 u + c2 v - c3 (u^2 + v^2) / 2
+            for r in range(4):
+                for e in range(4):
+                    gram[r, e] = 0.0
+                system[r, 4] = 0.0
+            for a in range(m):
+                y = WINDOW * band - (depth[a] - top)
+                if label[a] != c or y <= 0.0:
+                    continue
+                w = y * y * y
+                q0 = points[a, 0] - r0
+                q1 = points[a, 1] - r1
+                q2 = points[a, 2] - r2
+                x = _basis((q0 * e0 + q1 * e1 + q2 * e2) / spacing, (q0 * f0 + q1 * f1 + q2 * f2) / spacing)
+                for r in range(4):
+                    for e in range(4):
+                        gram[r, e] += w * x[r] * x[e]
+                    system[r, 4] -= w * x[r] * depth[a]
+            for r in range(4):
+                for e in range(4):
+                    system[r, e] = gram[r, e]
+            if _solve4(system):
+                c0, c1, c2, c3 = system[0, 4], system[1, 4], system[2, 4], system[3, 4]
+                slope = np.sqrt(c1 * c1 + c2 * c2)
+                # the fitted depth's largest value within one h of the centre: its apex when that
+                # lies inside, else on the circle (also for c3 <= 0, a conforming contact); the
+                # two branches agree where they meet
+                if slope < c3:
+                    au, av = c1 / c3, c2 / c3
+                else:
+                    au, av = (c1 / slope, c2 / slope) if slope > 0.0 else (1.0, 0.0)
+                xs = _basis(au, av)
+                fitted = c0 + c1 * au + c2 * av + c3 * xs[3]
+                # the surface's deepest point is no shallower than its deepest node and, between
+                # nodes h apart, no deeper than h^2 / (2 R*) below it (1.5 x a sphere's worst case)
+                ceiling = delta + spacing * spacing / (2.0 * r_star)
+                free = delta < fitted < ceiling
+                fitted = min(max(fitted, delta), ceiling)
+                # d fitted / d d_a by the envelope theorem: z = G^-1 x(apex), then
+                # z . x_a (w_a + 2 y_a residual_a) and, through phi_min, the y-terms on the deepest
+                for r in range(4):
+                    for e in range(4):
+                        system[r, e] = gram[r, e]
+                    system[r, 4] = xs[r]
+                if free and _solve4(system):
+                    through_top = 0.0
+                    # the plane's dependence on the weights: delta moves with a node's plane coordinates
+                    # by beta = w (residual z - (z . x) c) . dx/d(u, v) (envelope of the fit); the centre
+                    # shifts them all (sum of beta, 0 for an inner apex), the tilt by -height / h
+                    b0 = b1 = s0 = s1 = 0.0
+                    for a in range(m):
+                        y = WINDOW * band - (depth[a] - top)
+                        if label[a] != c or y <= 0.0:
+                            continue
+                        q0 = points[a, 0] - r0
+                        q1 = points[a, 1] - r1
+                        q2 = points[a, 2] - r2
+                        u = (q0 * e0 + q1 * e1 + q2 * e2) / spacing
+                        v = (q0 * f0 + q1 * f1 + q2 * f2) / spacing
+                        x = _basis(u, v)
+                        zx = system[0, 4] * x[0] + system[1, 4] * x[1] + system[2, 4] * x[2] + system[3, 4] * x[3]
+                        residual = -depth[a] - (c0 * x[0] + c1 * x[1] + c2 * x[2] + c3 * x[3])
+                        sensitivity[a] = share * zx * (y * y * y + 3.0 * y * y * residual)
+                        through_top -= zx * 3.0 * y * y * residual
+                        w = y * y * y
+                        g1 = w * (residual * system[1, 4] - zx * c1)
+                        g2 = w * (residual * system[2, 4] - zx * c2)
+                        g3 = w * (residual * system[3, 4] - zx * c3)
+                        beta_u = g1 - g3 * u
+                        beta_v = g2 - g3 * v
+                        height = q0 * n0 + q1 * n1 + q2 * n2
+                        b0 += height * beta_u
+                        b1 += height * beta_v
+                        s0 += beta_u
+                        s1 += beta_v
+                    for a in range(m):
+                        y = WINDOW * band - (depth[a] - top)
+                        if label[a] != c or y <= 0.0:
+                            continue
+                        q0 = points[a, 0] - r0
+                        q1 = points[a, 1] - r1
+                        q2 = points[a, 2] - r2
+                        ae = gradients[a, 3] * e0 + gradients[a, 4] * e1 + gradients[a, 5] * e2
+                        af = gradients[a, 3] * f0 + gradients[a, 4] * f1 + gradients[a, 5] * f2
+                        # d delta / d w_a through the plane's tilt and centre
+                        dw = (-(b0 * ae + b1 * af) / (spacing * norm)
+                              - (s0 * (q0 * e0 + q1 * e1 + q2 * e2) + s1 * (q0 * f0 + q1 * f1 + q2 * f2))
+                              / (spacing * weight))
+                        sensitivity[a] += share * 3.0 * y * y * dw
+                        through_top -= 3.0 * y * y * dw
+                    sensitivity[deepest] += 1.0 - share + (share * through_top if touching else 0.0)
+                # else: held at a bound that moves with the deepest node (sensitivity there 1)
+                # the blend's own dependence on the sixth node's weight
+                if share < 1.0:
+                    a6 = holder[FIT_MIN_NODES - 1]
+                    y6 = WINDOW * band - (depth[a6] - top)
+                    ds = (6.0 * ramp * (1.0 - ramp) * 3.0 * y6 * y6 / (FIT_FULL_WEIGHT * (WINDOW * band) ** 3)
+                          * (fitted - delta))
+                    sensitivity[a6] += ds
+                    if touching:
+                        sensitivity[deepest] -= ds
+                delta += share * (fitted - delta)
+                su += share * (au - su)
+                sv += share * (av - sv)
+        delta += bias
+        if delta <= 0.0:
+            continue
+        # the elastic force: minus the gradient of the Hertz potential of delta, node by node
+        # (d d_a / dx = -grad phi_a): f_a = Hertz(delta) (d delta / d d_a) grad phi_a
+        force = hertz * delta ** 1.5
+        g0 = g1 = g2 = t0 = t1 = t2 = 0.0
+        for a in range(m):
+            if label[a] != c or sensitivity[a] == 0.0:
+                continue
+            k = force * sensitivity[a]
+            k0, k1, k2 = k * gradients[a, 0], k * gradients[a, 1], k * gradients[a, 2]
+            a0, a1, a2 = points[a, 0] - x_n[0], points[a, 1] - x_n[1], points[a, 2] - x_n[2]
+            g0 += k0
+            g1 += k1
+            g2 += k2
+            t0 += a1 * k2 - a2 * k1
+            t1 += a2 * k0 - a0 * k2
+            t2 += a0 * k1 - a1 * k0
+        size = np.sqrt(g0 * g0 + g1 * g1 + g2 * g2)
+        if size == 0.0:
+            continue
+        n0, n1, n2 = g0 / size, g1 / size, g2 / size
+        # the middle of the overlap at the apex: the partner's surface over the nodes (lifted
+        # by their mean depth), moved to the apex and half the overlap into the node holder
+        back = lift - 0.5 * delta
+        out_delta[kept] = delta
+        out_normal[kept, 0] = n0
+        out_normal[kept, 1] = n1
+        out_normal[kept, 2] = n2
+        out_point[kept, 0] = r0 + spacing * (su * e0 + sv * f0) + back * n0
+        out_point[kept, 1] = r1 + spacing * (su * e1 + sv * f1) + back * n1
+        out_point[kept, 2] = r2 + spacing * (su * e2 + sv * f2) + back * n2
+        out_force[kept, 0] = g0
+        out_force[kept, 1] = g1
+        out_force[kept, 2] = g2
+        out_torque[kept, 0] = t0
+        out_torque[kept, 1] = t1
+        out_torque[kept, 2] = t2
+        kept += 1
+    return kept
 
 
 @kernel
-def record_hit(m, k, phi, g0, g1, g2, p0, p1, p2, scratch_index, scratch_depth, scratch_normal, scratch_point):
-    """Store penetrating node k (depth phi < 0, gradient g, world position p) in scratch row m."""
+def record_hit(m, k, phi, g0, g1, g2, a0, a1, a2, p0, p1, p2, scratch_index, scratch_depth, scratch_normal,
+               scratch_point):
+    """Store node k (phi < band, world gradient g of the partner's phi, the node's contact
+    direction a (minus the node holder's world normal; a wall's normal), world position p)
+    in scratch row m."""
     scratch_index[m] = k
     scratch_depth[m] = phi
     scratch_normal[m, 0] = g0
     scratch_normal[m, 1] = g1
     scratch_normal[m, 2] = g2
+    scratch_normal[m, 3] = a0
+    scratch_normal[m, 4] = a1
+    scratch_normal[m, 5] = a2
     scratch_point[m, 0] = p0
     scratch_point[m, 1] = p1
     scratch_point[m, 2] = p2
@@ -209,11 +517,11 @@ def relative_transform(x_n, q_n, x_g, q_g):
 
 
 @inline_kernel
-def _node_hit(k, m, overflow, nodes, transform, rn, rg, x_n, grid_is_sphere, sphere_radius,
-              grid_values, grid_offset, nx, ny, nz, origin, spacing, bound2,
+def _node_hit(k, m, overflow, nodes, node_normals, transform, rn, rg, x_n, grid_is_sphere, sphere_radius,
+              grid_values, grid_offset, nx, ny, nz, origin, spacing, bound2, band,
               scratch_index, scratch_depth, scratch_normal, scratch_point):
-    """Test node k of the node holder; if it penetrates, store it in scratch row m.
-    Returns the new (m, overflow)."""
+    """Test node k of the node holder; if phi < band there, store it in scratch row m.
+    bound2 is (bounding radius + band)^2 of the grid holder. Returns the new (m, overflow)."""
     m00, m01, m02, m10, m11, m12, m20, m21, m22, t0, t1, t2 = transform
     v0 = nodes[k, 0]
     v1 = nodes[k, 1]
@@ -227,26 +535,34 @@ def _node_hit(k, m, overflow, nodes, transform, rn, rg, x_n, grid_is_sphere, sph
     if grid_is_sphere:
         r = np.sqrt(r2)
         phi = r - sphere_radius
-        if phi >= 0.0 or r == 0.0:
+        if phi >= band or r == 0.0:
             return m, overflow
         h0, h1, h2 = b0 / r, b1 / r, b2 / r
     else:
         ok, phi = levelset.sample_phi(grid_values, grid_offset, nx, ny, nz,
                                       origin[0], origin[1], origin[2], spacing, b0, b1, b2)
-        if not ok or phi >= 0.0:
+        if not ok or phi >= band:
             return m, overflow
-        ok, phi, h0, h1, h2 = levelset.sample(grid_values, grid_offset, nx, ny, nz,
-                                              origin[0], origin[1], origin[2], spacing, b0, b1, b2)
+        # the node's depth and force direction from the tricubic phi (smooth, no interpolation
+        # bias); trilinear phi only chose it, and the window stays WINDOW band clear of that choice
+        ok, phi, h0, h1, h2 = levelset.sample_cubic(grid_values, grid_offset, nx, ny, nz,
+                                                    origin[0], origin[1], origin[2], spacing, b0, b1, b2)
     if m == scratch_index.shape[0]:
         return m, overflow + 1
-    # to the world: gradient by R_g (|grad phi| ~ 1, kept unnormalised), node by R_n
+    # to the world: the gradient by R_g (|grad phi| ~ 1, unnormalised); the node and minus its
+    # normal (the contact direction at the apex) by R_n
     g0 = rg[0] * h0 + rg[1] * h1 + rg[2] * h2
     g1 = rg[3] * h0 + rg[4] * h1 + rg[5] * h2
     g2 = rg[6] * h0 + rg[7] * h1 + rg[8] * h2
+    c0, c1, c2 = node_normals[k, 0], node_normals[k, 1], node_normals[k, 2]
+    a0 = -(rn[0] * c0 + rn[1] * c1 + rn[2] * c2)
+    a1 = -(rn[3] * c0 + rn[4] * c1 + rn[5] * c2)
+    a2 = -(rn[6] * c0 + rn[7] * c1 + rn[8] * c2)
     p0 = x_n[0] + rn[0] * v0 + rn[1] * v1 + rn[2] * v2
     p1 = x_n[1] + rn[3] * v0 + rn[4] * v1 + rn[5] * v2
     p2 = x_n[2] + rn[6] * v0 + rn[7] * v1 + rn[8] * v2
-    record_hit(m, k, phi, g0, g1, g2, p0, p1, p2, scratch_index, scratch_depth, scratch_normal, scratch_point)
+    record_hit(m, k, phi, g0, g1, g2, a0, a1, a2, p0, p1, p2, scratch_index, scratch_depth, scratch_normal,
+               scratch_point)
     return m + 1, overflow
 
 
@@ -281,7 +597,7 @@ def _facing(bb, bin_axis, bin_angle, cone):
 
 
 @kernel
-def levelset_pair_binned(nodes, node_areas, bin_lo, bin_hi, bin_axis, bin_angle, bin_nodes, link, x_n, q_n,
+def levelset_pair_binned(nodes, node_normals, bin_lo, bin_hi, bin_axis, bin_angle, bin_nodes, link, x_n, q_n,
                          e_star, r_star, grid_is_sphere, sphere_radius, grid_values, grid_offset, nx, ny, nz, origin,
                          spacing, bound_g, x_g, q_g, scratch_index, scratch_depth, scratch_normal, scratch_point,
                          scratch_parent, scratch_label, scratch_patch, deepest, out_delta, out_normal, out_point,
@@ -298,34 +614,66 @@ def levelset_pair_binned(nodes, node_areas, bin_lo, bin_hi, bin_axis, bin_angle,
     # beta = asin(rho / |c|); a node p can lie in it only if angle(p, c) <= beta, so
     # a bin whose nodes are within alpha of its axis u is skipped when
     # angle(u, c) > alpha + beta.
-    cone = _cone(rn, x_n[0] - x_g[0], x_n[1] - x_g[1], x_n[2] - x_g[2], bound_g)
+    band = pair_band(link, r_star, grid_is_sphere, spacing)
+    bound2 = (bound_g + band) * (bound_g + band)
+    cone = _cone(rn, x_n[0] - x_g[0], x_n[1] - x_g[1], x_n[2] - x_g[2], bound_g + band)
     m = 0
     overflow = 0
     for bb in range(bin_lo, bin_hi):
         if not _facing(bb, bin_axis, bin_angle, cone):
             continue
         for k in range(bin_nodes[bb], bin_nodes[bb + 1]):
-            m, overflow = _node_hit(k, m, overflow, nodes, transform, rn, rg, x_n, grid_is_sphere, sphere_radius,
-                                    grid_values, grid_offset, nx, ny, nz, origin, spacing, bound_g * bound_g,
+            m, overflow = _node_hit(k, m, overflow, nodes, node_normals, transform, rn, rg, x_n, grid_is_sphere, sphere_radius,
+                                    grid_values, grid_offset, nx, ny, nz, origin, spacing, bound2, band,
                                     scratch_index, scratch_depth, scratch_normal, scratch_point)
-    return contacts_of_hits(m, overflow, nodes, node_areas, link, x_n, e_star, r_star, scratch_index, scratch_depth,
-                   scratch_normal, scratch_point, scratch_parent, scratch_label, scratch_patch, deepest, out_delta,
-                   out_normal, out_point, out_force, out_torque)
+    bias = 0.0
+    return contacts_of_hits(m, overflow, nodes, link, x_n, e_star, r_star, band, bias, scratch_index, scratch_depth,
+                            scratch_normal, scratch_point, scratch_parent, scratch_label, scratch_patch, deepest,
+                            out_delta, out_normal, out_point, out_force, out_torque)
 
 
 @kernel
-def contacts_of_hits(m, overflow, nodes, node_areas, link, x_n, e_star, r_star, scratch_index, scratch_depth,
+def contacts_of_hits(m, overflow, nodes, link, x_n, e_star, r_star, band, bias, scratch_index, scratch_depth,
                      scratch_normal, scratch_point, scratch_parent, scratch_label, scratch_patch, deepest, out_delta,
                      out_normal, out_point, out_force, out_torque):
-    """Patches and contacts of the m penetrating nodes in the scratch rows (pairs and walls);
-    returns (count, overflow)."""
+    """Patches and contacts of the m nodes within the band in the scratch rows (pairs and walls);
+    bias (m) is added to every depth (``grid_bias``). Returns (count, overflow)."""
     if m == 0:
         return 0, overflow
-    count = group_patches(m, scratch_index, scratch_depth, nodes, link, scratch_parent, scratch_label,
-                          scratch_patch, deepest)
-    patch_contacts(m, count, scratch_label, scratch_index, scratch_depth, scratch_normal, scratch_point,
-                   node_areas, x_n, e_star, r_star, out_delta, out_normal, out_point, out_force, out_torque)
+    count = group_patches(m, scratch_point, scratch_depth, link, scratch_parent, scratch_label, scratch_patch,
+                          deepest)
+    # scratch_patch is free once the patches are grouped (their deepest nodes are in ``deepest``)
+    count = fitted_contacts(m, count, scratch_label, scratch_index, scratch_depth, scratch_normal, scratch_point,
+                            band, bias, link / LINK_SPACINGS, x_n, e_star, r_star, np.empty(m),
+                            np.empty(FIT_WORK), scratch_patch, out_delta, out_normal, out_point, out_force,
+                            out_torque)
     return count, overflow
+
+
+@kernel
+def pair_band(link, r_star, grid_is_sphere, spacing):
+    """``fit_band`` of a pair; a grid holder's band stays within its grid's padding
+    (2 spacings) so that every node in it is inside the grid."""
+    return fit_band(link, r_star, np.inf if grid_is_sphere else 1.5 * spacing)
+
+
+@kernel
+def grid_bias(m, scratch_index, scratch_depth, nodes, transform, grid_is_sphere, grid_values, grid_offset,
+              nx, ny, nz, origin, spacing):
+    """The trilinear error (``levelset.interpolation_bias``) at the deepest of the m recorded
+    nodes, in the grid holder's frame; 0 for an exact sphere."""
+    if m == 0 or grid_is_sphere:
+        return 0.0
+    deepest = 0
+    for a in range(1, m):
+        if scratch_depth[a] < scratch_depth[deepest]:
+            deepest = a
+    m00, m01, m02, m10, m11, m12, m20, m21, m22, t0, t1, t2 = transform
+    k = scratch_index[deepest]
+    v0, v1, v2 = nodes[k, 0], nodes[k, 1], nodes[k, 2]
+    return levelset.interpolation_bias(grid_values, grid_offset, nx, ny, nz, origin[0], origin[1], origin[2],
+                                       spacing, m00 * v0 + m01 * v1 + m02 * v2 + t0,
+                                       m10 * v0 + m11 * v1 + m12 * v2 + t1, m20 * v0 + m21 * v1 + m22 * v2 + t2)
 
 
 @inline_kernel
@@ -351,7 +699,7 @@ CACHE_NODES = 128
 
 @kernel
 def select_nodes(transform, rn, e0, e1, e2, bin_lo, bin_hi, bin_axis, bin_angle, bin_nodes, bin_centre, bin_radius,
-                 nodes, margin, grid_is_sphere, sphere_radius, lipschitz, grid_values, grid_offset, nx, ny, nz,
+                 nodes, margin, band, grid_is_sphere, sphere_radius, lipschitz, grid_values, grid_offset, nx, ny, nz,
                  origin, spacing, bound_g, candidates):
     """The node holder's nodes (indices from its first node, into ``candidates``) that may be
     inside the grid holder at this relative pose or at any pose that moves no node by more
@@ -369,7 +717,7 @@ def select_nodes(transform, rn, e0, e1, e2, bin_lo, bin_hi, bin_axis, bin_angle,
     """
     m00, m01, m02, m10, m11, m12, m20, m21, m22, t0, t1, t2 = transform
     slack = 1.0 + 1e-9  # round-off: the cull must never drop a node the full test would keep
-    cone = _cone(rn, e0, e1, e2, bound_g + margin)
+    cone = _cone(rn, e0, e1, e2, bound_g + band + margin)
     hi0 = origin[0] + spacing * (nx - 1)
     hi1 = origin[1] + spacing * (ny - 1)
     hi2 = origin[2] + spacing * (nz - 1)
@@ -379,13 +727,13 @@ def select_nodes(transform, rn, e0, e1, e2, bin_lo, bin_hi, bin_axis, bin_angle,
         if not _facing(bb, bin_axis, bin_angle, cone):
             continue
         if not _may_reach(bin_centre[bb, 0], bin_centre[bb, 1], bin_centre[bb, 2], (bin_radius[bb] + margin) * slack,
-                          transform, grid_is_sphere, sphere_radius, lipschitz, grid_values, grid_offset, nx, ny, nz,
-                          origin, spacing, hi0, hi1, hi2, bound_g):
+                          band, transform, grid_is_sphere, sphere_radius, lipschitz, grid_values, grid_offset, nx, ny,
+                          nz, origin, spacing, hi0, hi1, hi2, bound_g):
             continue
         for k in range(bin_nodes[bb], bin_nodes[bb + 1]):
-            if not _may_reach(nodes[k, 0], nodes[k, 1], nodes[k, 2], margin * slack, transform, grid_is_sphere,
-                              sphere_radius, lipschitz, grid_values, grid_offset, nx, ny, nz, origin, spacing,
-                              hi0, hi1, hi2, bound_g):
+            if not _may_reach(nodes[k, 0], nodes[k, 1], nodes[k, 2], margin * slack, band, transform,
+                              grid_is_sphere, sphere_radius, lipschitz, grid_values, grid_offset, nx, ny, nz, origin,
+                              spacing, hi0, hi1, hi2, bound_g):
                 continue
             if count == candidates.shape[0]:
                 return -1
@@ -395,23 +743,24 @@ def select_nodes(transform, rn, e0, e1, e2, bin_lo, bin_hi, bin_axis, bin_angle,
 
 
 @inline_kernel
-def _may_reach(v0, v1, v2, reach, transform, grid_is_sphere, sphere_radius, lipschitz, grid_values, grid_offset,
-               nx, ny, nz, origin, spacing, hi0, hi1, hi2, bound_g):
+def _may_reach(v0, v1, v2, reach, band, transform, grid_is_sphere, sphere_radius, lipschitz, grid_values,
+               grid_offset, nx, ny, nz, origin, spacing, hi0, hi1, hi2, bound_g):
     """Whether a point within ``reach`` of node-frame point v (after the transform to the grid
-    holder's frame) can be inside the grid holder's bounding sphere, grid box and surface."""
+    holder's frame) can come within ``band`` of the grid holder's bounding sphere and surface,
+    inside its grid box."""
     m00, m01, m02, m10, m11, m12, m20, m21, m22, t0, t1, t2 = transform
     b0 = m00 * v0 + m01 * v1 + m02 * v2 + t0
     b1 = m10 * v0 + m11 * v1 + m12 * v2 + t1
     b2 = m20 * v0 + m21 * v1 + m22 * v2 + t2
     r = np.sqrt(b0 * b0 + b1 * b1 + b2 * b2)
-    if r - bound_g > reach:
+    if r - bound_g > reach + band:
         return False
     if grid_is_sphere:
-        return r - sphere_radius <= reach
+        return r - sphere_radius <= reach + band
     ok, phi = levelset.sample_phi(grid_values, grid_offset, nx, ny, nz, origin[0], origin[1], origin[2], spacing,
                                   b0, b1, b2)
     if ok:
-        return phi <= lipschitz * reach
+        return phi <= lipschitz * reach + band
     d0 = max(0.0, origin[0] - b0, b0 - hi0)
     d1 = max(0.0, origin[1] - b1, b1 - hi1)
     d2 = max(0.0, origin[2] - b2, b2 - hi2)
@@ -419,7 +768,7 @@ def _may_reach(v0, v1, v2, reach, transform, grid_is_sphere, sphere_radius, lips
 
 
 @kernel
-def levelset_pair_cached(nodes, node_areas, bin_lo, bin_hi, bin_axis, bin_angle, bin_nodes, bin_centre, bin_radius,
+def levelset_pair_cached(nodes, node_normals, bin_lo, bin_hi, bin_axis, bin_angle, bin_nodes, bin_centre, bin_radius,
                          link, x_n, q_n, bound_n, margin, e_star, r_star, grid_is_sphere, sphere_radius, lipschitz,
                          grid_values, grid_offset, nx, ny, nz, origin, spacing, bound_g, x_g, q_g,
                          cache_pose, cache_nodes, cache_count, scratch_index, scratch_depth, scratch_normal,
@@ -437,36 +786,40 @@ def levelset_pair_cached(nodes, node_areas, bin_lo, bin_hi, bin_axis, bin_angle,
     """
     transform, rn, rg = relative_transform(x_n, q_n, x_g, q_g)
     e0, e1, e2 = x_n[0] - x_g[0], x_n[1] - x_g[1], x_n[2] - x_g[2]
+    band = pair_band(link, r_star, grid_is_sphere, spacing)
     if cache_is_stale(transform, cache_pose, bound_n, margin):
         cache_count[0] = select_nodes(transform, rn, e0, e1, e2, bin_lo, bin_hi, bin_axis, bin_angle, bin_nodes,
-                                      bin_centre, bin_radius, nodes, margin, grid_is_sphere, sphere_radius, lipschitz,
-                                      grid_values, grid_offset, nx, ny, nz, origin, spacing, bound_g, cache_nodes)
+                                      bin_centre, bin_radius, nodes, margin, band, grid_is_sphere, sphere_radius,
+                                      lipschitz, grid_values, grid_offset, nx, ny, nz, origin, spacing, bound_g,
+                                      cache_nodes)
         for e in range(12):
             cache_pose[e] = transform[e]
     m = 0
     overflow = 0
-    bound2 = bound_g * bound_g
+    bound2 = (bound_g + band) * (bound_g + band)
     if cache_count[0] < 0:  # too many candidates to cache: the per-step direction cull
-        cone = _cone(rn, e0, e1, e2, bound_g)
+        cone = _cone(rn, e0, e1, e2, bound_g + band)
         for bb in range(bin_lo, bin_hi):
             if _facing(bb, bin_axis, bin_angle, cone):
                 for k in range(bin_nodes[bb], bin_nodes[bb + 1]):
-                    m, overflow = _node_hit(k, m, overflow, nodes, transform, rn, rg, x_n, grid_is_sphere,
+                    m, overflow = _node_hit(k, m, overflow, nodes, node_normals, transform, rn, rg, x_n, grid_is_sphere,
                                             sphere_radius, grid_values, grid_offset, nx, ny, nz, origin, spacing,
-                                            bound2, scratch_index, scratch_depth, scratch_normal, scratch_point)
+                                            bound2, band, scratch_index, scratch_depth, scratch_normal,
+                                            scratch_point)
     else:
         first = bin_nodes[bin_lo]
         for a in range(cache_count[0]):
-            m, overflow = _node_hit(first + cache_nodes[a], m, overflow, nodes, transform, rn, rg, x_n,
+            m, overflow = _node_hit(first + cache_nodes[a], m, overflow, nodes, node_normals, transform, rn, rg, x_n,
                                     grid_is_sphere, sphere_radius, grid_values, grid_offset, nx, ny, nz, origin,
-                                    spacing, bound2, scratch_index, scratch_depth, scratch_normal, scratch_point)
-    return contacts_of_hits(m, overflow, nodes, node_areas, link, x_n, e_star, r_star, scratch_index, scratch_depth,
-                   scratch_normal, scratch_point, scratch_parent, scratch_label, scratch_patch, deepest, out_delta,
-                   out_normal, out_point, out_force, out_torque)
+                                    spacing, bound2, band, scratch_index, scratch_depth, scratch_normal, scratch_point)
+    bias = 0.0
+    return contacts_of_hits(m, overflow, nodes, link, x_n, e_star, r_star, band, bias, scratch_index, scratch_depth,
+                            scratch_normal, scratch_point, scratch_parent, scratch_label, scratch_patch, deepest,
+                            out_delta, out_normal, out_point, out_force, out_torque)
 
 
 @kernel
-def levelset_pair(nodes, node_areas, node_start, node_stop, link, x_n, q_n, e_star, r_star,
+def levelset_pair(nodes, node_normals, node_start, node_stop, link, x_n, q_n, e_star, r_star,
                   grid_is_sphere, sphere_radius, grid_values, grid_offset, nx, ny, nz, origin, spacing,
                   bound_g, x_g, q_g, scratch_index, scratch_depth, scratch_normal, scratch_point,
                   scratch_parent, scratch_label, scratch_patch, deepest, out_delta, out_normal, out_point,
@@ -485,7 +838,7 @@ def levelset_pair(nodes, node_areas, node_start, node_stop, link, x_n, q_n, e_st
     axis = np.zeros((1, 3))
     angle = np.array([[np.pi, -1.0, 0.0]])  # one bin of every node, never culled
     bin_nodes = np.array([node_start, node_stop], dtype=np.int64)
-    return levelset_pair_binned(nodes, node_areas, 0, 1, axis, angle, bin_nodes, link, x_n, q_n, e_star, r_star,
+    return levelset_pair_binned(nodes, node_normals, 0, 1, axis, angle, bin_nodes, link, x_n, q_n, e_star, r_star,
                                 grid_is_sphere, sphere_radius, grid_values, grid_offset, nx, ny, nz, origin, spacing,
                                 bound_g, x_g, q_g, scratch_index, scratch_depth, scratch_normal, scratch_point,
                                 scratch_parent, scratch_label, scratch_patch, deepest, out_delta, out_normal,
