@@ -36,7 +36,9 @@ def test_shape_fill_places_bodies_apart_inside_the_drum(sh_template):
                 continue
             conj = np.tile(q[b] * [1, -1, -1, -1], (len(nodes[a]), 1))
             phi, _ = sh_template.grid.interpolate(rotate(conj, nodes[a] - x[b]))
-            worst = min(worst, np.nanmin(phi))
+            inside_grid = ~np.isnan(phi)  # NaN: outside b's grid box, so outside b
+            if inside_grid.any():
+                worst = min(worst, phi[inside_grid].min())
     assert worst > 0.0
     # highest sites first: the bed starts in the upper part of the drum
     assert np.mean(x[:, 1]) > 0.0
