@@ -245,6 +245,16 @@ def _basis(u, v):
     return 1.0, u, v, -0.5 * (u * u + v * v)
 
 
+@inline_kernel
+def _window_offset(a, c, label, depth, points, reach, top, r0, r1, r2):
+    """Node a in patch c's window (``reach`` = WINDOW band above ``top``): (y, its offset from the
+    window's centre r (3)), y > 0 the weight variable; (0, 0, 0, 0) for a node outside it."""
+    y = reach - (depth[a] - top)
+    if label[a] != c or y <= 0.0:
+        return 0.0, 0.0, 0.0, 0.0
+    return y, points[a, 0] - r0, points[a, 1] - r1, points[a, 2] - r2
+
+
 @kernel
 def fitted_contacts(m, count, label, node_index, depth, gradients, points, band, bias, spacing, x_n, e_star, r_star,
                     sensitivity, work, holder, out_delta, out_normal, out_point, out_force, out_torque):
@@ -336,13 +346,10 @@ def fitted_contacts(m, count, label, node_index, depth, gradients, points, band,
                     gram[r, e] = 0.0
                 system[r, 4] = 0.0
             for a in range(m):
-                y = WINDOW * band - (depth[a] - top)
-                if label[a] != c or y <= 0.0:
+                y, q0, q1, q2 = _window_offset(a, c, label, depth, points, WINDOW * band, top, r0, r1, r2)
+                if y == 0.0:
                     continue
                 w = y * y * y
-                q0 = points[a, 0] - r0
-                q1 = points[a, 1] - r1
-                q2 = points[a, 2] - r2
                 x = _basis((q0 * e0 + q1 * e1 + q2 * e2) / spacing, (q0 * f0 + q1 * f1 + q2 * f2) / spacing)
                 for r in range(4):
                     for e in range(4):
@@ -381,12 +388,9 @@ def fitted_contacts(m, count, label, node_index, depth, gradients, points, band,
                     # shifts them all (sum of beta, 0 for an inner apex), the tilt by -height / h
                     b0 = b1 = s0 = s1 = 0.0
                     for a in range(m):
-                        y = WINDOW * band - (depth[a] - top)
-                        if label[a] != c or y <= 0.0:
+                        y, q0, q1, q2 = _window_offset(a, c, label, depth, points, WINDOW * band, top, r0, r1, r2)
+                        if y == 0.0:
                             continue
-                        q0 = points[a, 0] - r0
-                        q1 = points[a, 1] - r1
-                        q2 = points[a, 2] - r2
                         u = (q0 * e0 + q1 * e1 + q2 * e2) / spacing
                         v = (q0 * f0 + q1 * f1 + q2 * f2) / spacing
                         x = _basis(u, v)
@@ -406,12 +410,9 @@ def fitted_contacts(m, count, label, node_index, depth, gradients, points, band,
                         s0 += beta_u
                         s1 += beta_v
                     for a in range(m):
-                        y = WINDOW * band - (depth[a] - top)
-                        if label[a] != c or y <= 0.0:
+                        y, q0, q1, q2 = _window_offset(a, c, label, depth, points, WINDOW * band, top, r0, r1, r2)
+                        if y == 0.0:
                             continue
-                        q0 = points[a, 0] - r0
-                        q1 = points[a, 1] - r1
-                        q2 = points[a, 2] - r2
                         ae = gradients[a, 3] * e0 + gradients[a, 4] * e1 + gradients[a, 5] * e2
                         af = gradients[a, 3] * f0 + gradients[a, 4] * f1 + gradients[a, 5] * f2
                         # d delta / d w_a through the plane's tilt and centre
@@ -623,9 +624,9 @@ def levelset_pair_binned(nodes, node_normals, bin_lo, bin_hi, bin_axis, bin_angl
         if not _facing(bb, bin_axis, bin_angle, cone):
             continue
         for k in range(bin_nodes[bb], bin_nodes[bb + 1]):
-            m, overflow = _node_hit(k, m, overflow, nodes, node_normals, transform, rn, rg, x_n, grid_is_sphere, sphere_radius,
-                                    grid_values, grid_offset, nx, ny, nz, origin, spacing, bound2, band,
-                                    scratch_index, scratch_depth, scratch_normal, scratch_point)
+            m, overflow = _node_hit(k, m, overflow, nodes, node_normals, transform, rn, rg, x_n, grid_is_sphere,
+                                    sphere_radius, grid_values, grid_offset, nx, ny, nz, origin, spacing, bound2,
+                                    band, scratch_index, scratch_depth, scratch_normal, scratch_point)
     bias = 0.0
     return contacts_of_hits(m, overflow, nodes, link, x_n, e_star, r_star, band, bias, scratch_index, scratch_depth,
                             scratch_normal, scratch_point, scratch_parent, scratch_label, scratch_patch, deepest,

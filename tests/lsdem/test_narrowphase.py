@@ -767,11 +767,12 @@ def _mismatch(tab, rng, a, b, target, poses):
 # regression bounds on a measurement (no requirement of the issue): (mean, max) angle in degrees.
 # N = 5 particle 600 nodes vs lumpy SH 500 nodes, 30 cells per diameter, 40 poses.
 # Fitted law (narrowphase): 20 um: mean 4.09 deg, max 15.3, overlap ratio 0.16..2.37, none missed;
-# 100 um: mean 3.51, max 16.7, ratio 0.83..1.15. The distributed law before it: 20 um: 6.3 / 18 deg, overlap ratio 0.34..1.86, 4 of
-# 40 missed one way; 100 um: 2.2 / 5.1 deg, ratio 0.83..1.09. Deep overlaps are where the fitted
-# law is worse: its normal is grad(phi) of the grid holder weighted by the fit's sensitivities,
-# which gather near the deepest point, where the distributed law averaged grad(phi) over every
-# penetrating node (a region ~2 node spacings wide at 100 um), which on lumpy bodies spread less.
+# 100 um: mean 3.51, max 16.7, ratio 0.83..1.15. The distributed law before it: 20 um: 6.3 / 18
+# deg, overlap ratio 0.34..1.86, 4 of 40 missed one way; 100 um: 2.2 / 5.1 deg, ratio 0.83..1.09.
+# Deep overlaps are where the fitted law is worse: its normal is grad(phi) of the grid holder
+# weighted by the fit's sensitivities, which gather near the deepest point, where the distributed
+# law averaged grad(phi) over every penetrating node (a region ~2 node spacings wide at 100 um),
+# which on lumpy bodies spread less.
 # The deepest-node law before both measured 7.6 / 16 deg and 9.2 / 25 deg: the bounds catch a
 # return to it, and a return to the distributed law's misses at 20 um.
 MISMATCH_BOUNDS = {2e-5: (6.0, 20.0), 1e-4: (4.0, 20.0)}

@@ -14,9 +14,9 @@ turning about +z) by the same distance in both engines.
 Measured (lsdem at 488560e): centre of mass x over the last 0.4 s of rotation 7.01 mm (lsdem),
 6.83 mm (YADE). At rest it is where settling left it: a frictional pile may stand tilted, and
 lsdem's settled at -1.26 mm, YADE's at +0.03 mm (with lsdem's law on the penetrating nodes alone,
-whose node polytope resisted rolling, lsdem's too had settled within 1 mm of the axis). The bed is two particles deep, so the repose angle, Lacey index, coordination number
-and kinetic energy of ``reference compare`` are not meaningful for it; they are printed, not
-asserted.
+whose node polytope resisted rolling, lsdem's too had settled within 1 mm of the axis). The bed
+is two particles deep, so the repose angle, Lacey index, coordination number and kinetic energy
+of ``reference compare`` are not meaningful for it; they are printed, not asserted.
 """
 
 import math
