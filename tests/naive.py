@@ -320,25 +320,6 @@ def cylinder_phi(radius):
     return phi
 
 
-def penetrating_nodes(nodes, x_n, q_n, phi):
-    """Section 2.3 literally: every node of the node holder (body frame ``nodes``, pose x_n, q_n)
-    placed in the world and tested against the other body's level set ``phi`` (one of the
-    ``*_phi`` functions above); phi < 0 penetrates.
-
-    Returns a list of (node index, phi, world grad phi (3,), world node position (3,)); the
-    gradient is the level set's own (|grad phi| ~ 1 on a grid, not normalised)."""
-    rn = quaternion_matrix(q_n)
-    x_n = np.asarray(x_n, float)
-    out = []
-    for k, node in enumerate(np.asarray(nodes, dtype=float)):
-        world = x_n + rn @ node
-        value, grad = phi(world)
-        if value is None or not value < 0:
-            continue
-        out.append((k, value, grad, world))
-    return out
-
-
 def connected_patches(points, link):
     """Connected components of points (M, 3) joined when closer than ``link``; lists of
     indices into points, each sorted, ordered by their smallest member."""

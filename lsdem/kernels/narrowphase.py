@@ -638,7 +638,8 @@ def contacts_of_hits(m, overflow, nodes, link, x_n, e_star, r_star, band, bias, 
                      scratch_normal, scratch_point, scratch_parent, scratch_label, scratch_patch, deepest, out_delta,
                      out_normal, out_point, out_force, out_torque):
     """Patches and contacts of the m nodes within the band in the scratch rows (pairs and walls);
-    bias (m) is added to every depth (``grid_bias``). Returns (count, overflow)."""
+    bias (m) is added to every patch's overlap (0 for every caller now: tricubic phi has no
+    trilinear bias to correct). Returns (count, overflow)."""
     if m == 0:
         return 0, overflow
     count = group_patches(m, scratch_point, scratch_depth, link, scratch_parent, scratch_label, scratch_patch,
@@ -656,25 +657,6 @@ def pair_band(link, r_star, grid_is_sphere, spacing):
     """``fit_band`` of a pair; a grid holder's band stays within its grid's padding
     (2 spacings) so that every node in it is inside the grid."""
     return fit_band(link, r_star, np.inf if grid_is_sphere else 1.5 * spacing)
-
-
-@kernel
-def grid_bias(m, scratch_index, scratch_depth, nodes, transform, grid_is_sphere, grid_values, grid_offset,
-              nx, ny, nz, origin, spacing):
-    """The trilinear error (``levelset.interpolation_bias``) at the deepest of the m recorded
-    nodes, in the grid holder's frame; 0 for an exact sphere."""
-    if m == 0 or grid_is_sphere:
-        return 0.0
-    deepest = 0
-    for a in range(1, m):
-        if scratch_depth[a] < scratch_depth[deepest]:
-            deepest = a
-    m00, m01, m02, m10, m11, m12, m20, m21, m22, t0, t1, t2 = transform
-    k = scratch_index[deepest]
-    v0, v1, v2 = nodes[k, 0], nodes[k, 1], nodes[k, 2]
-    return levelset.interpolation_bias(grid_values, grid_offset, nx, ny, nz, origin[0], origin[1], origin[2],
-                                       spacing, m00 * v0 + m01 * v1 + m02 * v2 + t0,
-                                       m10 * v0 + m11 * v1 + m12 * v2 + t1, m20 * v0 + m21 * v1 + m22 * v2 + t2)
 
 
 @inline_kernel
