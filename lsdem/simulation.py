@@ -72,6 +72,7 @@ def _scratch(threads, capacity):
         np.zeros((threads, capacity), dtype=np.int64),
         np.zeros((threads, capacity), dtype=np.int64),
         np.zeros((threads, narrowphase.MAX_PATCHES), dtype=np.int64),
+        np.zeros((threads, narrowphase.FIT_WORK + capacity)),  # the fit's work space, then d delta / d d_a
         np.zeros((threads, narrowphase.MAX_PATCHES)),
         np.zeros((threads, narrowphase.MAX_PATCHES, 3)),
         np.zeros((threads, narrowphase.MAX_PATCHES, 3)),

@@ -470,13 +470,13 @@ def fitted_overlap(depth, normals, points, band, h, r_star, min_nodes=6, full_we
     return delta, centre, plane, mean_normal, apex, lift
 
 
-def fitted_contacts(hits, body_nodes, link, x_n, e_star, r_star, band, bias, max_patches=MAX_PATCHES):
+def fitted_contacts(hits, body_nodes, link, x_n, e_star, r_star, band, max_patches=MAX_PATCHES):
     """The fitted Hertz law of one node holder against one level set, in plain Python.
 
     hits: the list from ``banded_nodes``; body_nodes (K, 3) of the node holder. Nodes are grouped
     into patches (``peak_patches`` of their body-frame positions, ``link``); beyond
     ``max_patches`` only the patches with the deepest nodes are kept. Per patch the overlap is
-    ``fitted_overlap`` + ``bias`` (no contact if <= 0). The elastic force is minus the gradient
+    ``fitted_overlap`` (no contact if <= 0). The elastic force is minus the gradient
     of the Hertz potential 8/15 E* sqrt(R*) delta^2.5, node by node: with s_k = d delta / d d_k
     (here by central differences of ``fitted_overlap``, the plane moving with the weights) and
     g_k the level set's gradient there,
@@ -503,7 +503,6 @@ def fitted_contacts(hits, body_nodes, link, x_n, e_star, r_star, band, bias, max
     for patch in patches:
         d, g, a, p = depth[patch], grad[patch], direction[patch], point[patch]
         delta, centre, plane, _, apex, lift = fitted_overlap(d, a, p, band, h, r_star)
-        delta += bias
         if delta <= 0:
             continue
         step = 1e-12

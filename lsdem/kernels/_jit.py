@@ -56,19 +56,34 @@ PARALLEL_FLAGS = dict(FLAGS, parallel=True)
 
 
 def kernel(function):
-    return njit(**FLAGS)(function)
+    """A kernel that allocates nothing: compiled without numba's reference counting (NRT).
+
+    With NRT every array argument of a call, and every view such as ``x[i]``, is an atomic
+    increment and decrement of the array's reference count: ~12 ns per array, so a pair's
+    chain of calls with ~150 array arguments cost ~1 us, and two
+    threads that count references to the same arrays fight over those cache lines. Measured
+    on the bench bed (bench/solver.py, 1000 nodes): 6.7 -> 5.0 ms a step on one thread. Such
+    a kernel cannot create arrays (numba says "Only accept returning of array passed into the
+    function as argument"): scratch comes from the caller, and kernels that allocate are
+    ``allocating_kernel``s.
+    """
+    return njit(_nrt=False, **FLAGS)(function)
+
+
+def allocating_kernel(function):
+    """A kernel that creates arrays (pair lists, caches, results for Python): with NRT.
+    Callees inherit their caller's NRT flag unless they set their own, so this sets it."""
+    return njit(_nrt=True, **FLAGS)(function)
 
 
 def inline_kernel(function):
-    """A kernel inlined into its callers at numba's IR level.
-
-    For small helpers called per bin or per node: a plain call passes each array
-    argument with a reference-count increment and decrement (atomic, so worse
-    when threads share the arrays), measured at ~0.3 us for a call with ~20
-    arrays, more than the work of the helper.
-    """
+    """A kernel inlined into its callers at numba's IR level (it then shares its caller's
+    NRT flag): for small helpers called per bin or per node, where the call itself would
+    cost as much as the helper's work."""
     return njit(inline="always", **FLAGS)(function)
 
 
 def parallel_kernel(function):
+    """A kernel with prange loops. It keeps NRT (the loops' reductions allocate); the work
+    inside its loops is done by ``kernel``s."""
     return njit(**PARALLEL_FLAGS)(function)

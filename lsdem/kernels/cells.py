@@ -8,10 +8,10 @@ centred on the centroid). Build cost is O(N).
 
 import numpy as np
 
-from ._jit import kernel
+from ._jit import allocating_kernel, kernel
 
 
-@kernel
+@allocating_kernel
 def build_pairs(position, reach):
     """Sorted pair list (P, 2) int64 of all i < j with |x_i - x_j| < reach_i + reach_j.
 
@@ -89,7 +89,7 @@ def build_pairs(position, reach):
     return pairs
 
 
-@kernel
+@allocating_kernel
 def pair_incidence(pairs, n):
     """CSR of the pairs each particle belongs to, in pair order.
 

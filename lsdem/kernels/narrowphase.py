@@ -72,7 +72,7 @@ every node, see the tests):
 import numpy as np
 
 from . import levelset, quaternion
-from ._jit import inline_kernel, kernel
+from ._jit import allocating_kernel, inline_kernel, kernel
 
 MAX_PATCHES = 4
 LINK_SPACINGS = 1.5
@@ -256,7 +256,7 @@ def _window_offset(a, c, label, depth, points, reach, top, r0, r1, r2):
 
 
 @kernel
-def fitted_contacts(m, count, label, node_index, depth, gradients, points, band, bias, spacing, x_n, e_star, r_star,
+def fitted_contacts(m, count, label, node_index, depth, gradients, points, band, spacing, x_n, e_star, r_star,
                     sensitivity, work, holder, out_delta, out_normal, out_point, out_force, out_torque):
     """One contact per patch whose fitted overlap is positive (the law of the module docstring).
 
@@ -264,7 +264,7 @@ def fitted_contacts(m, count, label, node_index, depth, gradients, points, band,
     world grad(phi) of the partner at each node (0:3: the force directions, d d_a / dx = -grad phi_a)
     and the node's contact direction (3:6: minus the node holder's world normal, a wall's normal;
     they set the tangent plane);
-    points (m, 3) world node positions; bias (m) added to the fitted overlap; spacing (m) the
+    points (m, 3) world node positions; spacing (m) the
     node spacing h; sensitivity (>= m,) scratch for d delta / d d_a; work (>= FIT_WORK,) float and
     holder (>= FIT_MIN_NODES,) int scratch (no allocation per call). Returns the number of
     contacts written.
@@ -279,6 +279,8 @@ def fitted_contacts(m, count, label, node_index, depth, gradients, points, band,
         for a in range(m):
             if label[a] == c and (deepest < 0 or depth[a] < depth[deepest]):
                 deepest = a
+        if depth[deepest] >= spacing * spacing / (2.0 * r_star):
+            continue  # delta is at most -d_max + h^2 / (2 R*) (the ceiling below): no contact
         # the window: nodes less than ``band`` shallower than the deepest (or than phi = 0 before
         # any node is inside: every node of the window is then recorded), weight y^2 with
         # y = band - (phi - top) (band at the deepest node, 0 at the window's edge)
@@ -435,7 +437,6 @@ def fitted_contacts(m, count, label, node_index, depth, gradients, points, band,
                 delta += share * (fitted - delta)
                 su += share * (au - su)
                 sv += share * (av - sv)
-        delta += bias
         if delta <= 0.0:
             continue
         # the elastic force: minus the gradient of the Hertz potential of delta, node by node
@@ -601,8 +602,8 @@ def _facing(bb, bin_axis, bin_angle, cone):
 def levelset_pair_binned(nodes, node_normals, bin_lo, bin_hi, bin_axis, bin_angle, bin_nodes, link, x_n, q_n,
                          e_star, r_star, grid_is_sphere, sphere_radius, grid_values, grid_offset, nx, ny, nz, origin,
                          spacing, bound_g, x_g, q_g, scratch_index, scratch_depth, scratch_normal, scratch_point,
-                         scratch_parent, scratch_label, scratch_patch, deepest, out_delta, out_normal, out_point,
-                         out_force, out_torque):
+                         scratch_parent, scratch_label, scratch_patch, deepest, scratch_fit, out_delta, out_normal,
+                         out_point, out_force, out_torque):
     """``levelset_pair`` over the node holder's direction bins bin_lo .. bin_hi-1
     (``lsdem.templates.direction_bins``): bins facing away from the grid holder
     are skipped whole, most of the nodes of a pair at contact distance.
@@ -627,27 +628,25 @@ def levelset_pair_binned(nodes, node_normals, bin_lo, bin_hi, bin_axis, bin_angl
             m, overflow = _node_hit(k, m, overflow, nodes, node_normals, transform, rn, rg, x_n, grid_is_sphere,
                                     sphere_radius, grid_values, grid_offset, nx, ny, nz, origin, spacing, bound2,
                                     band, scratch_index, scratch_depth, scratch_normal, scratch_point)
-    bias = 0.0
-    return contacts_of_hits(m, overflow, nodes, link, x_n, e_star, r_star, band, bias, scratch_index, scratch_depth,
+    return contacts_of_hits(m, overflow, nodes, link, x_n, e_star, r_star, band, scratch_index, scratch_depth,
                             scratch_normal, scratch_point, scratch_parent, scratch_label, scratch_patch, deepest,
-                            out_delta, out_normal, out_point, out_force, out_torque)
+                            scratch_fit, out_delta, out_normal, out_point, out_force, out_torque)
 
 
 @kernel
-def contacts_of_hits(m, overflow, nodes, link, x_n, e_star, r_star, band, bias, scratch_index, scratch_depth,
-                     scratch_normal, scratch_point, scratch_parent, scratch_label, scratch_patch, deepest, out_delta,
-                     out_normal, out_point, out_force, out_torque):
+def contacts_of_hits(m, overflow, nodes, link, x_n, e_star, r_star, band, scratch_index, scratch_depth,
+                     scratch_normal, scratch_point, scratch_parent, scratch_label, scratch_patch, deepest, scratch_fit,
+                     out_delta, out_normal, out_point, out_force, out_torque):
     """Patches and contacts of the m nodes within the band in the scratch rows (pairs and walls);
-    bias (m) is added to every patch's overlap (0 for every caller now: tricubic phi has no
-    trilinear bias to correct). Returns (count, overflow)."""
+    Returns (count, overflow)."""
     if m == 0:
         return 0, overflow
     count = group_patches(m, scratch_point, scratch_depth, link, scratch_parent, scratch_label, scratch_patch,
                           deepest)
     # scratch_patch is free once the patches are grouped (their deepest nodes are in ``deepest``)
     count = fitted_contacts(m, count, scratch_label, scratch_index, scratch_depth, scratch_normal, scratch_point,
-                            band, bias, link / LINK_SPACINGS, x_n, e_star, r_star, np.empty(m),
-                            np.empty(FIT_WORK), scratch_patch, out_delta, out_normal, out_point, out_force,
+                            band, link / LINK_SPACINGS, x_n, e_star, r_star, scratch_fit[FIT_WORK:],
+                            scratch_fit[:FIT_WORK], scratch_patch, out_delta, out_normal, out_point, out_force,
                             out_torque)
     return count, overflow
 
@@ -755,8 +754,8 @@ def levelset_pair_cached(nodes, node_normals, bin_lo, bin_hi, bin_axis, bin_angl
                          link, x_n, q_n, bound_n, margin, e_star, r_star, grid_is_sphere, sphere_radius, lipschitz,
                          grid_values, grid_offset, nx, ny, nz, origin, spacing, bound_g, x_g, q_g,
                          cache_pose, cache_nodes, cache_count, scratch_index, scratch_depth, scratch_normal,
-                         scratch_point, scratch_parent, scratch_label, scratch_patch, deepest, out_delta, out_normal,
-                         out_point, out_force, out_torque):
+                         scratch_point, scratch_parent, scratch_label, scratch_patch, deepest, scratch_fit, out_delta,
+                         out_normal, out_point, out_force, out_torque):
     """``levelset_pair_binned`` with a per-pair cache of the nodes worth testing.
 
     cache_pose (12,) is the relative transform (M row-major, t; see ``relative_transform``)
@@ -795,17 +794,16 @@ def levelset_pair_cached(nodes, node_normals, bin_lo, bin_hi, bin_axis, bin_angl
             m, overflow = _node_hit(first + cache_nodes[a], m, overflow, nodes, node_normals, transform, rn, rg, x_n,
                                     grid_is_sphere, sphere_radius, grid_values, grid_offset, nx, ny, nz, origin,
                                     spacing, bound2, band, scratch_index, scratch_depth, scratch_normal, scratch_point)
-    bias = 0.0
-    return contacts_of_hits(m, overflow, nodes, link, x_n, e_star, r_star, band, bias, scratch_index, scratch_depth,
+    return contacts_of_hits(m, overflow, nodes, link, x_n, e_star, r_star, band, scratch_index, scratch_depth,
                             scratch_normal, scratch_point, scratch_parent, scratch_label, scratch_patch, deepest,
-                            out_delta, out_normal, out_point, out_force, out_torque)
+                            scratch_fit, out_delta, out_normal, out_point, out_force, out_torque)
 
 
-@kernel
+@allocating_kernel
 def levelset_pair(nodes, node_normals, node_start, node_stop, link, x_n, q_n, e_star, r_star,
                   grid_is_sphere, sphere_radius, grid_values, grid_offset, nx, ny, nz, origin, spacing,
                   bound_g, x_g, q_g, scratch_index, scratch_depth, scratch_normal, scratch_point,
-                  scratch_parent, scratch_label, scratch_patch, deepest, out_delta, out_normal, out_point,
+                  scratch_parent, scratch_label, scratch_patch, deepest, scratch_fit, out_delta, out_normal, out_point,
                   out_force, out_torque):
     """Contacts between a node holder (nodes, pose x_n, q_n) and a grid holder (pose x_g, q_g).
 
@@ -824,8 +822,8 @@ def levelset_pair(nodes, node_normals, node_start, node_stop, link, x_n, q_n, e_
     return levelset_pair_binned(nodes, node_normals, 0, 1, axis, angle, bin_nodes, link, x_n, q_n, e_star, r_star,
                                 grid_is_sphere, sphere_radius, grid_values, grid_offset, nx, ny, nz, origin, spacing,
                                 bound_g, x_g, q_g, scratch_index, scratch_depth, scratch_normal, scratch_point,
-                                scratch_parent, scratch_label, scratch_patch, deepest, out_delta, out_normal,
-                                out_point, out_force, out_torque)
+                                scratch_parent, scratch_label, scratch_patch, deepest, scratch_fit, out_delta,
+                                out_normal, out_point, out_force, out_torque)
 
 
 @kernel

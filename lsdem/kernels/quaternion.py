@@ -10,10 +10,10 @@ time-reversible, keeps |L| exactly, and keeps the energy bounded.
 
 import numpy as np
 
-from ._jit import kernel
+from ._jit import allocating_kernel, kernel
 
 
-@kernel
+@allocating_kernel
 def multiply(a, b):
     """Hamilton product a (x) b of two quaternions (4,)."""
     return np.array([

@@ -20,7 +20,7 @@ import numpy as np
 from numba import prange
 
 from . import cells, forces, narrowphase, quaternion, walls as wallkernels
-from ._jit import kernel, parallel_kernel
+from ._jit import allocating_kernel, kernel, parallel_kernel
 
 MAX_PATCHES = narrowphase.MAX_PATCHES
 CACHE_MARGIN = 0.05
@@ -35,14 +35,14 @@ def empty_wall_cache(particle_count, wall_count):
             np.zeros((particle_count, wall_count), dtype=np.int64))
 
 
-@kernel
+@allocating_kernel
 def empty_bin_cache(pair_count):
     """A pair list's node caches (pose, nodes, count), all to be chosen at first use."""
     return (np.full((pair_count, 12), np.nan), np.zeros((pair_count, narrowphase.CACHE_NODES), dtype=np.int16),
             np.zeros(pair_count, dtype=np.int64))
 
 
-@kernel
+@allocating_kernel
 def remap_slots(old_pairs, old_count, old_geometry, old_spring, new_pairs):
     """Contact slots of a rebuilt pair list, carried over from the old one (both sorted)."""
     count = np.zeros(new_pairs.shape[0], dtype=np.int64)
@@ -66,7 +66,7 @@ def _pair_contact(k, tid, pairs, x, v, q, omega, template, mass, inertia, radius
                   t_node_offset, nodes, node_normals, t_link, t_bins, bin_axis, bin_angle, bin_nodes,
                   bin_centre, bin_radius, t_lipschitz, material, dt,
                   p_count, p_geometry, p_spring, p_cache_pose, p_cache_nodes, p_cache_count,
-                  s_index, s_depth, s_normal, s_point, s_parent, s_label, s_patch, s_deepest,
+                  s_index, s_depth, s_normal, s_point, s_parent, s_label, s_patch, s_deepest, s_fit,
                   c_delta, c_normal, c_point, c_force, c_torque, old_anchor, old_spring, used, accumulate,
                   pair_force, pair_torque):
     i = pairs[k, 0]
@@ -107,14 +107,15 @@ def _pair_contact(k, tid, pairs, x, v, q, omega, template, mass, inertia, radius
             t_dims[tg, 0], t_dims[tg, 1], t_dims[tg, 2], t_origin[tg], t_spacing[tg],
             bound[g], x[g], q[g], p_cache_pose[k], p_cache_nodes[k], p_cache_count[k:k + 1],
             s_index[tid], s_depth[tid], s_normal[tid], s_point[tid], s_parent[tid],
-            s_label[tid], s_patch[tid], s_deepest[tid], c_delta[tid], c_normal[tid], c_point[tid],
+            s_label[tid], s_patch[tid], s_deepest[tid], s_fit[tid], c_delta[tid], c_normal[tid], c_point[tid],
             c_force[tid], c_torque[tid])
     acc = accumulate[tid]
     for r in range(3):
         for e in range(3):
             acc[r, e] = 0.0
     m_star = forces_effective(mass[n], mass[g])
-    spin = forces_effective(inertia[n].min(), inertia[g].min())
+    spin = forces_effective(min(inertia[n, 0], inertia[n, 1], inertia[n, 2]),
+                            min(inertia[g, 0], inertia[g, 1], inertia[g, 2]))
     match = 0.5 * min(radius[n], radius[g])
     deepest = forces.respond(count, c_delta[tid], c_normal[tid], c_point[tid], c_force[tid], c_torque[tid],
                              x[n], v[n], omega[n], radius[n], x[g], v[g], omega[g], radius[g], False,
@@ -144,7 +145,7 @@ def _particle_forces(p, tid, gravity, omega_drum, x, v, q, omega, F, T, template
                      bin_centre, bin_radius, t_lipschitz, material, walls, dt,
                      inc_offset, inc_index, inc_side, pair_force, pair_torque,
                      w_count, w_geometry, w_spring, w_cache_pose, w_cache_nodes, w_cache_count,
-                     s_index, s_depth, s_normal, s_point, s_parent, s_label, s_patch, s_deepest,
+                     s_index, s_depth, s_normal, s_point, s_parent, s_label, s_patch, s_deepest, s_fit,
                      c_delta, c_normal, c_point, c_force, c_torque, old_anchor, old_spring, used, accumulate,
                      wall_omega):
     f0 = mass[p] * gravity[0]
@@ -172,16 +173,15 @@ def _particle_forces(p, tid, gravity, omega_drum, x, v, q, omega, F, T, template
     tp = template[p]
     acc = accumulate[tid]
     overflow = 0
-    spin = inertia[p].min()
+    spin = min(inertia[p, 0], inertia[p, 1], inertia[p, 2])
     w_axis = wall_omega[tid]
     for w in range(walls.shape[0]):
         count, extra = wallkernels.wall_contacts_cached(
             walls[w], t_sphere[tp], radius[p], bound[p], x[p], q[p], nodes, node_normals, t_bins[tp], t_bins[tp + 1],
             bin_nodes, bin_centre, bin_radius, t_link[tp], material[forces.E_STAR], CACHE_MARGIN * radius[p],
             w_cache_pose[p, w], w_cache_nodes[p, w], w_cache_count[p, w:w + 1], s_index[tid], s_depth[tid],
-            s_normal[tid], s_point[tid], s_parent[tid], s_label[tid], s_patch[tid], s_deepest[tid], c_delta[tid],
-            c_normal[tid], c_point[tid],
-            c_force[tid], c_torque[tid])
+            s_normal[tid], s_point[tid], s_parent[tid], s_label[tid], s_patch[tid], s_deepest[tid], s_fit[tid],
+            c_delta[tid], c_normal[tid], c_point[tid], c_force[tid], c_torque[tid])
         overflow += extra
         if count == 0 and w_count[p, w] == 0:
             continue
@@ -225,7 +225,7 @@ def evaluate_forces(dt, gravity, omega_drum, x, v, q, omega, F, T, template, mas
     Returns the number of penetrating nodes that did not fit the scratch space
     (should stay 0; a warning sign of huge overlaps).
     """
-    (s_index, s_depth, s_normal, s_point, s_parent, s_label, s_patch, s_deepest, c_delta, c_normal, c_point,
+    (s_index, s_depth, s_normal, s_point, s_parent, s_label, s_patch, s_deepest, s_fit, c_delta, c_normal, c_point,
      c_force, c_torque, old_anchor, old_spring, used, accumulate, wall_omega) = scratch
     overflow = 0
     for k in prange(pairs.shape[0]):
@@ -235,7 +235,7 @@ def evaluate_forces(dt, gravity, omega_drum, x, v, q, omega, F, T, template, mas
             t_sphere, t_radius, t_grid_offset, t_dims, t_origin, t_spacing, grid_values,
             t_node_offset, nodes, node_normals, t_link, t_bins, bin_axis, bin_angle, bin_nodes, bin_centre, bin_radius,
             t_lipschitz, material, dt, p_count, p_geometry, p_spring, p_cache_pose, p_cache_nodes, p_cache_count,
-            s_index, s_depth, s_normal, s_point, s_parent, s_label, s_patch, s_deepest,
+            s_index, s_depth, s_normal, s_point, s_parent, s_label, s_patch, s_deepest, s_fit,
             c_delta, c_normal, c_point, c_force, c_torque, old_anchor, old_spring, used, accumulate, pair_force,
             pair_torque)
         overflow += extra
@@ -247,7 +247,7 @@ def evaluate_forces(dt, gravity, omega_drum, x, v, q, omega, F, T, template, mas
             bin_centre, bin_radius, t_lipschitz, material, walls, dt,
             inc_offset, inc_index, inc_side, pair_force, pair_torque, w_count, w_geometry, w_spring, w_cache_pose,
             w_cache_nodes, w_cache_count,
-            s_index, s_depth, s_normal, s_point, s_parent, s_label, s_patch, s_deepest,
+            s_index, s_depth, s_normal, s_point, s_parent, s_label, s_patch, s_deepest, s_fit,
             c_delta, c_normal, c_point, c_force, c_torque, old_anchor, old_spring, used, accumulate, wall_omega)
         overflow += extra
     return overflow
@@ -283,7 +283,7 @@ def _drift(dt, x, v, q, L, inertia):
         quaternion.free_rotation(q[p], L[p], inertia[p], dt)
 
 
-@kernel
+@allocating_kernel
 def advance(n_steps, dt, skin, gravity, omega_drum, drum_angle,
             x, v, q, L, F, T, omega, template, mass, inertia, radius, bound,
             t_sphere, t_radius, t_grid_offset, t_dims, t_origin, t_spacing, grid_values,

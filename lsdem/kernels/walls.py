@@ -38,7 +38,7 @@ def wall_turns(wall):
 @kernel
 def wall_contacts(wall, is_sphere, radius, bound, x, q, nodes, node_normals, node_start, node_stop, link, e_star,
                   scratch_index, scratch_depth, scratch_normal, scratch_point, scratch_parent, scratch_label,
-                  scratch_patch, deepest, out_delta, out_normal, out_point, out_force, out_torque):
+                  scratch_patch, deepest, scratch_fit, out_delta, out_normal, out_point, out_force, out_torque):
     """Contacts of one particle with one wall; same outputs as ``narrowphase.levelset_pair``
     (a wall has infinite radius: R* = the particle's radius).
 
@@ -68,10 +68,10 @@ def wall_contacts(wall, is_sphere, radius, bound, x, q, nodes, node_normals, nod
     for k in range(node_start, node_stop):
         m, overflow = _wall_node_hit(k, m, overflow, wall, x, rotation, nodes, band, scratch_index, scratch_depth,
                                      scratch_normal, scratch_point)
-    return narrowphase.contacts_of_hits(m, overflow, nodes, link, x, e_star, radius, band, 0.0, scratch_index,
+    return narrowphase.contacts_of_hits(m, overflow, nodes, link, x, e_star, radius, band, scratch_index,
                                         scratch_depth, scratch_normal, scratch_point, scratch_parent, scratch_label,
-                                        scratch_patch, deepest, out_delta, out_normal, out_point, out_force,
-                                        out_torque)
+                                        scratch_patch, deepest, scratch_fit, out_delta, out_normal, out_point,
+                                        out_force, out_torque)
 
 
 @inline_kernel
@@ -130,7 +130,7 @@ def select_wall_nodes(wall, x, rotation, nodes, bin_lo, bin_hi, bin_nodes, bin_c
 def wall_contacts_cached(wall, is_sphere, radius, bound, x, q, nodes, node_normals, bin_lo, bin_hi, bin_nodes,
                          bin_centre, bin_radius, link, e_star, margin, cache_pose, cache_nodes, cache_count,
                          scratch_index, scratch_depth, scratch_normal, scratch_point, scratch_parent, scratch_label,
-                         scratch_patch, deepest, out_delta, out_normal, out_point, out_force, out_torque):
+                         scratch_patch, deepest, scratch_fit, out_delta, out_normal, out_point, out_force, out_torque):
     """``wall_contacts`` with a per particle-wall cache of the nodes worth testing.
 
     cache_pose (12,) holds the particle's rotation matrix (row-major) and centroid at which
@@ -145,8 +145,8 @@ def wall_contacts_cached(wall, is_sphere, radius, bound, x, q, nodes, node_norma
     if centre >= bound + band or is_sphere:
         return wall_contacts(wall, is_sphere, radius, bound, x, q, nodes, node_normals, bin_nodes[bin_lo],
                              bin_nodes[bin_hi], link, e_star, scratch_index, scratch_depth, scratch_normal,
-                             scratch_point, scratch_parent, scratch_label, scratch_patch, deepest, out_delta,
-                             out_normal, out_point, out_force, out_torque)
+                             scratch_point, scratch_parent, scratch_label, scratch_patch, deepest, scratch_fit,
+                             out_delta, out_normal, out_point, out_force, out_torque)
     rotation = quaternion.matrix(q)
     pose = rotation + (x[0], x[1], x[2])
     if narrowphase.cache_is_stale(pose, cache_pose, bound, margin):
@@ -165,7 +165,7 @@ def wall_contacts_cached(wall, is_sphere, radius, bound, x, q, nodes, node_norma
         for a in range(cache_count[0]):
             m, overflow = _wall_node_hit(first + cache_nodes[a], m, overflow, wall, x, rotation, nodes, band,
                                          scratch_index, scratch_depth, scratch_normal, scratch_point)
-    return narrowphase.contacts_of_hits(m, overflow, nodes, link, x, e_star, radius, band, 0.0, scratch_index,
+    return narrowphase.contacts_of_hits(m, overflow, nodes, link, x, e_star, radius, band, scratch_index,
                                         scratch_depth, scratch_normal, scratch_point, scratch_parent, scratch_label,
-                                        scratch_patch, deepest, out_delta, out_normal, out_point, out_force,
-                                        out_torque)
+                                        scratch_patch, deepest, scratch_fit, out_delta, out_normal, out_point,
+                                        out_force, out_torque)

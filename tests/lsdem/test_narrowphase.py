@@ -75,14 +75,14 @@ def r_star_of(tab, tn, tg):
 def _scratch():
     return (np.full(CAPACITY, -1, np.int64), np.zeros(CAPACITY), np.zeros((CAPACITY, 6)), np.zeros((CAPACITY, 3)),
             np.zeros(CAPACITY, np.int64), np.zeros(CAPACITY, np.int64), np.zeros(CAPACITY, np.int64),
-            np.zeros(MP, np.int64), np.zeros(MP), np.zeros((MP, 3)), np.zeros((MP, 3)), np.zeros((MP, 3)),
-            np.zeros((MP, 3)))
+            np.zeros(MP, np.int64), np.zeros(narrowphase.FIT_WORK + CAPACITY), np.zeros(MP), np.zeros((MP, 3)),
+            np.zeros((MP, 3)), np.zeros((MP, 3)), np.zeros((MP, 3)))
 
 
 def _unpack(count, overflow, scratch, source):
     """source: the table's node_source (the table groups nodes by direction bin; the naive
     twins number them as their template does)."""
-    s_index, s_depth, s_grad, s_point, _, s_label, _, _, delta, normal, point, force, torque = scratch
+    s_index, s_depth, s_grad, s_point, _, s_label, _, _, _, delta, normal, point, force, torque = scratch
     m = int(np.sum(s_index >= 0))
     return dict(count=count, overflow=overflow, nodes=source[s_index[:m]], depth=s_depth[:m].copy(),
                 grad=s_grad[:m, :3].copy(), direction=s_grad[:m, 3:].copy(), point=s_point[:m].copy(),
@@ -138,12 +138,11 @@ def naive_pair(templates, tab, tn, tg, x_n, q_n, x_g, q_g, e_star=E_STAR, r_star
                                                     interpolate=naive.tricubic)
     hits = naive.banded_nodes(t.nodes, x_n, q_n, level_set(templates, tg, x_g, q_g), band, normals=t.node_normals,
                               value=value)
-    bias = 0.0
     return dict(nodes=np.array([h[0] for h in hits], dtype=np.int64), depth=np.array([h[1] for h in hits]),
                 grad=np.array([h[2] for h in hits]).reshape(-1, 3),
                 direction=np.array([h[3] for h in hits]).reshape(-1, 3),
-                point=np.array([h[4] for h in hits]).reshape(-1, 3), hits=hits, band=band, bias=bias,
-                contacts=naive.fitted_contacts(hits, t.nodes, tab.link[tn], x_n, e_star, r_star, band, bias))
+                point=np.array([h[4] for h in hits]).reshape(-1, 3), hits=hits, band=band,
+                contacts=naive.fitted_contacts(hits, t.nodes, tab.link[tn], x_n, e_star, r_star, band))
 
 
 def random_overlap(rng, tab, tn, tg, target, q_n=None, q_g=None, direction=None):
@@ -229,7 +228,7 @@ def test_direction_bins_skip_only_nodes_that_cannot_touch(table, rng):
             outputs = []
             for binned in (False, True):
                 scratch = _scratch()
-                out = scratch[8:]
+                out = scratch[9:]
                 if binned:
                     result = narrowphase.levelset_pair_binned(
                         tab.nodes, tab.node_normals, tab.bins[tn], tab.bins[tn + 1], tab.bin_axis, tab.bin_angle,
@@ -262,7 +261,7 @@ def _cached_pair(tab, tn, tg, x_n, q_n, q_g, cache, margin):
         tab.nodes, tab.node_normals, tab.bins[tn], tab.bins[tn + 1], tab.bin_axis, tab.bin_angle, tab.bin_nodes,
         tab.bin_centre, tab.bin_radius, tab.link[tn], x_n, q_n, tab.bounding_radius[tn], margin, 1e7, 1e-3, *grid,
         np.zeros(3), q_g, *cache, *scratch)
-    return result, [a[:result[0]].copy() for a in scratch[8:]]
+    return result, [a[:result[0]].copy() for a in scratch[9:]]
 
 
 def _binned_pair(tab, tn, tg, x_n, q_n, q_g):
@@ -272,7 +271,7 @@ def _binned_pair(tab, tn, tg, x_n, q_n, q_g):
     result = narrowphase.levelset_pair_binned(
         tab.nodes, tab.node_normals, tab.bins[tn], tab.bins[tn + 1], tab.bin_axis, tab.bin_angle, tab.bin_nodes,
         tab.link[tn], x_n, q_n, 1e7, 1e-3, *grid, np.zeros(3), q_g, *scratch)
-    return result, [a[:result[0]].copy() for a in scratch[8:]]
+    return result, [a[:result[0]].copy() for a in scratch[9:]]
 
 
 @pytest.mark.parametrize("capacity", [narrowphase.CACHE_NODES, 3])
@@ -403,12 +402,12 @@ def test_cached_wall_candidates_give_the_full_result_along_a_trajectory(table, r
                 wall, tab.is_sphere[tn], tab.radius[tn], bound, x, q, tab.nodes, tab.node_normals, tab.bins[tn],
                 tab.bins[tn + 1], tab.bin_nodes, tab.bin_centre, tab.bin_radius, tab.link[tn], E_STAR, margin,
                 *cache, *scratch)
-            got_out = [a[:got[0]].copy() for a in scratch[8:]]
+            got_out = [a[:got[0]].copy() for a in scratch[9:]]
             scratch = _scratch()
             want = wall_kernels.wall_contacts(
                 wall, tab.is_sphere[tn], tab.radius[tn], bound, x, q, tab.nodes, tab.node_normals,
                 tab.node_offset[tn], tab.node_offset[tn + 1], tab.link[tn], E_STAR, *scratch)
-            want_out = [a[:want[0]].copy() for a in scratch[8:]]
+            want_out = [a[:want[0]].copy() for a in scratch[9:]]
             assert got == want and all(np.array_equal(a, b) for a, b in zip(got_out, want_out)), (tn, step)
             touching += want[0] > 0
             reused += np.array_equal(before, cache[0])
@@ -523,7 +522,7 @@ def test_wall_contacts_match_naive_fitted_law(table, rng, kind):
             band = naive.fit_band(tab.link[tn], t.equivalent_radius)
             hits = naive.banded_nodes(t.nodes, x, q, phi, band)
             assert sorted(got["nodes"].tolist()) == [h[0] for h in hits]
-            contacts = naive.fitted_contacts(hits, t.nodes, tab.link[tn], x, E_STAR, t.equivalent_radius, band, 0.0)
+            contacts = naive.fitted_contacts(hits, t.nodes, tab.link[tn], x, E_STAR, t.equivalent_radius, band)
             assert_contacts_match(got, contacts)
 
 
