@@ -62,27 +62,41 @@ class Walls:
         return Walls(np.vstack([self.rows, row]), self.ids + [wall_id])
 
 
+CACHE_LINE = 64  # bytes
+
+
+def _per_thread(threads, shape, dtype=np.float64):
+    """Zeroed (threads, *shape) scratch, one block per thread, the blocks' first axis padded so
+    that two threads never write into one cache line: the contact scratch is written for every
+    pair, and threads that share a line (false sharing) slow each other down."""
+    dtype = np.dtype(dtype)
+    inner = int(np.prod(shape[1:], dtype=np.int64)) * dtype.itemsize
+    rows = max(shape[0], -(-2 * CACHE_LINE // inner))
+    return np.zeros((threads, rows) + tuple(shape[1:]), dtype=dtype)
+
+
 def _scratch(threads, capacity):
+    patches = narrowphase.MAX_PATCHES
     return (
-        np.zeros((threads, capacity), dtype=np.int64),
-        np.zeros((threads, capacity)),
-        np.zeros((threads, capacity, 6)),  # partner's grad(phi), minus the node's normal
-        np.zeros((threads, capacity, 3)),
-        np.zeros((threads, capacity), dtype=np.int64),
-        np.zeros((threads, capacity), dtype=np.int64),
-        np.zeros((threads, capacity), dtype=np.int64),
-        np.zeros((threads, narrowphase.MAX_PATCHES), dtype=np.int64),
-        np.zeros((threads, narrowphase.FIT_WORK + capacity)),  # the fit's work space, then d delta / d d_a
-        np.zeros((threads, narrowphase.MAX_PATCHES)),
-        np.zeros((threads, narrowphase.MAX_PATCHES, 3)),
-        np.zeros((threads, narrowphase.MAX_PATCHES, 3)),
-        np.zeros((threads, narrowphase.MAX_PATCHES, 3)),
-        np.zeros((threads, narrowphase.MAX_PATCHES, 3)),
-        np.zeros((threads, narrowphase.MAX_PATCHES, 3)),
-        np.zeros((threads, narrowphase.MAX_PATCHES, 3)),
-        np.zeros((threads, narrowphase.MAX_PATCHES), dtype=np.bool_),
-        np.zeros((threads, 3, 3)),
-        np.zeros((threads, 3)),
+        _per_thread(threads, (capacity,), np.int64),
+        _per_thread(threads, (capacity,)),
+        _per_thread(threads, (capacity, 6)),  # partner's grad(phi), minus the node's normal
+        _per_thread(threads, (capacity, 3)),
+        _per_thread(threads, (capacity,), np.int64),
+        _per_thread(threads, (capacity,), np.int64),
+        _per_thread(threads, (capacity,), np.int64),
+        _per_thread(threads, (patches,), np.int64),
+        _per_thread(threads, (narrowphase.FIT_WORK + capacity,)),  # the fit's work space, then d delta / d d_a
+        _per_thread(threads, (patches,)),
+        _per_thread(threads, (patches, 3)),
+        _per_thread(threads, (patches, 3)),
+        _per_thread(threads, (patches, 3)),
+        _per_thread(threads, (patches, 3)),
+        _per_thread(threads, (patches, 3)),
+        _per_thread(threads, (patches, 3)),
+        _per_thread(threads, (patches,), np.bool_),
+        _per_thread(threads, (3, 3)),
+        _per_thread(threads, (3,)),
     )
 
 

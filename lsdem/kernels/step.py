@@ -228,28 +228,34 @@ def evaluate_forces(dt, gravity, omega_drum, x, v, q, omega, F, T, template, mas
     (s_index, s_depth, s_normal, s_point, s_parent, s_label, s_patch, s_deepest, s_fit, c_delta, c_normal, c_point,
      c_force, c_torque, old_anchor, old_spring, used, accumulate, wall_omega) = scratch
     overflow = 0
-    for k in prange(pairs.shape[0]):
-        tid = numba.get_thread_id()
-        deepest, extra = _pair_contact(
-            k, tid, pairs, x, v, q, omega, template, mass, inertia, radius, bound,
-            t_sphere, t_radius, t_grid_offset, t_dims, t_origin, t_spacing, grid_values,
-            t_node_offset, nodes, node_normals, t_link, t_bins, bin_axis, bin_angle, bin_nodes, bin_centre, bin_radius,
-            t_lipschitz, material, dt, p_count, p_geometry, p_spring, p_cache_pose, p_cache_nodes, p_cache_count,
-            s_index, s_depth, s_normal, s_point, s_parent, s_label, s_patch, s_deepest, s_fit,
-            c_delta, c_normal, c_point, c_force, c_torque, old_anchor, old_spring, used, accumulate, pair_force,
-            pair_torque)
-        overflow += extra
-    for p in prange(x.shape[0]):
-        tid = numba.get_thread_id()
-        extra = _particle_forces(
-            p, tid, gravity, omega_drum, x, v, q, omega, F, T, template, mass, inertia, radius, bound,
-            t_sphere, t_node_offset, nodes, node_normals, t_link, t_bins, bin_axis, bin_angle, bin_nodes,
-            bin_centre, bin_radius, t_lipschitz, material, walls, dt,
-            inc_offset, inc_index, inc_side, pair_force, pair_torque, w_count, w_geometry, w_spring, w_cache_pose,
-            w_cache_nodes, w_cache_count,
-            s_index, s_depth, s_normal, s_point, s_parent, s_label, s_patch, s_deepest, s_fit,
-            c_delta, c_normal, c_point, c_force, c_torque, old_anchor, old_spring, used, accumulate, wall_omega)
-        overflow += extra
+    # pair k (particle p) goes to lane k mod lanes, one lane per thread: a pair's cost follows its
+    # contacts, and a static split of the pair list gave one of 2 threads 57 % of the bench bed's
+    # contacts (1.6 x one thread; the lanes 1.8 x)
+    lanes = s_index.shape[0]  # the scratch has a block per thread
+    for lane in prange(lanes):
+        for k in range(lane, pairs.shape[0], lanes):
+            tid = numba.get_thread_id()
+            deepest, extra = _pair_contact(
+                k, tid, pairs, x, v, q, omega, template, mass, inertia, radius, bound,
+                t_sphere, t_radius, t_grid_offset, t_dims, t_origin, t_spacing, grid_values,
+                t_node_offset, nodes, node_normals, t_link, t_bins, bin_axis, bin_angle, bin_nodes, bin_centre,
+                bin_radius, t_lipschitz, material, dt, p_count, p_geometry, p_spring, p_cache_pose, p_cache_nodes,
+                p_cache_count, s_index, s_depth, s_normal, s_point, s_parent, s_label, s_patch, s_deepest, s_fit,
+                c_delta, c_normal, c_point, c_force, c_torque, old_anchor, old_spring, used, accumulate, pair_force,
+                pair_torque)
+            overflow += extra
+    for lane in prange(lanes):
+        for p in range(lane, x.shape[0], lanes):
+            tid = numba.get_thread_id()
+            extra = _particle_forces(
+                p, tid, gravity, omega_drum, x, v, q, omega, F, T, template, mass, inertia, radius, bound,
+                t_sphere, t_node_offset, nodes, node_normals, t_link, t_bins, bin_axis, bin_angle, bin_nodes,
+                bin_centre, bin_radius, t_lipschitz, material, walls, dt,
+                inc_offset, inc_index, inc_side, pair_force, pair_torque, w_count, w_geometry, w_spring, w_cache_pose,
+                w_cache_nodes, w_cache_count,
+                s_index, s_depth, s_normal, s_point, s_parent, s_label, s_patch, s_deepest, s_fit,
+                c_delta, c_normal, c_point, c_force, c_torque, old_anchor, old_spring, used, accumulate, wall_omega)
+            overflow += extra
     return overflow
 
 
