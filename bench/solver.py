@@ -1,13 +1,15 @@
 """Particle-steps per second of the lsdem time loop on a settled, turning drum bed.
 
 Usage: python bench/solver.py [--particles 300] [--nodes 500,1000] [--threads 1,2] [--settle 0.15]
-                              [--reference]
+                              [--steps 1000] [--repeats 3] [--reference]
 
 For each body (exact spheres on the analytic fast path; the S_r = 0.80, N = 10
 SH particle of cases/shapes on the level-set path at each node count) the
 bed is filled, settled for --settle seconds, the drum (sized for a ~35 %
 fill) starts at 30 rpm, and the throughput of --steps steps is measured per
-thread count. Prints one table row per configuration with the machine.
+thread count, the best of --repeats runs one after the other (on a shared VM the
+same run varies by +-15 %; the best is the least disturbed). Prints one table row
+per configuration with the machine.
 
 ``--reference`` then measures, in the same invocation and on the same machine,
 the engines of the reference harness (bench/reference.py): LIGGGHTS and YADE on
@@ -102,6 +104,7 @@ def main():
     parser.add_argument("--threads", default="1,2")
     parser.add_argument("--settle", type=float, default=0.15)
     parser.add_argument("--steps", type=int, default=1000)
+    parser.add_argument("--repeats", type=int, default=3, help="time --steps steps this many times, keep the best")
     parser.add_argument("--shares", action="store_true",
                         help="also time the stages (pair contacts, walls, broad phase, integration) alone")
     parser.add_argument("--reference", action="store_true",
@@ -136,9 +139,12 @@ def main():
         for threads in (int(v) for v in args.threads.split(",")):
             numba.set_num_threads(min(threads, numba.config.NUMBA_NUM_THREADS))
             sim.advance(50)
-            start = time.perf_counter()
-            sim.advance(args.steps)
-            rate = args.steps * args.particles / (time.perf_counter() - start)
+            best = np.inf
+            for _ in range(max(args.repeats, 1)):
+                start = time.perf_counter()
+                sim.advance(args.steps)
+                best = min(best, time.perf_counter() - start)
+            rate = args.steps * args.particles / best
             grid = "analytic" if template.is_sphere else "x".join(map(str, template.grid.shape))
             print(f"{name:<28} {grid:>12} {threads:>7} {rate:17.4g} {len(sim.contacts()['i']):>8}", flush=True)
             entry = record["sphere"] if template.is_sphere else record["levelset"].setdefault(str(len(template.nodes)), {})
