@@ -7,9 +7,10 @@ For each body (exact spheres on the analytic fast path; the S_r = 0.80, N = 10
 SH particle of cases/shapes on the level-set path at each node count) the
 bed is filled, settled for --settle seconds, the drum (sized for a ~35 %
 fill) starts at 30 rpm, and the throughput of --steps steps is measured per
-thread count, the best of --repeats runs one after the other (on a shared VM the
-same run varies by +-15 %; the best is the least disturbed). Prints one table row
-per configuration with the machine.
+thread count, the best of --repeats runs, each from the same state (the bed keeps
+developing as the drum turns, so every thread count and repeat starts from the state
+of the first; on a shared VM the same run varies by +-15 %, and the best is the least
+disturbed). Prints one table row per configuration with the machine.
 
 ``--reference`` then measures, in the same invocation and on the same machine,
 the engines of the reference harness (bench/reference.py): LIGGGHTS and YADE on
@@ -30,6 +31,7 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+STATE = ("position", "velocity", "quaternion", "angular_momentum", "force", "torque")
 
 
 def bed(template, count, rng, density=2500.0):
@@ -135,12 +137,18 @@ def main():
         sim, radius = bed(template, args.particles, np.random.default_rng(1))
         sim.advance(int(args.settle / sim.dt))
         sim.omega_drum = omega_from_rpm(30.0)
-        sim.advance(200)
+        sim.advance(250)
+        start_state = {field: getattr(sim.state, field).copy() for field in STATE}
+        start_contacts = {field: array.copy() for field, array in sim.contact_arrays().items()}
+        start_angle = sim.drum_angle
         for threads in (int(v) for v in args.threads.split(",")):
             numba.set_num_threads(min(threads, numba.config.NUMBA_NUM_THREADS))
-            sim.advance(50)
             best = np.inf
             for _ in range(max(args.repeats, 1)):
+                for field in STATE:
+                    getattr(sim.state, field)[:] = start_state[field]
+                sim.restore_contacts(start_contacts)
+                sim.drum_angle = start_angle
                 start = time.perf_counter()
                 sim.advance(args.steps)
                 best = min(best, time.perf_counter() - start)
