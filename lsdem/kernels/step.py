@@ -21,7 +21,7 @@ import numpy as np
 from numba import prange
 
 from . import cells, forces, narrowphase, quaternion, walls as wallkernels
-from ._jit import allocating_kernel, kernel, parallel_kernel
+from ._jit import allocating_kernel, inline_kernel, kernel, parallel_kernel
 
 MAX_PATCHES = narrowphase.MAX_PATCHES
 CACHE_MARGIN = 0.05
@@ -260,56 +260,62 @@ def evaluate_forces(dt, gravity, omega_drum, x, v, q, omega, F, T, template, mas
     return overflow
 
 
+@inline_kernel
+def _world_spin(p, q, L, inertia, omega):
+    """Particle p's world angular velocity from its body angular momentum and orientation."""
+    a, b, c = quaternion.rotate(q[p], L[p, 0] / inertia[p, 0], L[p, 1] / inertia[p, 1], L[p, 2] / inertia[p, 2])
+    omega[p, 0] = a
+    omega[p, 1] = b
+    omega[p, 2] = c
+
+
+@inline_kernel
+def _half_kick(p, half, v, q, L, F, T, mass):
+    """Particle p's half kick by ``half`` (s): v += half F / m, L_body += half R^T T."""
+    for e in range(3):
+        v[p, e] += half * F[p, e] / mass[p]
+    b0, b1, b2 = quaternion.rotate_inverse(q[p], T[p, 0], T[p, 1], T[p, 2])
+    L[p, 0] += half * b0
+    L[p, 1] += half * b1
+    L[p, 2] += half * b2
+
+
+@inline_kernel
+def _drift_one(p, dt, x, v, q, L, inertia):
+    """Particle p's drift: x += dt v, and the free-rotor rotation of q and L_body."""
+    for e in range(3):
+        x[p, e] += dt * v[p, e]
+    quaternion.free_rotation(q[p], L[p], inertia[p], dt)
+
+
 @parallel_kernel
 def update_angular_velocity(q, L, inertia, omega):
     """World angular velocity (N, 3) from body angular momentum and orientation."""
     for p in prange(q.shape[0]):
-        a, b, c = quaternion.rotate(q[p], L[p, 0] / inertia[p, 0], L[p, 1] / inertia[p, 1], L[p, 2] / inertia[p, 2])
-        omega[p, 0] = a
-        omega[p, 1] = b
-        omega[p, 2] = c
+        _world_spin(p, q, L, inertia, omega)
 
 
 @parallel_kernel
 def _kick(dt, x, v, q, L, F, T, mass):
-    half = 0.5 * dt
     for p in prange(x.shape[0]):
-        for e in range(3):
-            v[p, e] += half * F[p, e] / mass[p]
-        b0, b1, b2 = quaternion.rotate_inverse(q[p], T[p, 0], T[p, 1], T[p, 2])
-        L[p, 0] += half * b0
-        L[p, 1] += half * b1
-        L[p, 2] += half * b2
+        _half_kick(p, 0.5 * dt, v, q, L, F, T, mass)
 
 
 @parallel_kernel
 def _drift(dt, x, v, q, L, inertia):
     for p in prange(x.shape[0]):
-        for e in range(3):
-            x[p, e] += dt * v[p, e]
-        quaternion.free_rotation(q[p], L[p], inertia[p], dt)
+        _drift_one(p, dt, x, v, q, L, inertia)
 
 
 @parallel_kernel
 def _kick_drift(dt, x, v, q, L, F, T, mass, inertia, omega):
-    """Stages 1-2 of the loop in one parallel region (each particle on its own, so the same
-    arithmetic as _kick, _drift and update_angular_velocity one after the other): two fewer
-    regions to start each step, ~3 us each on 2 threads here (1-2 % of a 300-sphere step)."""
-    half = 0.5 * dt
+    """Stages 1-2 of the loop in one parallel region: _kick, _drift and update_angular_velocity
+    one after the other, particle by particle (the same arithmetic), with two fewer regions to
+    start each step (~3 us each on 2 threads here, 1-2 % of a 300-sphere step)."""
     for p in prange(x.shape[0]):
-        for e in range(3):
-            v[p, e] += half * F[p, e] / mass[p]
-        b0, b1, b2 = quaternion.rotate_inverse(q[p], T[p, 0], T[p, 1], T[p, 2])
-        L[p, 0] += half * b0
-        L[p, 1] += half * b1
-        L[p, 2] += half * b2
-        for e in range(3):
-            x[p, e] += dt * v[p, e]
-        quaternion.free_rotation(q[p], L[p], inertia[p], dt)
-        a, b, c = quaternion.rotate(q[p], L[p, 0] / inertia[p, 0], L[p, 1] / inertia[p, 1], L[p, 2] / inertia[p, 2])
-        omega[p, 0] = a
-        omega[p, 1] = b
-        omega[p, 2] = c
+        _half_kick(p, 0.5 * dt, v, q, L, F, T, mass)
+        _drift_one(p, dt, x, v, q, L, inertia)
+        _world_spin(p, q, L, inertia, omega)
 
 
 @allocating_kernel
