@@ -270,6 +270,7 @@ def fitted_contacts(m, count, label, node_index, depth, gradients, points, band,
     contacts written.
     """
     hertz = 4.0 / 3.0 * e_star * np.sqrt(r_star)
+    between_nodes = spacing * spacing / (2.0 * r_star)  # the most the surface dips between nodes h apart
     gram = work[:16].reshape((4, 4))
     system = work[16:36].reshape((4, 5))
     heaviest = work[36:36 + FIT_MIN_NODES]
@@ -279,7 +280,7 @@ def fitted_contacts(m, count, label, node_index, depth, gradients, points, band,
         for a in range(m):
             if label[a] == c and (deepest < 0 or depth[a] < depth[deepest]):
                 deepest = a
-        if depth[deepest] >= spacing * spacing / (2.0 * r_star):
+        if depth[deepest] >= between_nodes:
             continue  # delta is at most -d_max + h^2 / (2 R*) (the ceiling below): no contact
         # the window: nodes less than ``band`` shallower than the deepest (or than phi = 0 before
         # any node is inside: every node of the window is then recorded), weight y^2 with
@@ -374,7 +375,7 @@ def fitted_contacts(m, count, label, node_index, depth, gradients, points, band,
                 fitted = c0 + c1 * au + c2 * av + c3 * xs[3]
                 # the surface's deepest point is no shallower than its deepest node and, between
                 # nodes h apart, no deeper than h^2 / (2 R*) below it (1.5 x a sphere's worst case)
-                ceiling = delta + spacing * spacing / (2.0 * r_star)
+                ceiling = delta + between_nodes
                 free = delta < fitted < ceiling
                 fitted = min(max(fitted, delta), ceiling)
                 # d fitted / d d_a by the envelope theorem: z = G^-1 x(apex), then

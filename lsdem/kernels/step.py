@@ -115,8 +115,7 @@ def _pair_contact(k, tid, pairs, x, v, q, omega, template, mass, inertia, radius
         for e in range(3):
             acc[r, e] = 0.0
     m_star = forces_effective(mass[n], mass[g])
-    spin = forces_effective(min(inertia[n, 0], inertia[n, 1], inertia[n, 2]),
-                            min(inertia[g, 0], inertia[g, 1], inertia[g, 2]))
+    spin = forces_effective(_least_moment(inertia, n), _least_moment(inertia, g))
     match = 0.5 * min(radius[n], radius[g])
     deepest = forces.respond(count, c_delta[tid], c_normal[tid], c_point[tid], c_force[tid], c_torque[tid],
                              x[n], v[n], omega[n], radius[n], x[g], v[g], omega[g], radius[g], False,
@@ -133,6 +132,13 @@ def _pair_contact(k, tid, pairs, x, v, q, omega, template, mass, inertia, radius
         pair_torque[k, 0, e] = acc[1, e] if n == i else acc[2, e]
         pair_torque[k, 1, e] = acc[2, e] if n == i else acc[1, e]
     return deepest, overflow
+
+
+@inline_kernel
+def _least_moment(inertia, p):
+    """Particle p's smallest principal moment (kg m^2): the spin inertia of rolling friction.
+    Written out: ndarray.min() allocates, which a ``kernel`` may not."""
+    return min(inertia[p, 0], inertia[p, 1], inertia[p, 2])
 
 
 @kernel
@@ -174,7 +180,7 @@ def _particle_forces(p, tid, gravity, omega_drum, x, v, q, omega, F, T, template
     tp = template[p]
     acc = accumulate[tid]
     overflow = 0
-    spin = min(inertia[p, 0], inertia[p, 1], inertia[p, 2])
+    spin = _least_moment(inertia, p)
     w_axis = wall_omega[tid]
     for w in range(walls.shape[0]):
         count, extra = wallkernels.wall_contacts_cached(
