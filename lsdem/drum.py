@@ -38,6 +38,24 @@ def expected_impact_speed(drum_radius, omega, gravity=9.81):
     return max(np.sqrt(2.0 * gravity * drum_radius), omega * drum_radius, 0.1)
 
 
+def fall_speed_bound(drum_radius, omega, gravity=9.81):
+    """The fastest a particle starting at rest inside the drum can hit anything (m/s): a fall
+    across the diameter, plus the wall speed."""
+    return float(np.sqrt(4.0 * gravity * drum_radius) + abs(omega) * drum_radius)
+
+
+def hertz_wall_overlap_ratio(density, youngs_modulus, poisson_ratio, speed):
+    """Deepest overlap over the radius of an undamped Hertz impact of a sphere on a flat wall.
+
+    Energy balance 1/2 m v^2 = 8/15 E* sqrt(R) d^(5/2) with m = 4/3 pi rho R^3 gives
+    d / R = (5 pi rho v^2 / (4 E*))^(2/5), the same for every radius; E* = E / (2 (1 - nu^2))
+    as the walls use (Table 1's effective modulus with the wall of the particles' material).
+    A wall impact overlaps deeper than a pair's at the same speed (m* = m, R* = R).
+    """
+    e_star = youngs_modulus / (2.0 * (1.0 - poisson_ratio ** 2))
+    return float((5.0 * np.pi * density * speed ** 2 / (4.0 * e_star)) ** 0.4)
+
+
 def auto_time_step(radius, density, youngs_modulus, poisson_ratio, speed):
     """dt = min(0.1 Rayleigh time, 1/20 Hertz collision time at ``speed``); returns (dt, t_R, t_c)."""
     t_r = rayleigh_time(radius, density, youngs_modulus, poisson_ratio)

@@ -28,8 +28,8 @@ HEALTH. After every ``advance`` call, before any frame, thermo row or
 checkpoint of that state is written, the run stops (RunError, naming the
 step, the particles and the likely cause; the last good checkpoint is kept)
 on: a non-finite value in the state; a particle outside the drum or behind a
-flat wall; an overlap deeper than OVERLAP_LIMIT of the smaller radius of the
-pair; or a rise of the mechanical energy (kinetic + gravitational + Hertz
+flat wall; an overlap deeper than the run's overlap limit (see overlap_limit) of
+the smaller radius of the pair; or a rise of the mechanical energy (kinetic + gravitational + Hertz
 elastic) since the previous check beyond what the turning drum can supply
 (ten times the bed's weight carried at the wall speed) plus ENERGY_TOLERANCE
 of the energy scale. Contacts, friction and damping only take energy out,
@@ -60,7 +60,13 @@ from .write.table import ThermoWriter
 from .write.trajectory import TrajectoryError, TrajectoryWriter, template_record
 
 OVERLAP_LIMIT = 0.10
-"""Deepest overlap accepted, as a fraction of the smaller volume-equivalent radius of the pair."""
+"""Deepest overlap accepted at the start and where no impact speed is known, as a fraction of
+the smaller volume-equivalent radius of the pair."""
+OVERLAP_MARGIN = 2.0
+"""Overlaps up to this many times the Hertz overlap of a wall impact at the run's speed bound are
+accepted (a pile landing on one particle compresses it beyond a single impact)."""
+OVERLAP_CEILING = 0.5
+"""No overlap beyond half the smaller radius is accepted, whatever the speeds."""
 ENERGY_TOLERANCE = 0.05
 """Rise of the mechanical energy between two health checks accepted beyond the drum's supply,
 as a fraction of the energy scale (kinetic + elastic energy + every particle falling one diameter)."""
@@ -193,6 +199,32 @@ def time_step(case, templates):
     return dt, t_r, t_c, speed
 
 
+def overlap_limit(case):
+    """(limit, speed): the deepest overlap a healthy run can reach, over the smaller radius, and
+    the speed bound (m/s) it comes from (0 where none is known).
+
+    A fixed 10 % stops sound runs of soft particles: at the paper's E = 1e7 Pa a sphere falling
+    1.4 m/s onto the wall overlaps 10.4 % of its radius (a 2000-sphere fill of the paper's drum
+    reached 10.5 % at dt = 1/22 of the Hertz time, and the same at a quarter of the time step).
+    So the limit is OVERLAP_MARGIN times the Hertz wall-impact overlap at the fastest speed a
+    particle can reach, a fall across the drum plus the wall speed plus the fastest initial
+    velocity, and never below OVERLAP_LIMIT nor above OVERLAP_CEILING. Without a drum no
+    fall is bounded, and only the initial velocities count.
+    """
+    m = case.material
+    speed = 0.0
+    for group in case.particles:
+        if group.velocities is not None:
+            speed = max(speed, float(np.max(np.linalg.norm(np.asarray(group.velocities, float), axis=1))))
+    if case.drum is not None:
+        g = float(np.linalg.norm(case.time.gravity))
+        speed += drums.fall_speed_bound(case.drum.radius, case.drum.omega, g)
+    if speed == 0.0:
+        return OVERLAP_LIMIT, 0.0
+    ratio = OVERLAP_MARGIN * drums.hertz_wall_overlap_ratio(m.density, m.youngs_modulus, m.poisson_ratio, speed)
+    return min(max(OVERLAP_LIMIT, ratio), OVERLAP_CEILING), speed
+
+
 def material_law(case):
     m = case.material
     return MaterialLaw(m.youngs_modulus, m.poisson_ratio, m.friction, m.rolling_friction,
@@ -270,6 +302,7 @@ class Run:
             numba.set_num_threads(min(self.threads, numba.config.NUMBA_NUM_THREADS))
         self.templates, self.group_template = build_templates(self.case)
         self.dt, self.t_rayleigh, self.t_hertz, self.impact_speed = time_step(self.case, self.templates)
+        self.overlap_limit, self.speed_bound = overlap_limit(self.case)
         self.schedule = Schedule(self.case, self.dt)
         self.walls = walls_of(self.case)
         self.omega_target = self.case.drum.omega if self.case.drum else 0.0
@@ -288,6 +321,9 @@ class Run:
             lines.append(f"  drum R = {self.case.drum.radius} m, L = {self.case.drum.length} m, "
                          f"{self.case.drum.rpm} rpm, Froude number {drums.froude_number(self.omega_target, self.case.drum.radius, g):.4f}")
         s = self.schedule
+        if self.speed_bound:
+            lines.append(f"  health: overlaps up to {100 * self.overlap_limit:.3g}% of the smaller radius "
+                         f"({OVERLAP_MARGIN:g} x a Hertz wall impact at {self.speed_bound:.3g} m/s, the speed bound)")
         lines.append(f"  steps: {s.settle_steps} settling + {s.rotation_steps} turning, a frame every {s.frame_every}")
         print("\n".join(lines), file=sys.stderr, flush=True)
 
@@ -455,7 +491,8 @@ class Run:
         import numba
 
         self.provenance = provenance.collect(self.command_line, numba.get_num_threads(),
-                                             extra={"dt": self.dt, "resumed": resume})
+                                             extra={"dt": self.dt, "resumed": resume,
+                                                    "overlap_limit": self.overlap_limit})
         if resume:
             self.trajectory = TrajectoryWriter.open_existing(self.dir / "trajectory.h5", self.clock.frames)
             try:
@@ -557,8 +594,8 @@ class Run:
         """Stop a run that diverged before its state is written (see HEALTH in the module notes).
 
         Checks, in this order: non-finite values; particles outside the drum or
-        behind a flat wall; an overlap deeper than OVERLAP_LIMIT of the smaller
-        radius; a rise of the mechanical energy (kinetic + gravitational +
+        behind a flat wall; an overlap deeper than the run's overlap limit of the
+        smaller radius (OVERLAP_LIMIT at the start); a rise of the mechanical energy (kinetic + gravitational +
         elastic) since the last check beyond what the turning drum can supply.
         """
         s, p = self.state, self.particles
@@ -596,11 +633,14 @@ class Run:
             smaller = np.where(j >= 0, np.minimum(p.radius[i], p.radius[np.maximum(j, 0)]), p.radius[i])
             ratio = contacts["overlap"] / smaller
             worst = int(np.argmax(ratio))
-            if ratio[worst] > OVERLAP_LIMIT:
-                deep = ratio > OVERLAP_LIMIT
+            # at step 0 nothing has hit anything yet: only the fixed limit applies (a resumed
+            # run's state may hold the overlaps of impacts)
+            limit = OVERLAP_LIMIT if self.clock.step == 0 else self.overlap_limit
+            if ratio[worst] > limit:
+                deep = ratio > limit
                 partner = f"particle {int(j[worst])}" if j[worst] >= 0 else _wall_name(int(j[worst]))
                 text = (f"particle {int(i[worst])} overlaps {partner} by {100 * ratio[worst]:.3g}% of the smaller "
-                        f"radius (limit {100 * OVERLAP_LIMIT:g}%; {int(np.count_nonzero(deep))} contact(s) beyond it, "
+                        f"radius (limit {100 * limit:.3g}%; {int(np.count_nonzero(deep))} contact(s) beyond it, "
                         f"particles {_first(np.unique(np.concatenate([i[deep], j[deep][j[deep] >= 0]])))})")
                 cause = ("the initial positions overlap" + self._template_cause() if initial else
                          self._time_step_cause(more=", or the stiffness too low for the impact speeds"

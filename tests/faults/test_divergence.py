@@ -11,6 +11,7 @@ and nothing of the bad state is written.
 """
 
 import dataclasses
+import json
 import re
 
 import numpy as np
@@ -19,7 +20,7 @@ import pytest
 
 import faultkit
 from faultkit import run_cli
-from lsdem.run import OVERLAP_LIMIT
+from lsdem.run import OVERLAP_CEILING, OVERLAP_LIMIT, overlap_limit
 from lsdem.write.checkpoint import list_checkpoints, load_checkpoint
 from lsdem.write.trajectory import read_trajectory
 
@@ -59,7 +60,9 @@ def assert_nothing_bad_written(run_dir, line, case_path, overrides=()):
         assert np.all(r < case.drum.radius), "a frame shows a particle outside the drum"
     thermo = pd.read_csv(run_dir / "thermo.csv")
     assert thermo["step"].tolist() == frame_steps.tolist()
-    assert (thermo["max_overlap_ratio"] <= OVERLAP_LIMIT).all()
+    limit = json.loads((run_dir / "provenance.json").read_text())["overlap_limit"]
+    assert OVERLAP_LIMIT <= limit <= OVERLAP_CEILING
+    assert (thermo["max_overlap_ratio"] <= limit).all()
     kept = [s for s, _ in list_checkpoints(run_dir)]
     expected = [s for s in range(0, step, schedule.checkpoint_every) if s > 0][-case.output.checkpoints_kept:]
     assert kept == expected, (kept, expected)
@@ -76,7 +79,7 @@ DRUM = dict(settle=0.3, duration=0.2, frame=0.002, checkpoint=0.004)
 
 
 @pytest.mark.parametrize("dt, check, needles", [
-    ("2e-3", "overlap", ("overlaps", "% of the smaller radius (limit 10%")),
+    ("2e-3", "overlap", ("overlaps", "% of the smaller radius (limit 15.3%")),
     ("1e-3", "left", ("left the drum", "the drum has R = 0.02 m")),
     ("2e-4", "energy", ("the energy (kinetic + gravitational + elastic) rose from", "more than the drum can supply")),
 ])
@@ -92,6 +95,59 @@ def test_a_huge_time_step_is_caught(dt, check, needles, tmp_path, capfd):
     assert f"the time step (time.dt) {float(dt):.3g} s" in line and "is probably too large for" in line, line
     assert 'try time.dt = "auto"' in line
     assert_nothing_bad_written(run_dir, line, case_path, overrides)
+
+
+FALL = """\
+seed = 1
+[drum]                 # the paper's drum and material (Table 2), without damping
+radius = 0.1
+length = 0.05
+rpm = 30.0
+[material]
+damping_normal = 0.0
+[[particles]]
+shape = "sphere"
+equivalent_diameter = 0.004
+positions = [[0.0, -0.09, 0.0]]
+velocities = [[0.0, -1.95, 0.0]]
+[levelset]
+cells_per_diameter = 10
+nodes = 100
+[time]
+settle = 0.0065
+duration = 0.0
+[output]
+frame_interval = 2e-5
+checkpoint_interval = 0.0
+contacts = false
+"""
+
+
+def test_a_soft_sphere_hitting_the_wall_as_fast_as_a_fall_across_the_drum_is_healthy(tmp_path, capfd):
+    """At E = 1e7 Pa a sphere hitting the wall at the speed of a fall across the paper's drum
+    (1.95 m/s from 0.194 m) overlaps it by 13.6 % of its radius without damping (9.6 % with
+    C_n = 0.3; a 2000-sphere fill reached 10.5 %): sound physics (the time step is 1/22 of the
+    Hertz time) that a fixed 10 % limit stopped. The run's limit is twice the Hertz wall overlap
+    at its speed bound (here the initial speed + the fall + the wall speed, so the ceiling)."""
+    import naive
+    from lsdem import drum
+    from lsdem.case import load_case
+
+    case_path = tmp_path / "fall.toml"
+    case_path.write_text(FALL)
+    status, err = run_cli(capfd, "run", case_path, "--out", tmp_path / "run")
+    assert status == 0, err
+    limit, speed = overlap_limit(load_case(case_path))
+    assert speed == pytest.approx(1.95 + np.sqrt(4 * 9.81 * 0.1) + np.pi * 0.1, rel=1e-12)
+    assert limit == min(OVERLAP_CEILING, 2 * drum.hertz_wall_overlap_ratio(2500.0, 1e7, 0.3, speed)) == 0.5
+    assert f"health: overlaps up to 50% of the smaller radius (2 x a Hertz wall impact at {speed:.3g} m/s" in err
+    assert json.loads((tmp_path / "run" / "provenance.json").read_text())["overlap_limit"] == limit
+    deepest = pd.read_csv(tmp_path / "run" / "thermo.csv")["max_overlap_ratio"].max()
+    radius, mass = 0.002, 2500.0 * 4.0 / 3.0 * np.pi * 0.002 ** 3
+    hit = np.sqrt(1.95 ** 2 + 2 * 9.81 * (0.1 - radius - 0.09))
+    ode = naive.hertz_impact(1e7 / (2 * (1 - 0.3 ** 2)), radius, mass, 0.0, hit)[2] / radius
+    # frames every 2e-5 s sample the 5e-4 s contact within 0.2 % of its deepest point
+    assert deepest == pytest.approx(ode, rel=1e-2) and OVERLAP_LIMIT < deepest < limit
 
 
 THROWN = """\

@@ -182,6 +182,17 @@ def test_ode_reference_values(ode):
     assert ode[("wall", 0.3)][0] == pytest.approx(e, rel=1e-8)
 
 
+@pytest.mark.parametrize("radius, speed", [(2e-3, 1.0), (2e-3, 2.3), (1e-2, 1.4)])
+def test_the_health_checks_wall_overlap_is_the_hertz_odes(radius, speed):
+    """lsdem.drum.hertz_wall_overlap_ratio (the run's overlap limit is built on it) against the
+    undamped ODE of a sphere hitting a wall (R* = R, m* = m): the same for every radius."""
+    from lsdem import drum
+
+    m = RHO * 4.0 / 3.0 * np.pi * radius ** 3
+    deepest = naive.hertz_impact(E_STAR, radius, m, 0.0, speed)[2]
+    assert drum.hertz_wall_overlap_ratio(RHO, E, NU, speed) == pytest.approx(deepest / radius, rel=1e-6)
+
+
 # ---------------------------------------------------------------------------------------------
 # the exact-sphere fast path
 # ---------------------------------------------------------------------------------------------
