@@ -52,41 +52,48 @@ def build_pairs(position, reach):
     for p in range(n):  # ascending p: each cell's members are sorted
         members[fill[cell[p]]] = p
         fill[cell[p]] += 1
-    # two passes: count partners per particle, then write them
-    counts = np.zeros(n, dtype=np.int64)
-    for sweep in range(2):
-        if sweep == 1:
-            offsets = np.zeros(n + 1, dtype=np.int64)
-            for p in range(n):
-                offsets[p + 1] = offsets[p] + counts[p]
-            pairs = np.empty((offsets[n], 2), dtype=np.int64)
-            cursor = offsets[:-1].copy()
-        for i in range(n):
-            cx, cy, cz = coords[i, 0], coords[i, 1], coords[i, 2]
-            for dx in range(max(cx - 1, 0), min(cx + 2, dims[0])):
-                for dy in range(max(cy - 1, 0), min(cy + 2, dims[1])):
-                    for dz in range(max(cz - 1, 0), min(cz + 2, dims[2])):
-                        c = (dx * dims[1] + dy) * dims[2] + dz
-                        for k in range(start[c], start[c + 1]):
-                            j = members[k]
-                            if j <= i:
-                                continue
-                            d0 = position[i, 0] - position[j, 0]
-                            d1 = position[i, 1] - position[j, 1]
-                            d2 = position[i, 2] - position[j, 2]
-                            limit = reach[i] + reach[j]
-                            if d0 * d0 + d1 * d1 + d2 * d2 < limit * limit:
-                                if sweep == 0:
-                                    counts[i] += 1
-                                else:
-                                    pairs[cursor[i], 0] = i
-                                    pairs[cursor[i], 1] = j
-                                    cursor[i] += 1
-    # partners of each i come cell by cell; sort them so the list is canonical
+    # one pass, i ascending, into a list that doubles when full (a counting pass first
+    # doubled the distance tests, which are most of the build)
+    pairs = np.empty((max(16, 8 * n), 2), dtype=np.int64)
+    offsets = np.zeros(n + 1, dtype=np.int64)
+    m = 0
     for i in range(n):
-        segment = pairs[offsets[i]:offsets[i + 1], 1]
-        segment[:] = np.sort(segment)
-    return pairs
+        cx, cy, cz = coords[i, 0], coords[i, 1], coords[i, 2]
+        for dx in range(max(cx - 1, 0), min(cx + 2, dims[0])):
+            for dy in range(max(cy - 1, 0), min(cy + 2, dims[1])):
+                for dz in range(max(cz - 1, 0), min(cz + 2, dims[2])):
+                    c = (dx * dims[1] + dy) * dims[2] + dz
+                    # a cell's members are ascending: skip those <= i in one run (a test per
+                    # member mispredicted half the time, ~0.4 us per particle)
+                    first = start[c]
+                    while first < start[c + 1] and members[first] <= i:
+                        first += 1
+                    for k in range(first, start[c + 1]):
+                        j = members[k]
+                        d0 = position[i, 0] - position[j, 0]
+                        d1 = position[i, 1] - position[j, 1]
+                        d2 = position[i, 2] - position[j, 2]
+                        limit = reach[i] + reach[j]
+                        if d0 * d0 + d1 * d1 + d2 * d2 < limit * limit:
+                            if m == pairs.shape[0]:
+                                bigger = np.empty((2 * m, 2), dtype=np.int64)
+                                bigger[:m] = pairs
+                                pairs = bigger
+                            pairs[m, 0] = i
+                            pairs[m, 1] = j
+                            m += 1
+        offsets[i + 1] = m
+    # partners of each i come cell by cell; sort them so the list is canonical (an insertion
+    # sort in place: a handful each, and np.sort's copy per particle was a third of the build)
+    for i in range(n):
+        for a in range(offsets[i] + 1, offsets[i + 1]):
+            j = pairs[a, 1]
+            b = a
+            while b > offsets[i] and pairs[b - 1, 1] > j:
+                pairs[b, 1] = pairs[b - 1, 1]
+                b -= 1
+            pairs[b, 1] = j
+    return pairs[:m].copy()
 
 
 @allocating_kernel

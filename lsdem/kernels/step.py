@@ -12,6 +12,10 @@ Loop order of one step (HOOMD-style, documented so checkpoints can resume it):
     (likewise): gravity, the sum of its pair
     results in pair order (race-free, thread-count independent), and walls;
  6. half kick with the new forces.
+A call between kernels passes each array as its fields (a 2-D array is 7 words): a call with
+~60 arrays cost ~250 ns before any work, which was most of a sphere step (1000 falling spheres:
+1.2 ms a step, 0.13 ms after). So stage 5 tests reach inline (bounding spheres apart, a wall out
+of reach) and calls a kernel only for pairs and walls in reach, pairs of exact spheres a slim one.
 Nothing in the loop depends on the thread count, so the same input gives the
 same bits on any number of threads.
 """
@@ -70,46 +74,58 @@ def _pair_contact(k, tid, pairs, x, v, q, omega, template, mass, inertia, radius
                   s_index, s_depth, s_normal, s_point, s_parent, s_label, s_patch, s_deepest, s_fit,
                   c_delta, c_normal, c_point, c_force, c_torque, old_anchor, old_spring, used, accumulate,
                   pair_force, pair_torque):
+    """Pair k with at least one level-set body: narrow phase and response. Returns
+    (deepest overlap, overflow)."""
     i = pairs[k, 0]
     j = pairs[k, 1]
-    for e in range(3):
-        pair_force[k, e] = 0.0
-        pair_torque[k, 0, e] = 0.0
-        pair_torque[k, 1, e] = 0.0
-    d0 = x[i, 0] - x[j, 0]
-    d1 = x[i, 1] - x[j, 1]
-    d2 = x[i, 2] - x[j, 2]
-    reach = bound[i] + bound[j]
-    if d0 * d0 + d1 * d1 + d2 * d2 >= reach * reach:
-        p_count[k] = 0
-        return 0.0, 0
-    ti = template[i]
-    tj = template[j]
-    sphere_i = t_sphere[ti]
-    sphere_j = t_sphere[tj]
     # node holder n, grid holder g (see narrowphase's docstring)
-    if sphere_j or (not sphere_i and bound[i] <= bound[j]):
+    if t_sphere[template[j]] or (not t_sphere[template[i]] and bound[i] <= bound[j]):
         n, g = i, j
     else:
         n, g = j, i
     tn = template[n]
     tg = template[g]
-    overflow = 0
     r_star = forces_effective(radius[n], radius[g])
-    e_star = material[forces.E_STAR]
-    if sphere_i and sphere_j:
-        count = narrowphase.sphere_sphere(x[n], radius[n], x[g], radius[g], e_star, r_star, c_delta[tid],
-                                          c_normal[tid], c_point[tid], c_force[tid], c_torque[tid])
-    else:
-        count, overflow = narrowphase.levelset_pair_cached(
-            nodes, node_normals, t_bins[tn], t_bins[tn + 1], bin_axis, bin_angle, bin_nodes, bin_centre, bin_radius,
-            t_link[tn], x[n], q[n], bound[n], CACHE_MARGIN * radius[n], e_star, r_star,
-            t_sphere[tg], t_radius[tg], t_lipschitz[tg], grid_values, t_grid_offset[tg],
-            t_dims[tg, 0], t_dims[tg, 1], t_dims[tg, 2], t_origin[tg], t_spacing[tg],
-            bound[g], x[g], q[g], p_cache_pose[k], p_cache_nodes[k], p_cache_count[k:k + 1],
-            s_index[tid], s_depth[tid], s_normal[tid], s_point[tid], s_parent[tid],
-            s_label[tid], s_patch[tid], s_deepest[tid], s_fit[tid], c_delta[tid], c_normal[tid], c_point[tid],
-            c_force[tid], c_torque[tid])
+    count, overflow = narrowphase.levelset_pair_cached(
+        nodes, node_normals, t_bins[tn], t_bins[tn + 1], bin_axis, bin_angle, bin_nodes, bin_centre, bin_radius,
+        t_link[tn], x[n], q[n], bound[n], CACHE_MARGIN * radius[n], material[forces.E_STAR], r_star,
+        t_sphere[tg], t_radius[tg], t_lipschitz[tg], grid_values, t_grid_offset[tg],
+        t_dims[tg, 0], t_dims[tg, 1], t_dims[tg, 2], t_origin[tg], t_spacing[tg],
+        bound[g], x[g], q[g], p_cache_pose[k], p_cache_nodes[k], p_cache_count[k:k + 1],
+        s_index[tid], s_depth[tid], s_normal[tid], s_point[tid], s_parent[tid],
+        s_label[tid], s_patch[tid], s_deepest[tid], s_fit[tid], c_delta[tid], c_normal[tid], c_point[tid],
+        c_force[tid], c_torque[tid])
+    deepest = _respond_pair(k, tid, n, g, i, count, r_star, x, v, q, omega, mass, inertia, radius, material, dt,
+                            p_count, p_geometry, p_spring, c_delta, c_normal, c_point, c_force, c_torque,
+                            old_anchor, old_spring, used, accumulate, pair_force, pair_torque)
+    return deepest, overflow
+
+
+@kernel
+def _sphere_pair_contact(k, tid, pairs, x, v, q, omega, mass, inertia, radius, material, dt,
+                         p_count, p_geometry, p_spring, c_delta, c_normal, c_point, c_force, c_torque,
+                         old_anchor, old_spring, used, accumulate, pair_force, pair_torque):
+    """Pair k of two exact spheres (the fast path, with a third of _pair_contact's arguments:
+    the call itself cost as much as the contact). Returns the overlap (0 apart)."""
+    i = pairs[k, 0]
+    j = pairs[k, 1]
+    r_star = forces_effective(radius[i], radius[j])
+    count = narrowphase.sphere_sphere(x[i], radius[i], x[j], radius[j], material[forces.E_STAR], r_star,
+                                      c_delta[tid], c_normal[tid], c_point[tid], c_force[tid], c_torque[tid])
+    if count == 0 and p_count[k] == 0:
+        _clear_pair(k, p_count, pair_force, pair_torque)
+        return 0.0
+    return _respond_pair(k, tid, i, j, i, count, r_star, x, v, q, omega, mass, inertia, radius, material, dt,
+                         p_count, p_geometry, p_spring, c_delta, c_normal, c_point, c_force, c_torque,
+                         old_anchor, old_spring, used, accumulate, pair_force, pair_torque)
+
+
+@inline_kernel
+def _respond_pair(k, tid, n, g, i, count, r_star, x, v, q, omega, mass, inertia, radius, material, dt,
+                  p_count, p_geometry, p_spring, c_delta, c_normal, c_point, c_force, c_torque,
+                  old_anchor, old_spring, used, accumulate, pair_force, pair_torque):
+    """The law on pair k's ``count`` new contacts (node holder n, grid holder g, first member i):
+    slots, history and the pair's force and torques. Returns the deepest overlap."""
     acc = accumulate[tid]
     for r in range(3):
         for e in range(3):
@@ -131,7 +147,7 @@ def _pair_contact(k, tid, pairs, x, v, q, omega, template, mass, inertia, radius
         pair_force[k, e] = sign * acc[0, e]
         pair_torque[k, 0, e] = acc[1, e] if n == i else acc[2, e]
         pair_torque[k, 1, e] = acc[2, e] if n == i else acc[1, e]
-    return deepest, overflow
+    return deepest
 
 
 @inline_kernel
@@ -146,76 +162,72 @@ def forces_effective(a, b):
     return a * b / (a + b)
 
 
+@inline_kernel
+def _pairs_apart(k, pairs, x, bound):
+    """Pair k's bounding spheres are apart: no contact, and no call (a call of _pair_contact,
+    with its ~60 array arguments, costs ~250 ns before any work)."""
+    i = pairs[k, 0]
+    j = pairs[k, 1]
+    d0 = x[i, 0] - x[j, 0]
+    d1 = x[i, 1] - x[j, 1]
+    d2 = x[i, 2] - x[j, 2]
+    reach = bound[i] + bound[j]
+    return d0 * d0 + d1 * d1 + d2 * d2 >= reach * reach
+
+
+@inline_kernel
+def _clear_pair(k, p_count, pair_force, pair_torque):
+    p_count[k] = 0
+    for e in range(3):
+        pair_force[k, e] = 0.0
+        pair_torque[k, 0, e] = 0.0
+        pair_torque[k, 1, e] = 0.0
+
+
+@inline_kernel
+def _clear_of_wall(walls, w, is_sphere, x, p, radius, bound, link):
+    """Particle p's bounding sphere (and, for nodes, the fit band) is clear of wall w: the
+    test that wallkernels.wall_contacts starts with, made before the call (no views: each
+    would count a reference in the parallel region)."""
+    centre, _, _, _ = wallkernels.wall_row_phi(walls[w, 0], walls[w, 1], walls[w, 2], walls[w, 3], walls[w, 4],
+                                               walls[w, 5], walls[w, 6], walls[w, 7], x[p, 0], x[p, 1], x[p, 2])
+    if is_sphere:
+        return centre >= bound[p]
+    return centre >= bound[p] + narrowphase.fit_band(link, radius[p], np.inf)
+
+
 @kernel
-def _particle_forces(p, tid, gravity, omega_drum, x, v, q, omega, F, T, template, mass, inertia, radius, bound,
-                     t_sphere, t_node_offset, nodes, node_normals, t_link, t_bins, bin_axis, bin_angle, bin_nodes,
-                     bin_centre, bin_radius, t_lipschitz, material, walls, dt,
-                     inc_offset, inc_index, inc_side, pair_force, pair_torque,
-                     w_count, w_geometry, w_spring, w_cache_pose, w_cache_nodes, w_cache_count,
-                     s_index, s_depth, s_normal, s_point, s_parent, s_label, s_patch, s_deepest, s_fit,
-                     c_delta, c_normal, c_point, c_force, c_torque, old_anchor, old_spring, used, accumulate,
-                     wall_omega):
-    f0 = mass[p] * gravity[0]
-    f1 = mass[p] * gravity[1]
-    f2 = mass[p] * gravity[2]
-    t0 = 0.0
-    t1 = 0.0
-    t2 = 0.0
-    for e in range(inc_offset[p], inc_offset[p + 1]):
-        k = inc_index[e]
-        if inc_side[e] == 0:
-            f0 += pair_force[k, 0]
-            f1 += pair_force[k, 1]
-            f2 += pair_force[k, 2]
-            t0 += pair_torque[k, 0, 0]
-            t1 += pair_torque[k, 0, 1]
-            t2 += pair_torque[k, 0, 2]
-        else:
-            f0 -= pair_force[k, 0]
-            f1 -= pair_force[k, 1]
-            f2 -= pair_force[k, 2]
-            t0 += pair_torque[k, 1, 0]
-            t1 += pair_torque[k, 1, 1]
-            t2 += pair_torque[k, 1, 2]
+def _wall_force(p, w, tid, omega_drum, x, v, q, omega, template, mass, inertia, radius, bound,
+                t_sphere, nodes, node_normals, t_link, t_bins, bin_nodes, bin_centre, bin_radius, material, walls, dt,
+                w_count, w_geometry, w_spring, w_cache_pose, w_cache_nodes, w_cache_count,
+                s_index, s_depth, s_normal, s_point, s_parent, s_label, s_patch, s_deepest, s_fit,
+                c_delta, c_normal, c_point, c_force, c_torque, old_anchor, old_spring, used, accumulate,
+                wall_omega):
+    """Contacts of particle p with wall w, their force and torque on p in accumulate[tid][0:2]
+    (zeroed first). Returns the overflow count."""
     tp = template[p]
     acc = accumulate[tid]
-    overflow = 0
-    spin = _least_moment(inertia, p)
+    for r in range(3):
+        for e in range(3):
+            acc[r, e] = 0.0
+    count, overflow = wallkernels.wall_contacts_cached(
+        walls[w], t_sphere[tp], radius[p], bound[p], x[p], q[p], nodes, node_normals, t_bins[tp], t_bins[tp + 1],
+        bin_nodes, bin_centre, bin_radius, t_link[tp], material[forces.E_STAR], CACHE_MARGIN * radius[p],
+        w_cache_pose[p, w], w_cache_nodes[p, w], w_cache_count[p, w:w + 1], s_index[tid], s_depth[tid],
+        s_normal[tid], s_point[tid], s_parent[tid], s_label[tid], s_patch[tid], s_deepest[tid], s_fit[tid],
+        c_delta[tid], c_normal[tid], c_point[tid], c_force[tid], c_torque[tid])
+    if count == 0 and w_count[p, w] == 0:
+        return overflow
     w_axis = wall_omega[tid]
-    for w in range(walls.shape[0]):
-        count, extra = wallkernels.wall_contacts_cached(
-            walls[w], t_sphere[tp], radius[p], bound[p], x[p], q[p], nodes, node_normals, t_bins[tp], t_bins[tp + 1],
-            bin_nodes, bin_centre, bin_radius, t_link[tp], material[forces.E_STAR], CACHE_MARGIN * radius[p],
-            w_cache_pose[p, w], w_cache_nodes[p, w], w_cache_count[p, w:w + 1], s_index[tid], s_depth[tid],
-            s_normal[tid], s_point[tid], s_parent[tid], s_label[tid], s_patch[tid], s_deepest[tid], s_fit[tid],
-            c_delta[tid], c_normal[tid], c_point[tid], c_force[tid], c_torque[tid])
-        overflow += extra
-        if count == 0 and w_count[p, w] == 0:
-            continue
-        for r in range(3):
-            for e in range(3):
-                acc[r, e] = 0.0
-        w_axis[0] = 0.0
-        w_axis[1] = 0.0
-        w_axis[2] = omega_drum if wallkernels.wall_turns(walls[w]) else 0.0
-        forces.respond(count, c_delta[tid], c_normal[tid], c_point[tid], c_force[tid], c_torque[tid],
-                       x[p], v[p], omega[p], radius[p], x[p], v[p], w_axis, np.inf, True,
-                       q[p], x[p], w_count[p, w], w_geometry[p, w], w_spring[p, w],
-                       old_anchor[tid], old_spring[tid], used[tid], 0.5 * radius[p],
-                       radius[p], mass[p], spin, material, dt, acc[0], acc[1], acc[2])
-        w_count[p, w] = count
-        f0 += acc[0, 0]
-        f1 += acc[0, 1]
-        f2 += acc[0, 2]
-        t0 += acc[1, 0]
-        t1 += acc[1, 1]
-        t2 += acc[1, 2]
-    F[p, 0] = f0
-    F[p, 1] = f1
-    F[p, 2] = f2
-    T[p, 0] = t0
-    T[p, 1] = t1
-    T[p, 2] = t2
+    w_axis[0] = 0.0
+    w_axis[1] = 0.0
+    w_axis[2] = omega_drum if wallkernels.wall_turns(walls[w]) else 0.0
+    forces.respond(count, c_delta[tid], c_normal[tid], c_point[tid], c_force[tid], c_torque[tid],
+                   x[p], v[p], omega[p], radius[p], x[p], v[p], w_axis, np.inf, True,
+                   q[p], x[p], w_count[p, w], w_geometry[p, w], w_spring[p, w],
+                   old_anchor[tid], old_spring[tid], used[tid], 0.5 * radius[p],
+                   radius[p], mass[p], _least_moment(inertia, p), material, dt, acc[0], acc[1], acc[2])
+    w_count[p, w] = count
     return overflow
 
 
@@ -241,7 +253,15 @@ def evaluate_forces(dt, gravity, omega_drum, x, v, q, omega, F, T, template, mas
     lanes = s_index.shape[0]  # the scratch has a block per thread
     for lane in prange(lanes):
         for k in range(lane, pairs.shape[0], lanes):
+            if _pairs_apart(k, pairs, x, bound):
+                _clear_pair(k, p_count, pair_force, pair_torque)
+                continue
             tid = numba.get_thread_id()
+            if t_sphere[template[pairs[k, 0]]] and t_sphere[template[pairs[k, 1]]]:
+                _sphere_pair_contact(k, tid, pairs, x, v, q, omega, mass, inertia, radius, material, dt,
+                                     p_count, p_geometry, p_spring, c_delta, c_normal, c_point, c_force, c_torque,
+                                     old_anchor, old_spring, used, accumulate, pair_force, pair_torque)
+                continue
             deepest, extra = _pair_contact(
                 k, tid, pairs, x, v, q, omega, template, mass, inertia, radius, bound,
                 t_sphere, t_radius, t_grid_offset, t_dims, t_origin, t_spacing, grid_values,
@@ -253,16 +273,53 @@ def evaluate_forces(dt, gravity, omega_drum, x, v, q, omega, F, T, template, mas
             overflow += extra
     for lane in prange(lanes):
         for p in range(lane, x.shape[0], lanes):
-            tid = numba.get_thread_id()
-            extra = _particle_forces(
-                p, tid, gravity, omega_drum, x, v, q, omega, F, T, template, mass, inertia, radius, bound,
-                t_sphere, t_node_offset, nodes, node_normals, t_link, t_bins, bin_axis, bin_angle, bin_nodes,
-                bin_centre, bin_radius, t_lipschitz, material, walls, dt,
-                inc_offset, inc_index, inc_side, pair_force, pair_torque, w_count, w_geometry, w_spring, w_cache_pose,
-                w_cache_nodes, w_cache_count,
-                s_index, s_depth, s_normal, s_point, s_parent, s_label, s_patch, s_deepest, s_fit,
-                c_delta, c_normal, c_point, c_force, c_torque, old_anchor, old_spring, used, accumulate, wall_omega)
-            overflow += extra
+            f0 = mass[p] * gravity[0]
+            f1 = mass[p] * gravity[1]
+            f2 = mass[p] * gravity[2]
+            t0 = 0.0
+            t1 = 0.0
+            t2 = 0.0
+            for e in range(inc_offset[p], inc_offset[p + 1]):
+                k = inc_index[e]
+                if inc_side[e] == 0:
+                    f0 += pair_force[k, 0]
+                    f1 += pair_force[k, 1]
+                    f2 += pair_force[k, 2]
+                    t0 += pair_torque[k, 0, 0]
+                    t1 += pair_torque[k, 0, 1]
+                    t2 += pair_torque[k, 0, 2]
+                else:
+                    f0 -= pair_force[k, 0]
+                    f1 -= pair_force[k, 1]
+                    f2 -= pair_force[k, 2]
+                    t0 += pair_torque[k, 1, 0]
+                    t1 += pair_torque[k, 1, 1]
+                    t2 += pair_torque[k, 1, 2]
+            tp = template[p]
+            for w in range(walls.shape[0]):
+                if _clear_of_wall(walls, w, t_sphere[tp], x, p, radius, bound, t_link[tp]):
+                    w_count[p, w] = 0  # what a call would leave: no contact, no history
+                    continue
+                tid = numba.get_thread_id()
+                overflow += _wall_force(
+                    p, w, tid, omega_drum, x, v, q, omega, template, mass, inertia, radius, bound,
+                    t_sphere, nodes, node_normals, t_link, t_bins, bin_nodes, bin_centre, bin_radius, material,
+                    walls, dt, w_count, w_geometry, w_spring, w_cache_pose, w_cache_nodes, w_cache_count,
+                    s_index, s_depth, s_normal, s_point, s_parent, s_label, s_patch, s_deepest, s_fit,
+                    c_delta, c_normal, c_point, c_force, c_torque, old_anchor, old_spring, used, accumulate,
+                    wall_omega)
+                f0 += accumulate[tid, 0, 0]
+                f1 += accumulate[tid, 0, 1]
+                f2 += accumulate[tid, 0, 2]
+                t0 += accumulate[tid, 1, 0]
+                t1 += accumulate[tid, 1, 1]
+                t2 += accumulate[tid, 1, 2]
+            F[p, 0] = f0
+            F[p, 1] = f1
+            F[p, 2] = f2
+            T[p, 0] = t0
+            T[p, 1] = t1
+            T[p, 2] = t2
     return overflow
 
 

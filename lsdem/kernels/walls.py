@@ -20,14 +20,19 @@ STATIC_PLANE = 2
 @kernel
 def wall_phi(wall, p0, p1, p2):
     """Signed distance of a point from a wall (> 0 inside the domain) and the wall normal there."""
-    kind = int(wall[0])
-    if kind == CYLINDER:
+    return wall_row_phi(wall[0], wall[1], wall[2], wall[3], wall[4], wall[5], wall[6], wall[7], p0, p1, p2)
+
+
+@inline_kernel
+def wall_row_phi(kind, c0, c1, c2, n0, n1, n2, radius, p0, p1, p2):
+    """``wall_phi`` of a wall given by the values of its row (for callers that must not take
+    a view of the row: in a parallel region each view counts a reference)."""
+    if int(kind) == CYLINDER:
         r = np.sqrt(p0 * p0 + p1 * p1)
         if r == 0.0:
-            return wall[7], 1.0, 0.0, 0.0
-        return wall[7] - r, -p0 / r, -p1 / r, 0.0
-    n0, n1, n2 = wall[4], wall[5], wall[6]
-    return (p0 - wall[1]) * n0 + (p1 - wall[2]) * n1 + (p2 - wall[3]) * n2, n0, n1, n2
+            return radius, 1.0, 0.0, 0.0
+        return radius - r, -p0 / r, -p1 / r, 0.0
+    return (p0 - c0) * n0 + (p1 - c1) * n1 + (p2 - c2) * n2, n0, n1, n2
 
 
 @kernel
