@@ -795,6 +795,8 @@ def levelset_pair_cached(nodes, node_normals, bin_lo, bin_hi, bin_axis, bin_angl
             m, overflow = _node_hit(first + cache_nodes[a], m, overflow, nodes, node_normals, transform, rn, rg, x_n,
                                     grid_is_sphere, sphere_radius, grid_values, grid_offset, nx, ny, nz, origin,
                                     spacing, bound2, band, scratch_index, scratch_depth, scratch_normal, scratch_point)
+    if m == 0:  # most pairs in reach: no call (see step's module notes on what a call costs)
+        return 0, overflow
     return contacts_of_hits(m, overflow, nodes, link, x_n, e_star, r_star, band, scratch_index, scratch_depth,
                             scratch_normal, scratch_point, scratch_parent, scratch_label, scratch_patch, deepest,
                             scratch_fit, out_delta, out_normal, out_point, out_force, out_torque)

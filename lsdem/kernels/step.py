@@ -95,6 +95,9 @@ def _pair_contact(k, tid, pairs, x, v, q, omega, template, mass, inertia, radius
         s_index[tid], s_depth[tid], s_normal[tid], s_point[tid], s_parent[tid],
         s_label[tid], s_patch[tid], s_deepest[tid], s_fit[tid], c_delta[tid], c_normal[tid], c_point[tid],
         c_force[tid], c_torque[tid])
+    if count == 0 and p_count[k] == 0:
+        _clear_pair(k, p_count, pair_force, pair_torque)
+        return 0.0, overflow
     deepest = _respond_pair(k, tid, n, g, i, count, r_star, x, v, q, omega, mass, inertia, radius, material, dt,
                             p_count, p_geometry, p_spring, c_delta, c_normal, c_point, c_force, c_torque,
                             old_anchor, old_spring, used, accumulate, pair_force, pair_torque)

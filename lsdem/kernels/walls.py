@@ -73,6 +73,8 @@ def wall_contacts(wall, is_sphere, radius, bound, x, q, nodes, node_normals, nod
     for k in range(node_start, node_stop):
         m, overflow = _wall_node_hit(k, m, overflow, wall, x, rotation, nodes, band, scratch_index, scratch_depth,
                                      scratch_normal, scratch_point)
+    if m == 0:
+        return 0, overflow
     return narrowphase.contacts_of_hits(m, overflow, nodes, link, x, e_star, radius, band, scratch_index,
                                         scratch_depth, scratch_normal, scratch_point, scratch_parent, scratch_label,
                                         scratch_patch, deepest, scratch_fit, out_delta, out_normal, out_point,
@@ -170,6 +172,8 @@ def wall_contacts_cached(wall, is_sphere, radius, bound, x, q, nodes, node_norma
         for a in range(cache_count[0]):
             m, overflow = _wall_node_hit(first + cache_nodes[a], m, overflow, wall, x, rotation, nodes, band,
                                          scratch_index, scratch_depth, scratch_normal, scratch_point)
+    if m == 0:
+        return 0, overflow
     return narrowphase.contacts_of_hits(m, overflow, nodes, link, x, e_star, radius, band, scratch_index,
                                         scratch_depth, scratch_normal, scratch_point, scratch_parent, scratch_label,
                                         scratch_patch, deepest, scratch_fit, out_delta, out_normal, out_point,
