@@ -36,6 +36,7 @@ STATE = ("position", "velocity", "quaternion", "angular_momentum", "force", "tor
 
 def bed(template, count, rng, density=2500.0):
     from lsdem import drum, fill
+    from lsdem.run import body_moments
     from lsdem.simulation import MaterialLaw, Simulation, Walls
     from lsdem.state import Particles, State
 
@@ -46,7 +47,7 @@ def bed(template, count, rng, density=2500.0):
     x = fill.lattice_fill(count, template.bounding_radius, radius, length, rng)
     q = fill.random_orientations(count, rng)
     mass = density * template.volume
-    inertia = density * template.principal_moments
+    inertia = density * body_moments(template)
     particles = Particles(np.zeros(count, np.int64), np.zeros(count, np.int64), np.full(count, mass),
                           np.tile(inertia, (count, 1)), np.full(count, template.equivalent_radius),
                           np.full(count, template.bounding_radius))

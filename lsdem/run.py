@@ -166,7 +166,7 @@ def initial_conditions(case, templates, group_template, rng):
     position = np.ascontiguousarray(np.concatenate(positions), dtype=float)
     quaternion = np.ascontiguousarray(np.concatenate(orientations), dtype=float)
     mass = np.array([density * templates[t].volume for t in template])
-    inertia = np.array([density * templates[t].principal_moments for t in template])
+    inertia = np.array([density * body_moments(templates[t]) for t in template])
     radius = np.array([templates[t].equivalent_radius for t in template])
     bound = np.array([templates[t].bounding_radius for t in template])
     species = (position[:, 0] >= 0).astype(np.int64)
@@ -223,6 +223,14 @@ def overlap_limit(case):
         return OVERLAP_LIMIT, 0.0
     ratio = OVERLAP_MARGIN * drums.hertz_wall_overlap_ratio(m.density, m.youngs_modulus, m.poisson_ratio, speed)
     return min(max(OVERLAP_LIMIT, ratio), OVERLAP_CEILING), speed
+
+
+def body_moments(template):
+    """Principal moments (3,) m^5 per unit density. An exact sphere's are one value (the
+    quadrature's three differ in their last bits), so the integrator turns it exactly about
+    its angular momentum (quaternion.free_rotation)."""
+    moments = np.asarray(template.principal_moments, dtype=float)
+    return np.full(3, moments.mean()) if template.is_sphere else moments
 
 
 def material_law(case):

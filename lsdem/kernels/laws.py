@@ -27,7 +27,7 @@ def normal_force(delta, v_n, e_star, r_star, m_star, damping_normal):
     """
     if delta <= 0.0:
         return 0.0, 0.0
-    elastic = 4.0 / 3.0 * e_star * np.sqrt(r_star) * delta ** 1.5
+    elastic = 4.0 / 3.0 * e_star * np.sqrt(r_star) * (delta * np.sqrt(delta))  # not ** 1.5: libm's pow
     damping = damping_normal * np.sqrt(8.0 * m_star * e_star * np.sqrt(r_star * delta))
     total = elastic - damping * v_n
     if total < 0.0:
@@ -83,7 +83,7 @@ def tangential_force(elastic_normal, delta, s0, s1, s2, v0, v1, v2, n0, n1, n2, 
     if magnitude >= limit:
         return -coulomb * u0, -coulomb * u1, -coulomb * u2, limit * u0, limit * u1, limit * u2, True
     xi = 1.0 - magnitude / limit
-    elastic = coulomb * (1.0 - xi ** 1.5)
+    elastic = coulomb * (1.0 - xi * np.sqrt(xi))
     damping = damping_tangential * np.sqrt(6.0 * m_star * coulomb * np.sqrt(xi) / limit)
     f0 = -elastic * u0 - damping * t0
     f1 = -elastic * u1 - damping * t1

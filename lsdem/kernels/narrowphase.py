@@ -442,7 +442,7 @@ def fitted_contacts(m, count, label, node_index, depth, gradients, points, band,
             continue
         # the elastic force: minus the gradient of the Hertz potential of delta, node by node
         # (d d_a / dx = -grad phi_a): f_a = Hertz(delta) (d delta / d d_a) grad phi_a
-        force = hertz * delta ** 1.5
+        force = hertz * (delta * np.sqrt(delta))
         g0 = g1 = g2 = t0 = t1 = t2 = 0.0
         for a in range(m):
             if label[a] != c or sensitivity[a] == 0.0:
@@ -832,7 +832,7 @@ def levelset_pair(nodes, node_normals, node_start, node_stop, link, x_n, q_n, e_
 @kernel
 def hertz_point_contact(delta, e_star, r_star, c, x_n, out_normal, out_point, out_force, out_torque):
     """Elastic force and torque of an analytic contact c (Table 1 normal law at one point)."""
-    f = 4.0 / 3.0 * e_star * np.sqrt(r_star) * delta ** 1.5
+    f = 4.0 / 3.0 * e_star * np.sqrt(r_star) * (delta * np.sqrt(delta))
     for e in range(3):
         out_force[c, e] = f * out_normal[c, e]
     r0 = out_point[c, 0] - x_n[0]

@@ -66,25 +66,44 @@ def _rotate_about_body_axis(q, L, axis, angle):
     """
     c = np.cos(0.5 * angle)
     s = np.sin(0.5 * angle)
+    # the whole angle's by the double-angle formulas: sin and cos were 10 libm calls a
+    # particle-step (8 % of a 1000-sphere drum's time), and these agree with them to round-off
+    ca = c * c - s * s
+    sa = 2.0 * s * c
     w, x, y, z = q[0], q[1], q[2], q[3]
     if axis == 0:
         q[0], q[1], q[2], q[3] = w * c - x * s, x * c + w * s, y * c + z * s, z * c - y * s
-        ca, sa = np.cos(angle), np.sin(angle)
         l1, l2 = L[1], L[2]
         L[1] = ca * l1 + sa * l2
         L[2] = -sa * l1 + ca * l2
     elif axis == 1:
         q[0], q[1], q[2], q[3] = w * c - y * s, x * c - z * s, y * c + w * s, z * c + x * s
-        ca, sa = np.cos(angle), np.sin(angle)
         l0, l2 = L[0], L[2]
         L[0] = ca * l0 - sa * l2
         L[2] = sa * l0 + ca * l2
     else:
         q[0], q[1], q[2], q[3] = w * c - z * s, x * c + y * s, y * c - x * s, z * c + w * s
-        ca, sa = np.cos(angle), np.sin(angle)
         l0, l1 = L[0], L[1]
         L[0] = ca * l0 + sa * l1
         L[1] = -sa * l0 + ca * l1
+
+
+@kernel
+def _turn_isotropic(q, L, moment, h):
+    """q <- q (x) (cos a/2, sin a/2 L/|L|) with a = h |L| / moment: the exact free rotation of
+    a body with three equal moments (omega = L / moment is constant in both frames)."""
+    magnitude = np.sqrt(L[0] * L[0] + L[1] * L[1] + L[2] * L[2])
+    if magnitude == 0.0:
+        return
+    half = 0.5 * h * magnitude / moment
+    c = np.cos(half)
+    s = np.sin(half) / magnitude
+    a0, a1, a2 = s * L[0], s * L[1], s * L[2]
+    w, x, y, z = q[0], q[1], q[2], q[3]
+    q[0] = w * c - x * a0 - y * a1 - z * a2
+    q[1] = w * a0 + x * c + y * a2 - z * a1
+    q[2] = w * a1 - x * a2 + y * c + z * a0
+    q[3] = w * a2 + x * a1 - y * a0 + z * c
 
 
 @kernel
@@ -92,13 +111,18 @@ def free_rotation(q, L, inertia, h):
     """Advance orientation q (4,) and body angular momentum L (3,) of a free rotor by h (s).
 
     inertia (3,): principal moments. Symmetric DLM splitting (module docstring);
-    q is renormalised afterwards.
+    q is renormalised afterwards. An isotropic body (three equal moments: an exact sphere)
+    turns exactly instead, by h |L| / I about L, which that leaves fixed in the body: one
+    sine and cosine instead of the splitting's five.
     """
-    _rotate_about_body_axis(q, L, 0, 0.5 * h * L[0] / inertia[0])
-    _rotate_about_body_axis(q, L, 1, 0.5 * h * L[1] / inertia[1])
-    _rotate_about_body_axis(q, L, 2, h * L[2] / inertia[2])
-    _rotate_about_body_axis(q, L, 1, 0.5 * h * L[1] / inertia[1])
-    _rotate_about_body_axis(q, L, 0, 0.5 * h * L[0] / inertia[0])
+    if inertia[0] == inertia[1] and inertia[1] == inertia[2]:
+        _turn_isotropic(q, L, inertia[0], h)
+    else:
+        _rotate_about_body_axis(q, L, 0, 0.5 * h * L[0] / inertia[0])
+        _rotate_about_body_axis(q, L, 1, 0.5 * h * L[1] / inertia[1])
+        _rotate_about_body_axis(q, L, 2, h * L[2] / inertia[2])
+        _rotate_about_body_axis(q, L, 1, 0.5 * h * L[1] / inertia[1])
+        _rotate_about_body_axis(q, L, 0, 0.5 * h * L[0] / inertia[0])
     norm = np.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
     q[0] /= norm
     q[1] /= norm

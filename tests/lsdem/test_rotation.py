@@ -64,6 +64,23 @@ def test_free_rotation_about_a_principal_axis_is_exact(axis):
     assert L[axis] == pytest.approx(0.7 * inertia[axis], rel=1e-15)
 
 
+def test_free_rotation_of_an_isotropic_body_is_the_exact_turn_about_L(rng):
+    """Three equal moments: omega = L / I is constant, and one step of h turns the body by
+    omega h about it (scipy's composition), with L unchanged in the body frame."""
+    inertia = np.full(3, 2.0)
+    L = rng.normal(size=3)
+    q0 = Rotation.random(random_state=4)
+    q = q0.as_quat(scalar_first=True)
+    body = L.copy()
+    quaternion.free_rotation(q, body, inertia, 0.3)
+    want = (q0 * Rotation.from_rotvec(0.3 * L / inertia)).as_quat(scalar_first=True)
+    assert q == pytest.approx(want * np.sign(want[0] * q[0]), abs=1e-14)
+    np.testing.assert_array_equal(body, L)
+    q = q0.as_quat(scalar_first=True)
+    quaternion.free_rotation(q, np.zeros(3), inertia, 0.3)  # no spin: no turn
+    assert q == pytest.approx(q0.as_quat(scalar_first=True), abs=1e-15)
+
+
 def test_free_rotation_step_keeps_world_angular_momentum(rng):
     inertia = np.array([1.0, 2.5, 4.0])
     q = Rotation.random(random_state=2).as_quat(scalar_first=True)
