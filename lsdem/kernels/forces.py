@@ -12,7 +12,7 @@ step without searching the whole contact list.
 import numpy as np
 
 from . import laws, quaternion
-from ._jit import kernel
+from ._jit import inline_kernel, kernel
 
 GEOMETRY = 9  # delta, F_n, n0, n1, n2, a0, a1, a2, holder
 # material parameter vector
@@ -24,14 +24,12 @@ def cross(a0, a1, a2, b0, b1, b2):
     return a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0
 
 
-@kernel
+@inline_kernel
 def respond(count, c_delta, c_normal, c_point, c_force, c_torque,
             x_n, v_n, w_n, radius_n,
-            x_g, v_g, w_g, radius_g, g_is_wall,
-            q_anchor, x_anchor,
+            x_g, v_g, w_g, radius_g, g_is_wall, q_anchor,
             old_count, slot_geometry, slot_spring, old_anchor, old_spring, used, match_distance,
-            r_star, m_star, spin_inertia, material, dt,
-            out_force, out_torque_n, out_torque_g):
+            r_star, m_star, spin_inertia, material, dt, out):
     """Forces of ``count`` new contacts on the node holder n (and the opposite on g).
 
     c_delta, c_normal, c_point, c_force, c_torque: the equivalent overlap,
@@ -40,12 +38,18 @@ def respond(count, c_delta, c_normal, c_point, c_force, c_torque,
     elastic force and torque by one factor; friction and rolling act at the point.
 
     x, v, w: position, velocity, world angular velocity (3,) of n and g; for a
-    wall (g_is_wall) x_g is unused and the wall velocity at a point p is
-    w_g x p (a drum turning about the z axis through the origin).
+    wall (g_is_wall) x_g is the particle's position again, v_g is unused and the
+    wall velocity at a point p is w_g x p (a drum turning about the z axis through
+    the origin). Anchors are kept in the frame of (x_g, q_anchor): the grid holder's
+    for pairs, the particle's for walls.
     slot_geometry (MAX, GEOMETRY) / slot_spring (MAX, 3) hold the old slots on
     entry (old_count rows) and the new ones on exit (count rows).
-    out_force, out_torque_n, out_torque_g (3,) are accumulated into.
+    out (3, 3): the force on n, the torque on n and the torque on g are added to its rows.
     Returns the largest overlap of the new contacts.
+
+    At most 30 arguments: CPython passes a call with more as a tuple (CALL_FUNCTION_EX),
+    which numba cannot inline ("Calling a closure with *args"); inlined, this saves a
+    call of ~20 arrays per contact.
     """
     # copy the old slots aside: the new ones overwrite them
     for s in range(old_count):
@@ -61,7 +65,7 @@ def respond(count, c_delta, c_normal, c_point, c_force, c_torque,
             deepest = delta
         n0, n1, n2 = c_normal[c, 0], c_normal[c, 1], c_normal[c, 2]
         p0, p1, p2 = c_point[c, 0], c_point[c, 1], c_point[c, 2]
-        a0, a1, a2 = quaternion.rotate_inverse(q_anchor, p0 - x_anchor[0], p1 - x_anchor[1], p2 - x_anchor[2])
+        a0, a1, a2 = quaternion.rotate_inverse(q_anchor, p0 - x_g[0], p1 - x_g[1], p2 - x_g[2])
         best = -1
         best_d = match2
         for s in range(old_count):
@@ -103,20 +107,20 @@ def respond(count, c_delta, c_normal, c_point, c_force, c_torque,
         f0, f1, f2, s0, s1, s2, sliding = laws.tangential_force(
             elastic, delta, s0, s1, s2, vr0, vr1, vr2, n0, n1, n2, dt, material[POISSON], m_star,
             material[FRICTION], material[DAMP_T])
-        out_force[0] += e0 + f0
-        out_force[1] += e1 + f1
-        out_force[2] += e2 + f2
+        out[0, 0] += e0 + f0
+        out[0, 1] += e1 + f1
+        out[0, 2] += e2 + f2
         t0, t1, t2 = cross(rn0, rn1, rn2, f0, f1, f2)
-        out_torque_n[0] += q0 + t0
-        out_torque_n[1] += q1 + t1
-        out_torque_n[2] += q2 + t2
+        out[1, 0] += q0 + t0
+        out[1, 1] += q1 + t1
+        out[1, 2] += q2 + t2
         if not g_is_wall:
             # the normal part's torque about x_g: -(T_n + (x_n - x_g) x F_e)
             u0, u1, u2 = cross(x_n[0] - x_g[0], x_n[1] - x_g[1], x_n[2] - x_g[2], e0, e1, e2)
             t0, t1, t2 = cross(rg0, rg1, rg2, -f0, -f1, -f2)
-            out_torque_g[0] += t0 - q0 - u0
-            out_torque_g[1] += t1 - q1 - u1
-            out_torque_g[2] += t2 - q2 - u2
+            out[2, 0] += t0 - q0 - u0
+            out[2, 1] += t1 - q1 - u1
+            out[2, 2] += t2 - q2 - u2
         # rolling friction against the relative spin
         o0 = w_n[0] - w_g[0]
         o1 = w_n[1] - w_g[1]
@@ -124,14 +128,14 @@ def respond(count, c_delta, c_normal, c_point, c_force, c_torque,
         spin = np.sqrt(o0 * o0 + o1 * o1 + o2 * o2)
         if spin > 0.0 and material[ROLLING] > 0.0:
             mn = laws.rolling_torque_magnitude(material[ROLLING], radius_n, fn, spin, spin_inertia, dt) / spin
-            out_torque_n[0] -= mn * o0
-            out_torque_n[1] -= mn * o1
-            out_torque_n[2] -= mn * o2
+            out[1, 0] -= mn * o0
+            out[1, 1] -= mn * o1
+            out[1, 2] -= mn * o2
             if not g_is_wall:
                 mg = laws.rolling_torque_magnitude(material[ROLLING], radius_g, fn, spin, spin_inertia, dt) / spin
-                out_torque_g[0] += mg * o0
-                out_torque_g[1] += mg * o1
-                out_torque_g[2] += mg * o2
+                out[2, 0] += mg * o0
+                out[2, 1] += mg * o1
+                out[2, 2] += mg * o2
         slot_geometry[c, 0] = delta
         slot_geometry[c, 1] = fn
         slot_geometry[c, 2] = n0

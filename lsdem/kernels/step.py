@@ -138,9 +138,9 @@ def _respond_pair(k, tid, n, g, i, count, r_star, x, v, q, omega, mass, inertia,
     match = 0.5 * min(radius[n], radius[g])
     deepest = forces.respond(count, c_delta[tid], c_normal[tid], c_point[tid], c_force[tid], c_torque[tid],
                              x[n], v[n], omega[n], radius[n], x[g], v[g], omega[g], radius[g], False,
-                             q[g], x[g], p_count[k], p_geometry[k], p_spring[k],
+                             q[g], p_count[k], p_geometry[k], p_spring[k],
                              old_anchor[tid], old_spring[tid], used[tid], match,
-                             r_star, m_star, spin, material, dt, acc[0], acc[1], acc[2])
+                             r_star, m_star, spin, material, dt, acc)
     p_count[k] = count
     holder = 0.0 if n == i else 1.0
     for c in range(count):
@@ -206,32 +206,55 @@ def _wall_force(p, w, tid, omega_drum, x, v, q, omega, template, mass, inertia, 
                 s_index, s_depth, s_normal, s_point, s_parent, s_label, s_patch, s_deepest, s_fit,
                 c_delta, c_normal, c_point, c_force, c_torque, old_anchor, old_spring, used, accumulate,
                 wall_omega):
-    """Contacts of particle p with wall w, their force and torque on p in accumulate[tid][0:2]
-    (zeroed first). Returns the overflow count."""
+    """Contacts of particle p (a level-set body) with wall w, their force and torque on p in
+    accumulate[tid][0:2] (zeroed first). Returns the overflow count."""
     tp = template[p]
-    acc = accumulate[tid]
-    for r in range(3):
-        for e in range(3):
-            acc[r, e] = 0.0
     count, overflow = wallkernels.wall_contacts_cached(
         walls[w], t_sphere[tp], radius[p], bound[p], x[p], q[p], nodes, node_normals, t_bins[tp], t_bins[tp + 1],
         bin_nodes, bin_centre, bin_radius, t_link[tp], material[forces.E_STAR], CACHE_MARGIN * radius[p],
         w_cache_pose[p, w], w_cache_nodes[p, w], w_cache_count[p, w:w + 1], s_index[tid], s_depth[tid],
         s_normal[tid], s_point[tid], s_parent[tid], s_label[tid], s_patch[tid], s_deepest[tid], s_fit[tid],
         c_delta[tid], c_normal[tid], c_point[tid], c_force[tid], c_torque[tid])
+    _respond_wall(p, w, tid, count, omega_drum, x, v, q, omega, mass, inertia, radius, material, walls, dt,
+                  w_count, w_geometry, w_spring, c_delta, c_normal, c_point, c_force, c_torque, old_anchor,
+                  old_spring, used, accumulate, wall_omega)
+    return overflow
+
+
+@kernel
+def _sphere_wall_force(p, w, tid, omega_drum, x, v, q, omega, mass, inertia, radius, material, walls, dt,
+                       w_count, w_geometry, w_spring, c_delta, c_normal, c_point, c_force, c_torque, old_anchor,
+                       old_spring, used, accumulate, wall_omega):
+    """``_wall_force`` of an exact sphere, with the fast path's few arguments."""
+    count = wallkernels.sphere_wall(walls[w], radius[p], x[p], material[forces.E_STAR], c_delta[tid],
+                                    c_normal[tid], c_point[tid], c_force[tid], c_torque[tid])
+    _respond_wall(p, w, tid, count, omega_drum, x, v, q, omega, mass, inertia, radius, material, walls, dt,
+                  w_count, w_geometry, w_spring, c_delta, c_normal, c_point, c_force, c_torque, old_anchor,
+                  old_spring, used, accumulate, wall_omega)
+
+
+@inline_kernel
+def _respond_wall(p, w, tid, count, omega_drum, x, v, q, omega, mass, inertia, radius, material, walls, dt,
+                  w_count, w_geometry, w_spring, c_delta, c_normal, c_point, c_force, c_torque, old_anchor,
+                  old_spring, used, accumulate, wall_omega):
+    """The law on particle p's ``count`` new contacts with wall w: force and torque on p in
+    accumulate[tid][0:2] (zeroed first), slots and history."""
+    acc = accumulate[tid]
+    for r in range(3):
+        for e in range(3):
+            acc[r, e] = 0.0
     if count == 0 and w_count[p, w] == 0:
-        return overflow
+        return
     w_axis = wall_omega[tid]
     w_axis[0] = 0.0
     w_axis[1] = 0.0
     w_axis[2] = omega_drum if wallkernels.wall_turns(walls[w]) else 0.0
     forces.respond(count, c_delta[tid], c_normal[tid], c_point[tid], c_force[tid], c_torque[tid],
                    x[p], v[p], omega[p], radius[p], x[p], v[p], w_axis, np.inf, True,
-                   q[p], x[p], w_count[p, w], w_geometry[p, w], w_spring[p, w],
+                   q[p], w_count[p, w], w_geometry[p, w], w_spring[p, w],
                    old_anchor[tid], old_spring[tid], used[tid], 0.5 * radius[p],
-                   radius[p], mass[p], _least_moment(inertia, p), material, dt, acc[0], acc[1], acc[2])
+                   radius[p], mass[p], _least_moment(inertia, p), material, dt, acc)
     w_count[p, w] = count
-    return overflow
 
 
 @parallel_kernel
@@ -304,13 +327,18 @@ def evaluate_forces(dt, gravity, omega_drum, x, v, q, omega, F, T, template, mas
                     w_count[p, w] = 0  # what a call would leave: no contact, no history
                     continue
                 tid = numba.get_thread_id()
-                overflow += _wall_force(
-                    p, w, tid, omega_drum, x, v, q, omega, template, mass, inertia, radius, bound,
-                    t_sphere, nodes, node_normals, t_link, t_bins, bin_nodes, bin_centre, bin_radius, material,
-                    walls, dt, w_count, w_geometry, w_spring, w_cache_pose, w_cache_nodes, w_cache_count,
-                    s_index, s_depth, s_normal, s_point, s_parent, s_label, s_patch, s_deepest, s_fit,
-                    c_delta, c_normal, c_point, c_force, c_torque, old_anchor, old_spring, used, accumulate,
-                    wall_omega)
+                if t_sphere[tp]:
+                    _sphere_wall_force(p, w, tid, omega_drum, x, v, q, omega, mass, inertia, radius, material, walls,
+                                       dt, w_count, w_geometry, w_spring, c_delta, c_normal, c_point, c_force,
+                                       c_torque, old_anchor, old_spring, used, accumulate, wall_omega)
+                else:
+                    overflow += _wall_force(
+                        p, w, tid, omega_drum, x, v, q, omega, template, mass, inertia, radius, bound,
+                        t_sphere, nodes, node_normals, t_link, t_bins, bin_nodes, bin_centre, bin_radius, material,
+                        walls, dt, w_count, w_geometry, w_spring, w_cache_pose, w_cache_nodes, w_cache_count,
+                        s_index, s_depth, s_normal, s_point, s_parent, s_label, s_patch, s_deepest, s_fit,
+                        c_delta, c_normal, c_point, c_force, c_torque, old_anchor, old_spring, used, accumulate,
+                        wall_omega)
                 f0 += accumulate[tid, 0, 0]
                 f1 += accumulate[tid, 0, 1]
                 f2 += accumulate[tid, 0, 2]

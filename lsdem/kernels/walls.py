@@ -54,19 +54,8 @@ def wall_contacts(wall, is_sphere, radius, bound, x, q, nodes, node_normals, nod
     if centre >= bound + (0.0 if is_sphere else band):
         return 0, 0
     if is_sphere:
-        delta = radius - centre
-        if delta <= 0.0:
-            return 0, 0
-        out_delta[0] = delta
-        out_normal[0, 0] = c0
-        out_normal[0, 1] = c1
-        out_normal[0, 2] = c2
-        reach = radius - 0.5 * delta
-        out_point[0, 0] = x[0] - reach * c0
-        out_point[0, 1] = x[1] - reach * c1
-        out_point[0, 2] = x[2] - reach * c2
-        narrowphase.hertz_point_contact(delta, e_star, radius, 0, x, out_normal, out_point, out_force, out_torque)
-        return 1, 0
+        return _sphere_contact(centre, c0, c1, c2, radius, x, e_star, out_delta, out_normal, out_point, out_force,
+                               out_torque), 0
     m = 0
     overflow = 0
     rotation = quaternion.matrix(q)  # once per particle, not per node
@@ -79,6 +68,33 @@ def wall_contacts(wall, is_sphere, radius, bound, x, q, nodes, node_normals, nod
                                         scratch_depth, scratch_normal, scratch_point, scratch_parent, scratch_label,
                                         scratch_patch, deepest, scratch_fit, out_delta, out_normal, out_point,
                                         out_force, out_torque)
+
+
+@inline_kernel
+def _sphere_contact(centre, c0, c1, c2, radius, x, e_star, out_delta, out_normal, out_point, out_force, out_torque):
+    """The analytic contact of an exact sphere whose centre is ``centre`` (m) from the wall,
+    the wall normal there (c0, c1, c2). Returns 0 or 1."""
+    delta = radius - centre
+    if delta <= 0.0:
+        return 0
+    out_delta[0] = delta
+    out_normal[0, 0] = c0
+    out_normal[0, 1] = c1
+    out_normal[0, 2] = c2
+    reach = radius - 0.5 * delta
+    out_point[0, 0] = x[0] - reach * c0
+    out_point[0, 1] = x[1] - reach * c1
+    out_point[0, 2] = x[2] - reach * c2
+    narrowphase.hertz_point_contact(delta, e_star, radius, 0, x, out_normal, out_point, out_force, out_torque)
+    return 1
+
+
+@kernel
+def sphere_wall(wall, radius, x, e_star, out_delta, out_normal, out_point, out_force, out_torque):
+    """``wall_contacts`` of an exact sphere (the fast path's few arguments). Returns 0 or 1."""
+    centre, c0, c1, c2 = wall_phi(wall, x[0], x[1], x[2])
+    return _sphere_contact(centre, c0, c1, c2, radius, x, e_star, out_delta, out_normal, out_point, out_force,
+                           out_torque)
 
 
 @inline_kernel

@@ -236,15 +236,15 @@ def test_rolling_friction_follows_table_1_for_unequal_bodies():
     r_n, r_g = 1e-3, 3e-3
     w_n, w_g = np.array([0.0, 0.0, 5.0]), np.array([0.0, 0.0, -1.0])
     x_n, x_g = np.array([r_n, 0.0, 0.0]), np.array([-r_g, 0.0, 0.0])
-    out = [np.zeros(3) for _ in range(3)]
+    out = np.zeros((3, 3))
     geometry, spring = np.zeros((mp, forces.GEOMETRY)), np.zeros((mp, 3))
     r_star = r_n * r_g / (r_n + r_g)
     force = np.zeros((mp, 3))
     force[0] = 4.0 / 3.0 * E_STAR * np.sqrt(r_star) * delta[0] ** 1.5 * normal[0]  # the elastic force on n
     torque = np.zeros((mp, 3))  # about x_n: the point is on the line of centres
     forces.respond(1, delta, normal, point, force, torque, x_n, np.zeros(3), w_n, r_n, x_g, np.zeros(3), w_g, r_g, False,
-                   np.array([1.0, 0, 0, 0]), x_g, 0, geometry, spring, np.zeros((mp, 3)), np.zeros((mp, 3)),
-                   np.zeros(mp, bool), 1e-4, r_star, 1e-6, 1e-6, material, 1e-9, *out)
+                   np.array([1.0, 0, 0, 0]), 0, geometry, spring, np.zeros((mp, 3)), np.zeros((mp, 3)),
+                   np.zeros(mp, bool), 1e-4, r_star, 1e-6, 1e-6, material, 1e-9, out)
     fn = geometry[0, 1]
     assert fn == pytest.approx(force[0, 0], rel=1e-12) and fn > 0  # undamped: the elastic force
     # the normal force has no lever arm (the point is on the line of centres); the spins slip
