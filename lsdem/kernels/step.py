@@ -28,6 +28,11 @@ from . import cells, forces, narrowphase, quaternion, walls as wallkernels
 from ._jit import allocating_kernel, inline_kernel, kernel, parallel_kernel
 
 MAX_PATCHES = narrowphase.MAX_PATCHES
+DEAL = 8
+"""Pairs (particles) in a run dealt to one thread in stage 5 (8 rows of pair_force are 3 cache lines).
+Measured on 2 threads: single pairs, 1000 spheres 2.1e6 particle-steps/s (less than one thread) from
+threads writing the same lines; runs of 8, 2.8e6; runs of 32, 3.0e6 but the 300-SH bed 5-10 % slower
+(coarser runs balance its costly pairs worse)."""
 CACHE_MARGIN = 0.05
 """How far (in node-holder equivalent radii) a pair's nodes may move relative to the partner
 before its cached candidate nodes (narrowphase.levelset_pair_cached) are chosen again."""
@@ -273,84 +278,87 @@ def evaluate_forces(dt, gravity, omega_drum, x, v, q, omega, F, T, template, mas
     (s_index, s_depth, s_normal, s_point, s_parent, s_label, s_patch, s_deepest, s_fit, c_delta, c_normal, c_point,
      c_force, c_torque, old_anchor, old_spring, used, accumulate, wall_omega) = scratch
     overflow = 0
-    # pair k (particle p) goes to lane k mod lanes, one lane per thread: a pair's cost follows its
-    # contacts, and a static split of the pair list gave one of 2 threads 57 % of the bench bed's
-    # contacts (1.6 x one thread; the lanes 1.8 x)
+    # pairs (particles) are dealt to the lanes, one lane per thread, in runs of DEAL: a pair's cost
+    # follows its contacts, and a static split of the pair list gave one of 2 threads 57 % of the
+    # bench bed's contacts (1.6 x one thread; dealt, 1.8 x). Runs, not single pairs, so that two
+    # threads do not write into the same cache lines of the per-pair (per-particle) results.
     lanes = s_index.shape[0]  # the scratch has a block per thread
     for lane in prange(lanes):
-        for k in range(lane, pairs.shape[0], lanes):
-            if _pairs_apart(k, pairs, x, bound):
-                _clear_pair(k, p_count, pair_force, pair_torque)
-                continue
-            tid = numba.get_thread_id()
-            if t_sphere[template[pairs[k, 0]]] and t_sphere[template[pairs[k, 1]]]:
-                _sphere_pair_contact(k, tid, pairs, x, v, q, omega, mass, inertia, radius, material, dt,
-                                     p_count, p_geometry, p_spring, c_delta, c_normal, c_point, c_force, c_torque,
-                                     old_anchor, old_spring, used, accumulate, pair_force, pair_torque)
-                continue
-            deepest, extra = _pair_contact(
-                k, tid, pairs, x, v, q, omega, template, mass, inertia, radius, bound,
-                t_sphere, t_radius, t_grid_offset, t_dims, t_origin, t_spacing, grid_values,
-                t_node_offset, nodes, node_normals, t_link, t_bins, bin_axis, bin_angle, bin_nodes, bin_centre,
-                bin_radius, t_lipschitz, material, dt, p_count, p_geometry, p_spring, p_cache_pose, p_cache_nodes,
-                p_cache_count, s_index, s_depth, s_normal, s_point, s_parent, s_label, s_patch, s_deepest, s_fit,
-                c_delta, c_normal, c_point, c_force, c_torque, old_anchor, old_spring, used, accumulate, pair_force,
-                pair_torque)
-            overflow += extra
-    for lane in prange(lanes):
-        for p in range(lane, x.shape[0], lanes):
-            f0 = mass[p] * gravity[0]
-            f1 = mass[p] * gravity[1]
-            f2 = mass[p] * gravity[2]
-            t0 = 0.0
-            t1 = 0.0
-            t2 = 0.0
-            for e in range(inc_offset[p], inc_offset[p + 1]):
-                k = inc_index[e]
-                if inc_side[e] == 0:
-                    f0 += pair_force[k, 0]
-                    f1 += pair_force[k, 1]
-                    f2 += pair_force[k, 2]
-                    t0 += pair_torque[k, 0, 0]
-                    t1 += pair_torque[k, 0, 1]
-                    t2 += pair_torque[k, 0, 2]
-                else:
-                    f0 -= pair_force[k, 0]
-                    f1 -= pair_force[k, 1]
-                    f2 -= pair_force[k, 2]
-                    t0 += pair_torque[k, 1, 0]
-                    t1 += pair_torque[k, 1, 1]
-                    t2 += pair_torque[k, 1, 2]
-            tp = template[p]
-            for w in range(walls.shape[0]):
-                if _clear_of_wall(walls, w, t_sphere[tp], x, p, radius, bound, t_link[tp]):
-                    w_count[p, w] = 0  # what a call would leave: no contact, no history
+        for first in range(lane * DEAL, pairs.shape[0], lanes * DEAL):
+            for k in range(first, min(first + DEAL, pairs.shape[0])):
+                if _pairs_apart(k, pairs, x, bound):
+                    _clear_pair(k, p_count, pair_force, pair_torque)
                     continue
                 tid = numba.get_thread_id()
-                if t_sphere[tp]:
-                    _sphere_wall_force(p, w, tid, omega_drum, x, v, q, omega, mass, inertia, radius, material, walls,
-                                       dt, w_count, w_geometry, w_spring, c_delta, c_normal, c_point, c_force,
-                                       c_torque, old_anchor, old_spring, used, accumulate, wall_omega)
-                else:
-                    overflow += _wall_force(
-                        p, w, tid, omega_drum, x, v, q, omega, template, mass, inertia, radius, bound,
-                        t_sphere, nodes, node_normals, t_link, t_bins, bin_nodes, bin_centre, bin_radius, material,
-                        walls, dt, w_count, w_geometry, w_spring, w_cache_pose, w_cache_nodes, w_cache_count,
-                        s_index, s_depth, s_normal, s_point, s_parent, s_label, s_patch, s_deepest, s_fit,
-                        c_delta, c_normal, c_point, c_force, c_torque, old_anchor, old_spring, used, accumulate,
-                        wall_omega)
-                f0 += accumulate[tid, 0, 0]
-                f1 += accumulate[tid, 0, 1]
-                f2 += accumulate[tid, 0, 2]
-                t0 += accumulate[tid, 1, 0]
-                t1 += accumulate[tid, 1, 1]
-                t2 += accumulate[tid, 1, 2]
-            F[p, 0] = f0
-            F[p, 1] = f1
-            F[p, 2] = f2
-            T[p, 0] = t0
-            T[p, 1] = t1
-            T[p, 2] = t2
+                if t_sphere[template[pairs[k, 0]]] and t_sphere[template[pairs[k, 1]]]:
+                    _sphere_pair_contact(k, tid, pairs, x, v, q, omega, mass, inertia, radius, material, dt,
+                                         p_count, p_geometry, p_spring, c_delta, c_normal, c_point, c_force, c_torque,
+                                         old_anchor, old_spring, used, accumulate, pair_force, pair_torque)
+                    continue
+                deepest, extra = _pair_contact(
+                    k, tid, pairs, x, v, q, omega, template, mass, inertia, radius, bound,
+                    t_sphere, t_radius, t_grid_offset, t_dims, t_origin, t_spacing, grid_values,
+                    t_node_offset, nodes, node_normals, t_link, t_bins, bin_axis, bin_angle, bin_nodes, bin_centre,
+                    bin_radius, t_lipschitz, material, dt, p_count, p_geometry, p_spring, p_cache_pose, p_cache_nodes,
+                    p_cache_count, s_index, s_depth, s_normal, s_point, s_parent, s_label, s_patch, s_deepest, s_fit,
+                    c_delta, c_normal, c_point, c_force, c_torque, old_anchor, old_spring, used, accumulate, pair_force,
+                    pair_torque)
+                overflow += extra
+    for lane in prange(lanes):
+        for first in range(lane * DEAL, x.shape[0], lanes * DEAL):
+            for p in range(first, min(first + DEAL, x.shape[0])):
+                f0 = mass[p] * gravity[0]
+                f1 = mass[p] * gravity[1]
+                f2 = mass[p] * gravity[2]
+                t0 = 0.0
+                t1 = 0.0
+                t2 = 0.0
+                for e in range(inc_offset[p], inc_offset[p + 1]):
+                    k = inc_index[e]
+                    if inc_side[e] == 0:
+                        f0 += pair_force[k, 0]
+                        f1 += pair_force[k, 1]
+                        f2 += pair_force[k, 2]
+                        t0 += pair_torque[k, 0, 0]
+                        t1 += pair_torque[k, 0, 1]
+                        t2 += pair_torque[k, 0, 2]
+                    else:
+                        f0 -= pair_force[k, 0]
+                        f1 -= pair_force[k, 1]
+                        f2 -= pair_force[k, 2]
+                        t0 += pair_torque[k, 1, 0]
+                        t1 += pair_torque[k, 1, 1]
+                        t2 += pair_torque[k, 1, 2]
+                tp = template[p]
+                for w in range(walls.shape[0]):
+                    if _clear_of_wall(walls, w, t_sphere[tp], x, p, radius, bound, t_link[tp]):
+                        w_count[p, w] = 0  # what a call would leave: no contact, no history
+                        continue
+                    tid = numba.get_thread_id()
+                    if t_sphere[tp]:
+                        _sphere_wall_force(p, w, tid, omega_drum, x, v, q, omega, mass, inertia, radius, material,
+                                           walls, dt, w_count, w_geometry, w_spring, c_delta, c_normal, c_point,
+                                           c_force, c_torque, old_anchor, old_spring, used, accumulate, wall_omega)
+                    else:
+                        overflow += _wall_force(
+                            p, w, tid, omega_drum, x, v, q, omega, template, mass, inertia, radius, bound,
+                            t_sphere, nodes, node_normals, t_link, t_bins, bin_nodes, bin_centre, bin_radius, material,
+                            walls, dt, w_count, w_geometry, w_spring, w_cache_pose, w_cache_nodes, w_cache_count,
+                            s_index, s_depth, s_normal, s_point, s_parent, s_label, s_patch, s_deepest, s_fit,
+                            c_delta, c_normal, c_point, c_force, c_torque, old_anchor, old_spring, used, accumulate,
+                            wall_omega)
+                    f0 += accumulate[tid, 0, 0]
+                    f1 += accumulate[tid, 0, 1]
+                    f2 += accumulate[tid, 0, 2]
+                    t0 += accumulate[tid, 1, 0]
+                    t1 += accumulate[tid, 1, 1]
+                    t2 += accumulate[tid, 1, 2]
+                F[p, 0] = f0
+                F[p, 1] = f1
+                F[p, 2] = f2
+                T[p, 0] = t0
+                T[p, 1] = t1
+                T[p, 2] = t2
     return overflow
 
 
