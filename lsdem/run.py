@@ -29,8 +29,8 @@ checkpoint of that state is written, the run stops (RunError, naming the
 step, the particles and the likely cause; the last good checkpoint is kept)
 on: a non-finite value in the state; a particle outside the drum or behind a
 flat wall; an overlap deeper than the run's overlap limit (see overlap_limit) of
-the smaller radius of the pair; or a rise of the mechanical energy (kinetic + gravitational + Hertz
-elastic) since the previous check beyond what the turning drum can supply
+the smaller radius of the pair; or a rise of the mechanical energy (kinetic +
+gravitational + Hertz elastic) since the previous check beyond what the turning drum can supply
 (ten times the bed's weight carried at the wall speed) plus ENERGY_TOLERANCE
 of the energy scale. Contacts, friction and damping only take energy out,
 so a rise beyond that is the integrator gaining energy: a time step too large
@@ -212,10 +212,7 @@ def overlap_limit(case):
     fall is bounded, and only the initial velocities count.
     """
     m = case.material
-    speed = 0.0
-    for group in case.particles:
-        if group.velocities is not None:
-            speed = max(speed, float(np.max(np.linalg.norm(np.asarray(group.velocities, float), axis=1))))
+    speed = fastest_initial_speed(case)
     if case.drum is not None:
         g = float(np.linalg.norm(case.time.gravity))
         speed += drums.fall_speed_bound(case.drum.radius, case.drum.omega, g)
@@ -223,6 +220,15 @@ def overlap_limit(case):
         return OVERLAP_LIMIT, 0.0
     ratio = OVERLAP_MARGIN * drums.hertz_wall_overlap_ratio(m.density, m.youngs_modulus, m.poisson_ratio, speed)
     return min(max(OVERLAP_LIMIT, ratio), OVERLAP_CEILING), speed
+
+
+def fastest_initial_speed(case):
+    """The largest explicit initial speed of the case's particles (m/s; 0 where none is given)."""
+    fastest = 0.0
+    for group in case.particles:
+        if group.velocities is not None:
+            fastest = max(fastest, float(np.max(np.linalg.norm(np.asarray(group.velocities, float), axis=1))))
+    return fastest
 
 
 def body_moments(template):
@@ -603,8 +609,8 @@ class Run:
 
         Checks, in this order: non-finite values; particles outside the drum or
         behind a flat wall; an overlap deeper than the run's overlap limit of the
-        smaller radius (OVERLAP_LIMIT at the start); a rise of the mechanical energy (kinetic + gravitational +
-        elastic) since the last check beyond what the turning drum can supply.
+        smaller radius (OVERLAP_LIMIT at step 0); a rise of the mechanical energy
+        (kinetic + gravitational + elastic) since the last check beyond what the turning drum can supply.
         """
         s, p = self.state, self.particles
         ids = lambda mask: _first(np.flatnonzero(mask))  # noqa: E731
@@ -714,10 +720,7 @@ class Run:
         return 10.0 * float(np.sum(self.particles.mass)) * (g + omega ** 2 * radius) * omega * radius
 
     def _initial_speed_cause(self):
-        fastest = 0.0
-        for group in self.case.particles:
-            if group.velocities is not None:
-                fastest = max(fastest, float(np.max(np.linalg.norm(np.asarray(group.velocities), axis=1))))
+        fastest = fastest_initial_speed(self.case)
         return f", or the initial velocities are too high (up to {fastest:.4g} m/s)" if fastest else ""
 
     def total_steps(self):
