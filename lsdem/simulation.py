@@ -140,7 +140,7 @@ class Simulation:
     # -- pair list -------------------------------------------------------------------------
     def _build_pairs(self):
         x = self.state.position
-        self.pairs = cells.build_pairs(x, self.particles.bounding_radius + 0.5 * self.skin)
+        self.pairs = cells.build_pairs(x, self.particles.bounding_radius + 0.5 * self.skin, len(self._scratch[0]))
         old = getattr(self, "pair_count", None)
         if old is None:
             self.pair_count = np.zeros(len(self.pairs), dtype=np.int64)

@@ -7,20 +7,20 @@ centred on the centroid). Build cost is O(N).
 """
 
 import numpy as np
+from numba import prange
 
-from ._jit import allocating_kernel, kernel
+from ._jit import allocating_kernel, kernel, parallel_kernel
 
 
 @allocating_kernel
-def build_pairs(position, reach):
-    """Sorted pair list (P, 2) int64 of all i < j with |x_i - x_j| < reach_i + reach_j.
+def _cell_members(position, reach):
+    """Particles binned into cells 2 max(reach) wide.
 
-    position (N, 3) m; reach (N,) m. Cells are 2 max(reach) wide, so only the
-    27 neighbouring cells can hold a partner.
+    Returns (coords (N, 3) int, dims (3,) int, start (C+1,) int, members (N,) int): particle
+    p lies in cell (coords[p, 0] dims[1] + coords[p, 1]) dims[2] + coords[p, 2], and cell c holds
+    members[start[c]:start[c + 1]], ascending.
     """
     n = position.shape[0]
-    if n < 2:
-        return np.zeros((0, 2), dtype=np.int64)
     size = 2.0 * reach.max()
     low = np.empty(3)
     extent = np.empty(3)
@@ -52,48 +52,87 @@ def build_pairs(position, reach):
     for p in range(n):  # ascending p: each cell's members are sorted
         members[fill[cell[p]]] = p
         fill[cell[p]] += 1
-    # one pass, i ascending, into a list that doubles when full (a counting pass first
-    # doubled the distance tests, which are most of the build)
-    pairs = np.empty((max(16, 8 * n), 2), dtype=np.int64)
-    offsets = np.zeros(n + 1, dtype=np.int64)
+    return coords, dims, start, members
+
+
+@kernel
+def _partners(i, position, reach, coords, dims, start, members, blocks, lane, m, capacity):
+    """Append particle i's partners j > i to blocks[lane, m:] (no view: each would count a
+    reference in the parallel region) in ascending j, as far as ``capacity``
+    allows; returns m plus the number of partners (which may exceed capacity: the caller
+    then tries again with more room)."""
+    first_m = m
+    cx, cy, cz = coords[i, 0], coords[i, 1], coords[i, 2]
+    for dx in range(max(cx - 1, 0), min(cx + 2, dims[0])):
+        for dy in range(max(cy - 1, 0), min(cy + 2, dims[1])):
+            for dz in range(max(cz - 1, 0), min(cz + 2, dims[2])):
+                c = (dx * dims[1] + dy) * dims[2] + dz
+                # a cell's members are ascending: skip those <= i in one run (a test per
+                # member mispredicted half the time, ~0.4 us per particle)
+                first = start[c]
+                while first < start[c + 1] and members[first] <= i:
+                    first += 1
+                for k in range(first, start[c + 1]):
+                    j = members[k]
+                    d0 = position[i, 0] - position[j, 0]
+                    d1 = position[i, 1] - position[j, 1]
+                    d2 = position[i, 2] - position[j, 2]
+                    limit = reach[i] + reach[j]
+                    if d0 * d0 + d1 * d1 + d2 * d2 < limit * limit:
+                        if m < capacity:
+                            blocks[lane, m, 0] = i
+                            blocks[lane, m, 1] = j
+                        m += 1
+    if m > capacity:
+        return m
+    # partners come cell by cell; sort them so the list is canonical (an insertion sort in
+    # place: a handful each, and np.sort's copy per particle was a third of the build)
+    for a in range(first_m + 1, m):
+        j = blocks[lane, a, 1]
+        b = a
+        while b > first_m and blocks[lane, b - 1, 1] > j:
+            blocks[lane, b, 1] = blocks[lane, b - 1, 1]
+            b -= 1
+        blocks[lane, b, 1] = j
+    return m
+
+
+@parallel_kernel
+def build_pairs(position, reach, lanes):
+    """Sorted pair list (P, 2) int64 of all i < j with |x_i - x_j| < reach_i + reach_j.
+
+    position (N, 3) m; reach (N,) m; lanes: blocks the particles are split into, one per
+    thread (the list does not depend on it). Cells are 2 max(reach) wide, so only the
+    27 neighbouring cells can hold a partner. The particles are split into one
+    contiguous range per thread, each listing its pairs into its own block (a
+    serial build was half of a falling fill's step on 2 threads); the blocks are
+    joined in order, so the list is the same on any number of threads.
+    """
+    n = position.shape[0]
+    if n < 2:
+        return np.zeros((0, 2), dtype=np.int64)
+    coords, dims, start, members = _cell_members(position, reach)
+    # the caller says how many: numba.get_num_threads() here would stop numba caching the
+    # time loop that calls this ("uses dynamic globals")
+    lanes = max(1, min(lanes, n))
+    capacity = 8 * (n // lanes + 1) + 16
+    while True:
+        blocks = np.empty((lanes, capacity, 2), dtype=np.int64)
+        counts = np.zeros(lanes, dtype=np.int64)
+        for lane in prange(lanes):
+            m = 0
+            for i in range(lane * n // lanes, (lane + 1) * n // lanes):
+                m = _partners(i, position, reach, coords, dims, start, members, blocks, lane, m, capacity)
+            counts[lane] = m
+        if counts.max() <= capacity:
+            break
+        capacity = counts.max()  # a lane ran out of room: again, with room for the largest
+    pairs = np.empty((counts.sum(), 2), dtype=np.int64)
     m = 0
-    for i in range(n):
-        cx, cy, cz = coords[i, 0], coords[i, 1], coords[i, 2]
-        for dx in range(max(cx - 1, 0), min(cx + 2, dims[0])):
-            for dy in range(max(cy - 1, 0), min(cy + 2, dims[1])):
-                for dz in range(max(cz - 1, 0), min(cz + 2, dims[2])):
-                    c = (dx * dims[1] + dy) * dims[2] + dz
-                    # a cell's members are ascending: skip those <= i in one run (a test per
-                    # member mispredicted half the time, ~0.4 us per particle)
-                    first = start[c]
-                    while first < start[c + 1] and members[first] <= i:
-                        first += 1
-                    for k in range(first, start[c + 1]):
-                        j = members[k]
-                        d0 = position[i, 0] - position[j, 0]
-                        d1 = position[i, 1] - position[j, 1]
-                        d2 = position[i, 2] - position[j, 2]
-                        limit = reach[i] + reach[j]
-                        if d0 * d0 + d1 * d1 + d2 * d2 < limit * limit:
-                            if m == pairs.shape[0]:
-                                bigger = np.empty((2 * m, 2), dtype=np.int64)
-                                bigger[:m] = pairs
-                                pairs = bigger
-                            pairs[m, 0] = i
-                            pairs[m, 1] = j
-                            m += 1
-        offsets[i + 1] = m
-    # partners of each i come cell by cell; sort them so the list is canonical (an insertion
-    # sort in place: a handful each, and np.sort's copy per particle was a third of the build)
-    for i in range(n):
-        for a in range(offsets[i] + 1, offsets[i + 1]):
-            j = pairs[a, 1]
-            b = a
-            while b > offsets[i] and pairs[b - 1, 1] > j:
-                pairs[b, 1] = pairs[b - 1, 1]
-                b -= 1
-            pairs[b, 1] = j
-    return pairs[:m].copy()
+    for lane in range(lanes):
+        pairs[m:m + counts[lane]] = blocks[lane, :counts[lane]]
+        m += counts[lane]
+    return pairs
 
 
 @allocating_kernel

@@ -11,10 +11,14 @@ from lsdem.kernels import cells
 
 
 def _check(position, reach):
-    got = cells.build_pairs(np.ascontiguousarray(position, dtype=float), np.ascontiguousarray(reach, dtype=float))
+    """The cell list against the naive search, split into 1, 2, 3 and 8 blocks (threads): the
+    blocks are joined in order, so every split gives the same list."""
     want = naive.pairs_within(position, reach)
-    assert got.dtype == np.int64 and got.shape == want.shape
-    assert np.array_equal(got, want)  # same pairs, same (lexicographic) order
+    for lanes in (1, 2, 3, 8):
+        got = cells.build_pairs(np.ascontiguousarray(position, dtype=float),
+                                np.ascontiguousarray(reach, dtype=float), lanes)
+        assert got.dtype == np.int64 and got.shape == want.shape
+        assert np.array_equal(got, want)  # same pairs, same (lexicographic) order
     return got
 
 
@@ -39,7 +43,8 @@ def test_build_pairs_clustered_and_degenerate(rng):
     centres = rng.uniform(-1, 1, (5, 3))
     position = np.concatenate([c + 1e-3 * rng.normal(size=(30, 3)) for c in centres])
     pairs = _check(position, np.full(len(position), 2e-3))
-    assert len(pairs) > 5 * 100
+    # more than the room a block starts with (8 pairs a particle): the build tries again
+    assert len(pairs) > 5 * 100 and len(pairs) > 8 * len(position) + 16
     # all on a line, on a plane, and all at one point
     line = np.zeros((50, 3))
     line[:, 0] = np.linspace(0, 0.1, 50)
@@ -71,7 +76,7 @@ def test_build_pairs_property(points, r):
 def test_pair_incidence_csr(rng):
     n = 60
     position = rng.uniform(-0.01, 0.01, (n, 3))
-    pairs = cells.build_pairs(position, np.full(n, 2e-3))
+    pairs = cells.build_pairs(position, np.full(n, 2e-3), 2)
     assert len(pairs) > 20
     offsets, index, side = cells.pair_incidence(pairs, n)
     assert offsets[0] == 0 and offsets[-1] == 2 * len(pairs)
@@ -104,5 +109,5 @@ def test_build_pairs_memory_does_not_scale_with_the_box_volume():
     flung 10 m away diagonally from another (reach 1 mm) asks for (10 / 2e-3)^3 = 1.25e11
     cells and the rebuild dies with MemoryError (1 m apart already costs ~1 GB and ~3 s)."""
     position = np.array([[0.0, 0.0, 0.0], [10.0, 10.0, 10.0]])
-    pairs = cells.build_pairs(position, np.array([1e-3, 1e-3]))
+    pairs = cells.build_pairs(position, np.array([1e-3, 1e-3]), 2)
     assert pairs.shape == (0, 2)
