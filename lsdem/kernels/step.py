@@ -287,6 +287,23 @@ def _respond_wall(p, w, tid, count, omega_drum, x, v, q, omega, mass, inertia, r
     w_count[p, w] = count
 
 
+@inline_kernel
+def _lane_runs(lane, lanes, rows):
+    """How many runs of DEAL rows lane gets when runs are dealt round the lanes."""
+    total = (rows + DEAL - 1) // DEAL
+    return (total - lane + lanes - 1) // lanes
+
+
+@inline_kernel
+def _lane_run_start(lane, lanes, runs, r):
+    """First row of the lane's r-th run in its working order. Each lane starts a fraction
+    lane / lanes of the way through its runs and wraps round: in dealt order the lanes step in
+    lockstep, so the runs in work at one moment were neighbours, and their boundary cache lines
+    (of pair_force, p_count, F ...) went back and forth between the cores."""
+    turn = (r + lane * runs // lanes) % runs
+    return (turn * lanes + lane) * DEAL
+
+
 @parallel_kernel
 def evaluate_forces(dt, gravity, omega_drum, x, v, q, omega, F, T, template, mass, inertia, radius, bound,
                     t_sphere, t_radius, t_grid_offset, t_dims, t_origin, t_spacing, grid_values,
@@ -309,7 +326,9 @@ def evaluate_forces(dt, gravity, omega_drum, x, v, q, omega, F, T, template, mas
     # threads do not write into the same cache lines of the per-pair (per-particle) results.
     lanes = s_index.shape[0]  # the scratch has a block per thread
     for lane in prange(lanes):
-        for first in range(lane * DEAL, pairs.shape[0], lanes * DEAL):
+        runs = _lane_runs(lane, lanes, pairs.shape[0])
+        for r in range(runs):
+            first = _lane_run_start(lane, lanes, runs, r)
             for k in range(first, min(first + DEAL, pairs.shape[0])):
                 if _pairs_apart(k, pairs, x, bound):
                     _clear_pair(k, p_count, pair_force, pair_torque)
@@ -330,7 +349,9 @@ def evaluate_forces(dt, gravity, omega_drum, x, v, q, omega, F, T, template, mas
                     pair_torque)
                 overflow += extra
     for lane in prange(lanes):
-        for first in range(lane * DEAL, x.shape[0], lanes * DEAL):
+        runs = _lane_runs(lane, lanes, x.shape[0])
+        for r in range(runs):
+            first = _lane_run_start(lane, lanes, runs, r)
             for p in range(first, min(first + DEAL, x.shape[0])):
                 f0 = mass[p] * gravity[0]
                 f1 = mass[p] * gravity[1]

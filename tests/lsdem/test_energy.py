@@ -295,3 +295,20 @@ def test_one_and_two_threads_give_the_same_bits(determinism_runs):
     if determinism_runs["threads"] < 2:
         pytest.fail("numba has a single thread here (NUMBA_NUM_THREADS=1): cannot compare 1 vs 2 threads")
     _same_bits(determinism_runs["a"], determinism_runs["one"])
+
+
+@pytest.mark.parametrize("lanes", [1, 2, 3, 8])
+def test_dealt_runs_cover_every_row_once(lanes):
+    """Stage 5 deals runs of DEAL pairs (particles) round the lanes, each lane starting part way
+    through its own runs: every row must still be done exactly once, whatever the row count."""
+    from lsdem.kernels import step
+
+    for rows in list(range(0, 3 * lanes * step.DEAL + 2)) + [1000, 3207]:
+        seen = np.zeros(rows, dtype=int)
+        for lane in range(lanes):
+            runs = step._lane_runs.py_func(lane, lanes, rows)
+            starts = [step._lane_run_start.py_func(lane, lanes, runs, r) for r in range(runs)]
+            assert len(set(starts)) == runs
+            for first in starts:
+                seen[first:first + step.DEAL] += 1
+        assert np.all(seen == 1), rows
