@@ -85,7 +85,9 @@ def stage_shares(sim, steps, rebuild_rate, repeats=200):
     finally:
         sim.walls = walls
     x, p = sim.state.position, sim.particles
-    broad = per_call(lambda: cells.pair_incidence(cells.build_pairs(x, p.bounding_radius + 0.5 * sim.skin, len(sim._scratch[0])), len(x)))
+    lanes = len(sim._scratch[0])
+    broad = per_call(lambda: cells.pair_incidence(cells.build_pairs(x, p.bounding_radius + 0.5 * sim.skin, lanes),
+                                                  len(x)))
     s = sim.state
     no_force, no_torque = np.zeros_like(s.force), np.zeros_like(s.torque)
 

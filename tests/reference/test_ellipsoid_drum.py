@@ -3,7 +3,7 @@ ellipsoids 2.5/2.5/5 mm, rho = 1150 kg/m^3, Table 2's E = 1e7 Pa instead of 1e8,
 drum at 30 rpm, settle 0.5 s, turn 2.4 s): lsdem's level-set ellipsoids (1000 nodes) against LIGGGHTS' multisphere
 clumps of the same ellipsoid (20 spheres, ``shtools.multisphere`` edt fit, volume error -1.3 %,
 Dice 0.994, mass corrected to the ellipsoid's), both from lsdem's seeded packing, compared by
-``reference compare`` (slow: ~19 min for lsdem and ~25 min for LIGGGHTS here, run side by side).
+``reference compare`` (slow: ~9 min for lsdem (~19 min at stop 5) and ~25 min for LIGGGHTS here, run side by side).
 
 Tolerances are the sphere drum's (never widened to pass): angle of repose within 2 deg,
 Lacey curves within 0.05 RMS, coordination number and mean kinetic energy within 10 %.
@@ -44,8 +44,11 @@ def rows(runs):
 MEASURED = ("measured (2026-12-12, lsdem at d8798aa): Lacey curves 0.063 RMS apart (tolerance 0.05): M_r "
             "0.317 against LIGGGHTS' 0.339 1/s, final M 0.633 against 0.728; repose 43.12 / 43.98 deg, "
             "coordination 3.856 / 3.775 and kinetic energy -2.0 % agree. Not the contact count (fixed by the "
-            "fitted law, the gap stayed: 0.059 before it); unresolved, the untested candidate is the clumps' "
-            "bumpy surface (grooves ~0.2 mm deep between its spheres)")
+            "fitted law, the gap stayed: 0.059 before it). It is lsdem's own scatter at this size: lsdem "
+            "against itself with dt 1.83e-5 s instead of the auto 1.849e-5 (2026-12-13, at de1f7b9) gives "
+            "Lacey curves 0.059 RMS apart (final M 0.632 / 0.523, M_r 0.332 / 0.307), repose 43.2 / 42.2 deg; "
+            "200 particles cannot resolve 0.05 RMS. Needs a larger case or an average over perturbed runs, "
+            "not a wider tolerance")
 
 
 @pytest.mark.parametrize("measure", ["angle of repose", "coordination number", "mean kinetic energy"])
