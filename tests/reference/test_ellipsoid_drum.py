@@ -3,7 +3,7 @@ ellipsoids 2.5/2.5/5 mm, rho = 1150 kg/m^3, Table 2's E = 1e7 Pa instead of 1e8,
 drum at 30 rpm, settle 0.5 s, turn 2.4 s): lsdem's level-set ellipsoids (1000 nodes) against LIGGGHTS' multisphere
 clumps of the same ellipsoid (20 spheres, ``shtools.multisphere`` edt fit, volume error -1.3 %,
 Dice 0.994, mass corrected to the ellipsoid's), both from lsdem's seeded packing, compared by
-``reference compare`` (slow: ~9 min for lsdem (~19 min at stop 5) and ~25 min for LIGGGHTS here, run side by side).
+``reference compare`` (slow: ~9 min for lsdem (~19 min when first measured) and ~25 min for LIGGGHTS here, run side by side).
 
 Tolerances are the sphere drum's (never widened to pass): angle of repose within 2 deg,
 Lacey curves within 0.05 RMS, coordination number and mean kinetic energy within 10 %.
