@@ -57,10 +57,10 @@ def _cell_members(position, reach):
 
 @kernel
 def _partners(i, position, reach, coords, dims, start, members, blocks, lane, m, capacity):
-    """Append particle i's partners j > i to blocks[lane, m:] (no view: each would count a
-    reference in the parallel region) in ascending j, as far as ``capacity``
-    allows; returns m plus the number of partners (which may exceed capacity: the caller
-    then tries again with more room)."""
+    """Append particle i's partners j > i, ascending, to block ``lane`` from row m on, as far as
+    ``capacity`` allows. Returns m plus the number of partners, which may pass capacity (the
+    caller then tries again with more room). The block is indexed, not passed as blocks[lane]:
+    in the parallel region each such view counts a reference."""
     first_m = m
     cx, cy, cz = coords[i, 0], coords[i, 1], coords[i, 2]
     for dx in range(max(cx - 1, 0), min(cx + 2, dims[0])):
@@ -101,12 +101,11 @@ def _partners(i, position, reach, coords, dims, start, members, blocks, lane, m,
 def build_pairs(position, reach, lanes):
     """Sorted pair list (P, 2) int64 of all i < j with |x_i - x_j| < reach_i + reach_j.
 
-    position (N, 3) m; reach (N,) m; lanes: blocks the particles are split into, one per
-    thread (the list does not depend on it). Cells are 2 max(reach) wide, so only the
-    27 neighbouring cells can hold a partner. The particles are split into one
-    contiguous range per thread, each listing its pairs into its own block (a
-    serial build was half of a falling fill's step on 2 threads); the blocks are
-    joined in order, so the list is the same on any number of threads.
+    position (N, 3) m; reach (N,) m; lanes: how many contiguous ranges of particles to list
+    in parallel, one per thread, each into its own block. The blocks are joined in order, so
+    the list does not depend on lanes. (Serial, the rebuild was a third of a falling fill's
+    step on 2 threads.) Cells are 2 max(reach) wide, so only the 27 neighbouring cells can
+    hold a partner.
     """
     n = position.shape[0]
     if n < 2:

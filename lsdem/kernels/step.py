@@ -119,8 +119,7 @@ def _pair_contact(k, tid, pairs, x, v, q, omega, template, mass, inertia, radius
         s_index[tid], s_depth[tid], s_normal[tid], s_point[tid], s_parent[tid],
         s_label[tid], s_patch[tid], s_deepest[tid], s_fit[tid], c_delta[tid], c_normal[tid], c_point[tid],
         c_force[tid], c_torque[tid])
-    if count == 0 and p_count[k] == 0:
-        _clear_pair(k, p_count, pair_force, pair_torque)
+    if count == 0 and p_count[k] == 0:  # nothing now or before: force and torques are zero already
         return 0.0, overflow
     deepest = _respond_pair(k, tid, n, g, i, count, r_star, x, v, q, omega, mass, inertia, radius, material, dt,
                             p_count, p_geometry, p_spring, c_delta, c_normal, c_point, c_force, c_torque,
@@ -139,8 +138,7 @@ def _sphere_pair_contact(k, tid, pairs, x, v, q, omega, mass, inertia, radius, m
     r_star = forces_effective(radius[i], radius[j])
     count = narrowphase.sphere_sphere(x[i], radius[i], x[j], radius[j], material[forces.E_STAR], r_star,
                                       c_delta[tid], c_normal[tid], c_point[tid], c_force[tid], c_torque[tid])
-    if count == 0 and p_count[k] == 0:
-        _clear_pair(k, p_count, pair_force, pair_torque)
+    if count == 0 and p_count[k] == 0:  # nothing now or before: force and torques are zero already
         return 0.0
     return _respond_pair(k, tid, i, j, i, count, r_star, x, v, q, omega, mass, inertia, radius, material, dt,
                          p_count, p_geometry, p_spring, c_delta, c_normal, c_point, c_force, c_torque,
