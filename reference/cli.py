@@ -71,7 +71,7 @@ def cmd_compare(args):
     from .compare import compare_runs
 
     labels = args.labels.split(",") if args.labels else None
-    result = compare_runs(args.runs, args.out, labels=labels, plots=not args.no_plots)
+    result = compare_runs(args.runs, args.out, labels=labels, plots=not args.no_plots, twin=args.twin)
     print(result["summary"])
     return 0 if result["passed"] or not args.strict else 1
 
@@ -116,6 +116,9 @@ def register(subparsers):
     compare.add_argument("--labels", help="comma-separated names of the runs (default: folder names)")
     compare.add_argument("--no-plots", action="store_true", help="skip the overlay plots")
     compare.add_argument("--strict", action="store_true", help="exit 1 when a measure is out of tolerance")
+    compare.add_argument("--twin", metavar="RUN",
+                         help="a perturbed second run of the reference (another time step or seed): each row "
+                              "also shows the reference's own scatter and whether the difference is within it")
     compare.set_defaults(handler=cmd_compare)
     return parser
 

@@ -18,6 +18,13 @@ The mixing rate M_r and the normal-force PDF are shown with their differences bu
 have no verdict (M_r's fit is ill-conditioned on short runs; the PDF is compared by
 eye on the overlay). Writes DIR/comparison.json, DIR/report.md and, unless asked not
 to, overlay plots DIR/lacey.png, kinetic_energy.png, coordination.png, force_pdf.png.
+
+``--twin RUN`` names a second run of the reference's own model, perturbed (a time step 1 %
+shorter, say): a drum bed is chaotic, so how far the reference lies from its twin is how far
+any run can be expected to lie from it by chance. Each row then shows that scatter and whether
+the other run's difference is within it. The verdicts do not change: a difference inside the
+scatter says the case cannot resolve the tolerance (measured: 200 ellipsoids, Lacey curves
+0.059 RMS from their twin; 1500 spheres, 0.041), not that the runs agree.
 """
 
 import json
@@ -154,9 +161,29 @@ def compare_metrics(reference, other, sources=("A", "B")):
     return rows
 
 
-def compare_runs(runs, out, labels=None, plots=True):
+SCATTER_BASIS = {"angle of repose": "difference", "Lacey curve (RMS)": "difference", "mixing rate M_r": "relative",
+                 "coordination number": "relative", "mean kinetic energy": "relative",
+                 "normal force PDF (total variation)": "difference"}
+"""Which column of a row its tolerance (or, without one, its reading) applies to."""
+
+
+def add_scatter(rows, twin_rows):
+    """Add to each comparison row the reference's own scatter (the same measure between the
+    reference and its twin, in the column of SCATTER_BASIS, as a magnitude) and whether the
+    row's difference is within it (None where either is missing). Returns the rows."""
+    twin = {r["measure"]: r for r in twin_rows}
+    for r in rows:
+        basis = SCATTER_BASIS[r["measure"]]
+        own = twin.get(r["measure"], {}).get(basis)
+        r["scatter"] = None if own is None else abs(own)
+        r["within_scatter"] = None if own is None or r[basis] is None else abs(r[basis]) <= abs(own)
+    return rows
+
+
+def compare_runs(runs, out, labels=None, plots=True, twin=None):
     """Compare run folders (the first is the reference); write comparison.json, report.md and
-    plots into ``out``. Returns {"rows": {label: rows}, "passed": bool, "summary": str}."""
+    plots into ``out``. ``twin``: a perturbed second run of the reference (module docstring).
+    Returns {"rows": {label: rows}, "passed": bool, "summary": str}."""
     runs = [Path(r) for r in runs]
     if len(runs) < 2:
         raise ReferenceError("compare needs at least two run folders")
@@ -164,6 +191,10 @@ def compare_runs(runs, out, labels=None, plots=True):
     if len(labels) != len(runs):
         raise ReferenceError(f"--labels: {len(labels)} names for {len(runs)} runs")
     metrics = [load_metrics(r) for r in runs]
+    twin_rows = None
+    if twin is not None:
+        twin = Path(twin)
+        twin_rows = compare_metrics(metrics[0], load_metrics(twin), sources=(str(runs[0]), str(twin)))
     out = Path(out)
     try:
         out.mkdir(parents=True, exist_ok=True)
@@ -172,12 +203,16 @@ def compare_runs(runs, out, labels=None, plots=True):
     table = {}
     for label, run, m in zip(labels[1:], runs[1:], metrics[1:]):
         table[label] = compare_metrics(metrics[0], m, sources=(str(runs[0]), str(run)))
+        if twin_rows is not None:
+            add_scatter(table[label], twin_rows)
     verdicts = [r["passed"] for rows in table.values() for r in rows if r["passed"] is not None]
     passed = bool(verdicts) and all(verdicts)
     record = {"reference": labels[0], "runs": {label: str(r) for label, r in zip(labels, runs)},
               "tolerances": TOLERANCES, "comparisons": table, "passed": passed}
+    if twin is not None:
+        record["twin"] = {"run": str(twin), "rows": twin_rows}
     atomic_write(out / "comparison.json", json.dumps(record, indent=2, default=_plain) + "\n")
-    report = _report(labels, runs, table, passed)
+    report = _report(labels, runs, table, passed, twin)
     atomic_write(out / "report.md", report)
     if plots:
         _plots(out, labels, metrics)
@@ -185,6 +220,10 @@ def compare_runs(runs, out, labels=None, plots=True):
     summary = (f"{out / 'report.md'}: " + ("all measures within tolerance" if passed else
                                           f"{len(failed)} out of tolerance ({'; '.join(failed)})" if failed else
                                           "no measure could be judged"))
+    if twin is not None and failed:
+        inside = sum(r["within_scatter"] is True for rows in table.values() for r in rows if r["passed"] is False)
+        summary += f"; {inside} of them within the reference's own scatter (--twin {twin})"
+
     return {"rows": table, "passed": passed, "summary": summary}
 
 
@@ -213,21 +252,31 @@ def _fmt(value, unit=""):
     return f"{value:.4g}"
 
 
-def _report(labels, runs, table, passed):
+def _report(labels, runs, table, passed, twin=None):
     lines = [f"# Comparison against {labels[0]}", "",
              "Runs: " + ", ".join(f"**{label}** (`{run}`)" for label, run in zip(labels, runs)), "",
              f"Tolerances: repose {TOLERANCES['repose_angle_deg']} deg, Lacey RMS {TOLERANCES['lacey_rms']}, "
              f"coordination number and mean kinetic energy {TOLERANCES['coordination_number']:.0%} (relative).", ""]
+    if twin is not None:
+        lines += [f"Own scatter: the same measure between {labels[0]} and its perturbed twin `{twin}` (relative "
+                  "where the tolerance is); a difference within it cannot be told from chance at this size. "
+                  "The verdicts do not use it.", ""]
+    extra = " own scatter | within it |" if twin is not None else ""
     for label, rows in table.items():
         lines += [f"## {label} vs {labels[0]}", "",
-                  f"| measure | {labels[0]} | {label} | difference | relative | tolerance | verdict |",
-                  "|---|---|---|---|---|---|---|"]
+                  f"| measure | {labels[0]} | {label} | difference | relative | tolerance | verdict |{extra}",
+                  "|---|---|---|---|---|---|---|" + ("---|---|" if twin is not None else "")]
         for r in rows:
             rel = "–" if r["relative"] is None else f"{r['relative']:+.1%}"
             verdict = {True: "pass", False: "**FAIL**", None: "–"}[r["passed"]]
-            lines.append(f"| {r['measure']} ({r['unit']}) | {_fmt(r['reference'])} | {_fmt(r['other'])} | "
-                         f"{_fmt(r['difference'])} | {rel} | {_fmt(r['tolerance'])} | {verdict} |"
-                         .replace(" ()", ""))
+            line = (f"| {r['measure']} ({r['unit']}) | {_fmt(r['reference'])} | {_fmt(r['other'])} | "
+                    f"{_fmt(r['difference'])} | {rel} | {_fmt(r['tolerance'])} | {verdict} |").replace(" ()", "")
+            if twin is not None:
+                own = r["scatter"]
+                if own is not None:
+                    own = f"{own:.1%}" if SCATTER_BASIS[r["measure"]] == "relative" else _fmt(own)
+                line += f" {own or '–'} | {({True: 'yes', False: 'no', None: '–'})[r['within_scatter']]} |"
+            lines.append(line)
         lines.append("")
     lines += [f"Overall: {'all judged measures within tolerance' if passed else 'NOT all within tolerance'}.", "",
               "Plots: lacey.png, kinetic_energy.png, coordination.png, force_pdf.png (when written).", ""]

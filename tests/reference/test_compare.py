@@ -89,3 +89,37 @@ def test_compare_cli_reports_bad_metrics_with_the_file(tmp_path, capsys):
     (b / "analysis" / "metrics.json").write_text('{"lacey": ')
     assert cli.main(["compare", str(a), str(b), "--out", str(tmp_path / "o"), "--no-plots"]) == 2
     assert "metrics.json:1: not readable JSON" in capsys.readouterr().err
+
+
+def test_twin_gives_each_row_the_references_own_scatter_and_leaves_verdicts_alone():
+    base = metrics()
+    twin = metrics(repose=31.5, lacey_shift=0.03, cn=4.08)  # the reference's own scatter: 1.5 deg, 0.03, 2 %
+    other = metrics(repose=31.0, lacey_shift=0.06, cn=4.2)  # 1 deg (inside it), 0.06 (outside), 5 % (outside)
+    plain = compare_metrics(base, other)
+    from reference.compare import add_scatter
+
+    rows = {r["measure"]: r for r in add_scatter(compare_metrics(base, other), compare_metrics(base, twin))}
+    assert rows["angle of repose"]["scatter"] == pytest.approx(1.5)
+    assert rows["angle of repose"]["within_scatter"] is True
+    assert rows["Lacey curve (RMS)"]["scatter"] == pytest.approx(0.03)
+    assert rows["Lacey curve (RMS)"]["passed"] is False and rows["Lacey curve (RMS)"]["within_scatter"] is False
+    assert rows["coordination number"]["scatter"] == pytest.approx(0.02)  # relative, as its tolerance
+    assert rows["coordination number"]["passed"] is True and rows["coordination number"]["within_scatter"] is False
+    assert rows["mixing rate M_r"]["within_scatter"] is True  # same rate in all three: 0 <= 0
+    assert verdicts(plain) == {m: r["passed"] for m, r in rows.items()}
+
+
+def test_compare_cli_twin_adds_the_scatter_columns(tmp_path, capsys):
+    a = run_folder(tmp_path, "lsdem", metrics())
+    b = run_folder(tmp_path, "liggghts", metrics(lacey_shift=0.07))
+    twin = run_folder(tmp_path, "lsdem_twin", metrics(lacey_shift=-0.08))
+    out = tmp_path / "cmp"
+    assert cli.main(["compare", str(a), str(b), "--out", str(out), "--no-plots", "--twin", str(twin)]) == 0
+    summary = capsys.readouterr().out
+    assert "1 out of tolerance" in summary and "1 of them within the reference's own scatter" in summary
+    report = (out / "report.md").read_text()
+    assert "| own scatter | within it |" in report and "| 0.08 | yes |" in report
+    record = json.loads((out / "comparison.json").read_text())
+    assert record["twin"]["run"] == str(twin)
+    lacey = next(r for r in record["comparisons"]["liggghts"] if r["measure"] == "Lacey curve (RMS)")
+    assert lacey["passed"] is False and lacey["scatter"] == pytest.approx(0.08) and lacey["within_scatter"] is True
