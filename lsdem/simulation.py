@@ -147,10 +147,14 @@ class Simulation:
             self.pair_geometry = np.zeros((len(self.pairs), narrowphase.MAX_PATCHES, GEOMETRY))
             self.pair_spring = np.zeros((len(self.pairs), narrowphase.MAX_PATCHES, 3))
         self.incidence = cells.pair_incidence(self.pairs, self.particles.count)
-        self.bin_cache = step.empty_bin_cache(len(self.pairs))
+        self.bin_cache = step.empty_bin_cache(self._bin_cache_rows())
         self.pair_force = np.zeros((len(self.pairs), 3))
         self.pair_torque = np.zeros((len(self.pairs), 2, 3))
         self.reference = x.copy()
+
+    def _bin_cache_rows(self):
+        """Rows of node cache the pair list needs: none when every template is an exact sphere."""
+        return 0 if bool(np.all(self.table.is_sphere)) else len(self.pairs)
 
     def _common(self):
         p, s = self.particles, self.state
@@ -199,7 +203,7 @@ class Simulation:
             setattr(self, name, np.array(arrays[name], order="C", copy=True))
         self.incidence = cells.pair_incidence(self.pairs, self.particles.count)
         # caches: results do not depend on them
-        self.bin_cache = step.empty_bin_cache(len(self.pairs))
+        self.bin_cache = step.empty_bin_cache(self._bin_cache_rows())
         self.wall_cache = step.empty_wall_cache(self.particles.count, len(self.walls.rows))
 
     # -- observables -------------------------------------------------------------------------

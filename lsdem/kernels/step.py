@@ -47,7 +47,9 @@ def empty_wall_cache(particle_count, wall_count):
 
 @allocating_kernel
 def empty_bin_cache(pair_count):
-    """A pair list's node caches (pose, nodes, count), all to be chosen at first use."""
+    """A pair list's node caches (pose, nodes, count), all to be chosen at first use. Only
+    pairs with a level-set body use them: with exact spheres alone, pass 0 (for 35,000 pairs
+    of 10,000 spheres the caches are 12.6 MB, 0.46 ms to fill at every rebuild)."""
     return (np.full((pair_count, 12), np.nan), np.zeros((pair_count, narrowphase.CACHE_NODES), dtype=np.int16),
             np.zeros(pair_count, dtype=np.int64))
 
@@ -487,6 +489,10 @@ def advance(n_steps, dt, skin, gravity, omega_drum, drum_angle,
     rebuilds = 0
     overflow = 0
     limit = (0.5 * skin) ** 2
+    any_levelset = False  # pairs of exact spheres never touch the node caches
+    for t in range(t_sphere.shape[0]):
+        if not t_sphere[t]:
+            any_levelset = True
     for step in range(n_steps):
         _kick_drift(dt, x, v, q, L, F, T, mass, inertia, omega)
         drum_angle += omega_drum * dt
@@ -494,7 +500,7 @@ def advance(n_steps, dt, skin, gravity, omega_drum, drum_angle,
             new_pairs = cells.build_pairs(x, bound + 0.5 * skin, scratch[0].shape[0])
             p_count, p_geometry, p_spring = remap_slots(pairs, p_count, p_geometry, p_spring, new_pairs, x.shape[0])
             pairs = new_pairs
-            p_cache_pose, p_cache_nodes, p_cache_count = empty_bin_cache(pairs.shape[0])
+            p_cache_pose, p_cache_nodes, p_cache_count = empty_bin_cache(pairs.shape[0] if any_levelset else 0)
             inc_offset, inc_index, inc_side = cells.pair_incidence(pairs, x.shape[0])
             pair_force = np.zeros((pairs.shape[0], 3))
             pair_torque = np.zeros((pairs.shape[0], 2, 3))

@@ -312,3 +312,16 @@ def test_dealt_runs_cover_every_row_once(lanes):
             for first in starts:
                 seen[first:first + step.DEAL] += 1
         assert np.all(seen == 1), rows
+
+
+def test_node_caches_only_where_a_level_set_body_is(templates):
+    """Pairs of exact spheres never use the per-pair node caches: a gas of spheres keeps none
+    (also across rebuilds of the pair list), one with an ellipsoid among them keeps a row per pair."""
+    law = MaterialLaw(E, NU, 0.3, 0.002, 0.3, 0.3)
+    spheres = gas(templates[:1], [0] * 8, 0.02, seed=3, material=law, dt=2e-6, speed=2.0)
+    mixed = gas(templates, [0] * 7 + [1], 0.02, seed=3, material=law, dt=2e-6, speed=2.0)
+    for sim in (spheres, mixed):
+        sim.advance(2000)
+        assert sim.rebuilds > 0
+    assert all(len(a) == 0 for a in spheres.bin_cache)
+    assert all(len(a) == len(mixed.pairs) for a in mixed.bin_cache) and len(mixed.pairs) > 0
