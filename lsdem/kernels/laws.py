@@ -15,7 +15,14 @@ of 0.4231 (the Table 1 ODE, tests/lsdem/test_impact.py) instead of 0.3352 unclip
 
 import numpy as np
 
-from ._jit import kernel
+from ._jit import inline_kernel, kernel
+
+
+@inline_kernel
+def hertz_elastic(delta, e_star, r_star):
+    """Table 1's elastic normal force 4/3 E* sqrt(R*) delta^1.5 (N) at overlap delta > 0 (m);
+    also the analytic sphere contacts' (narrowphase.hertz_point_contact)."""
+    return 4.0 / 3.0 * e_star * np.sqrt(r_star) * (delta * np.sqrt(delta))  # not ** 1.5: libm's pow
 
 
 @kernel
@@ -27,7 +34,7 @@ def normal_force(delta, v_n, e_star, r_star, m_star, damping_normal):
     """
     if delta <= 0.0:
         return 0.0, 0.0
-    elastic = 4.0 / 3.0 * e_star * np.sqrt(r_star) * (delta * np.sqrt(delta))  # not ** 1.5: libm's pow
+    elastic = hertz_elastic(delta, e_star, r_star)
     damping = damping_normal * np.sqrt(8.0 * m_star * e_star * np.sqrt(r_star * delta))
     total = elastic - damping * v_n
     if total < 0.0:

@@ -71,7 +71,7 @@ every node, see the tests):
 
 import numpy as np
 
-from . import levelset, quaternion
+from . import laws, levelset, quaternion
 from ._jit import allocating_kernel, inline_kernel, kernel
 
 MAX_PATCHES = 4
@@ -832,7 +832,7 @@ def levelset_pair(nodes, node_normals, node_start, node_stop, link, x_n, q_n, e_
 @kernel
 def hertz_point_contact(delta, e_star, r_star, c, x_n, out_normal, out_point, out_force, out_torque):
     """Elastic force and torque of an analytic contact c (Table 1 normal law at one point)."""
-    f = 4.0 / 3.0 * e_star * np.sqrt(r_star) * (delta * np.sqrt(delta))
+    f = laws.hertz_elastic(delta, e_star, r_star)
     for e in range(3):
         out_force[c, e] = f * out_normal[c, e]
     r0 = out_point[c, 0] - x_n[0]
