@@ -566,15 +566,11 @@ def table1_tangential(f_n_elastic, delta, spring, v_rel, normal, dt, nu, m_star,
     return force, s, False
 
 
-def hertz_impact(e_star, r_star, m_star, c_n, v0, clip=True, elastic=None):
+def hertz_impact(e_star, r_star, m_star, c_n, v0, clip=True):
     """Collision of the Table 1 normal law from first touch at approach speed v0:
     m* d'' = -F(d, d'), F = 4/3 E* sqrt(R*) d^1.5 + C_n sqrt(8 m* E* sqrt(R* d)) d'
     (clipped at 0), integrated by scipy's DOP853 to 1e-12 until the overlap is
-    zero again. Returns (restitution, contact duration, largest overlap).
-
-    ``elastic``: another elastic force F_e(d) (a function of the true overlap d); the
-    damping then uses the equivalent overlap (F_e / (4/3 E* sqrt(R*)))^(2/3), as the
-    distributed law does."""
+    zero again. Returns (restitution, contact duration, largest overlap)."""
     from scipy.integrate import solve_ivp
 
     hertz = 4.0 / 3.0 * e_star * math.sqrt(r_star)
@@ -583,12 +579,7 @@ def hertz_impact(e_star, r_star, m_star, c_n, v0, clip=True, elastic=None):
         d, rate = y
         if d <= 0:
             return [rate, 0.0]
-        if elastic is None:
-            f_e, d_e = hertz * d ** 1.5, d
-        else:
-            f_e = elastic(d)
-            d_e = (f_e / hertz) ** (2.0 / 3.0)
-        force = f_e + c_n * math.sqrt(8.0 * m_star * e_star * math.sqrt(r_star * d_e)) * rate
+        force = hertz * d ** 1.5 + c_n * math.sqrt(8.0 * m_star * e_star * math.sqrt(r_star * d)) * rate
         if clip:
             force = max(force, 0.0)
         return [rate, -force / m_star]
