@@ -47,8 +47,10 @@ MEASURED = ("measured (2026-12-12, lsdem at d8798aa): Lacey curves 0.063 RMS apa
             "fitted law, the gap stayed: 0.059 before it). It is lsdem's own scatter at this size: lsdem "
             "against itself with dt 1.83e-5 s instead of the auto 1.849e-5 (2026-12-13, at de1f7b9) gives "
             "Lacey curves 0.059 RMS apart (final M 0.632 / 0.523, M_r 0.332 / 0.307), repose 43.2 / 42.2 deg; "
-            "200 particles cannot resolve 0.05 RMS. Needs a larger case or an average over perturbed runs, "
-            "not a wider tolerance")
+            "200 particles cannot resolve 0.05 RMS. Again at 31c1230 (2026-12-13): 0.052 RMS from LIGGGHTS "
+            "(final M 0.632 / 0.728, M_r 0.332 / 0.339), inside that scatter (`reference compare --twin`); "
+            "repose +0.78 deg, coordination -1.4 %, kinetic energy +0.3 %. Needs a larger case or an average "
+            "over perturbed runs, not a wider tolerance")
 
 
 @pytest.mark.parametrize("measure", ["angle of repose", "coordination number", "mean kinetic energy"])
