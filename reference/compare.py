@@ -124,9 +124,11 @@ def compare_metrics(reference, other, sources=("A", "B")):
     {measure, reference, other, difference, relative, tolerance, passed}."""
     rows = []
 
-    def row(measure, a, b, difference, relative, tolerance, passed, unit=""):
+    def row(measure, a, b, difference, relative, tolerance, passed, unit="", judged="difference"):
+        # judged: the column the tolerance (or, without one, the reading) applies to
         rows.append({"measure": measure, "reference": a, "other": b, "difference": difference,
-                     "relative": relative, "tolerance": tolerance, "passed": passed, "unit": unit})
+                     "relative": relative, "tolerance": tolerance, "passed": passed, "unit": unit,
+                     "judged": judged})
 
     a, b = reference.get("repose_angle_deg"), other.get("repose_angle_deg")
     diff = None if a is None or b is None else float(b) - float(a)
@@ -141,15 +143,15 @@ def compare_metrics(reference, other, sources=("A", "B")):
         None if rms is None else rms <= TOLERANCES["lacey_rms"], "final M shown")
     a, b = reference.get("mixing_rate"), other.get("mixing_rate")
     row("mixing rate M_r", a, b, None if a is None or b is None else float(b) - float(a), _relative(a, b), None,
-        None, "1/s")
+        None, "1/s", judged="relative")
     a, b = _coordination_mean(reference, sources[0]), _coordination_mean(other, sources[1])
     rel = _relative(a, b)
     row("coordination number", a, b, None if rel is None else b - a, rel, TOLERANCES["coordination_number"],
-        None if rel is None else abs(rel) <= TOLERANCES["coordination_number"])
+        None if rel is None else abs(rel) <= TOLERANCES["coordination_number"], judged="relative")
     a, b = _kinetic_mean(reference, sources[0]), _kinetic_mean(other, sources[1])
     rel = _relative(a, b)
     row("mean kinetic energy", a, b, None if rel is None else b - a, rel, TOLERANCES["mean_kinetic_energy"],
-        None if rel is None else abs(rel) <= TOLERANCES["mean_kinetic_energy"], "J")
+        None if rel is None else abs(rel) <= TOLERANCES["mean_kinetic_energy"], "J", judged="relative")
     pa = _series(reference, "normal_force_pdf", ("bin_centres", "density"), sources[0])
     pb = _series(other, "normal_force_pdf", ("bin_centres", "density"), sources[1])
     distance = None
@@ -161,19 +163,13 @@ def compare_metrics(reference, other, sources=("A", "B")):
     return rows
 
 
-SCATTER_BASIS = {"angle of repose": "difference", "Lacey curve (RMS)": "difference", "mixing rate M_r": "relative",
-                 "coordination number": "relative", "mean kinetic energy": "relative",
-                 "normal force PDF (total variation)": "difference"}
-"""Which column of a row its tolerance (or, without one, its reading) applies to."""
-
-
 def add_scatter(rows, twin_rows):
     """Add to each comparison row the reference's own scatter (the same measure between the
-    reference and its twin, in the column of SCATTER_BASIS, as a magnitude) and whether the
+    reference and its twin, in the row's ``judged`` column, as a magnitude) and whether the
     row's difference is within it (None where either is missing). Returns the rows."""
     twin = {r["measure"]: r for r in twin_rows}
     for r in rows:
-        basis = SCATTER_BASIS[r["measure"]]
+        basis = r["judged"]
         own = twin.get(r["measure"], {}).get(basis)
         r["scatter"] = None if own is None else abs(own)
         r["within_scatter"] = None if own is None or r[basis] is None else abs(r[basis]) <= abs(own)
@@ -274,7 +270,7 @@ def _report(labels, runs, table, passed, twin=None):
             if twin is not None:
                 own = r["scatter"]
                 if own is not None:
-                    own = f"{own:.1%}" if SCATTER_BASIS[r["measure"]] == "relative" else _fmt(own)
+                    own = f"{own:.1%}" if r["judged"] == "relative" else _fmt(own)
                 line += f" {own or '–'} | {({True: 'yes', False: 'no', None: '–'})[r['within_scatter']]} |"
             lines.append(line)
         lines.append("")
