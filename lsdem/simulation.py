@@ -166,13 +166,16 @@ class Simulation:
         """Forces and torques at the current state (used before the first step)."""
         s, p = self.state, self.particles
         step.update_angular_velocity(s.quaternion, s.angular_momentum, p.inertia, self.omega)
+        bounds = step.lane_splits(len(self._scratch[0]), s.position, p.template, self.table.is_sphere, p.radius,
+                                  p.bounding_radius, self.table.link, self.walls.rows, self.pairs, self.pair_count,
+                                  self.incidence[0], self.wall_count)
         self.overflow += step.evaluate_forces(
             self.dt, self.gravity, self.omega_drum, s.position, s.velocity, s.quaternion, self.omega,
             s.force, s.torque, p.template, p.mass, p.inertia, p.radius, p.bounding_radius,
             *self.table.kernel_arguments(), self.material.vector(), self.walls.rows,
             self.pairs, self.pair_count, self.pair_geometry, self.pair_spring, *self.bin_cache, *self.incidence,
             self.wall_count, self.wall_geometry, self.wall_spring, *self.wall_cache, self._scratch, self.pair_force,
-            self.pair_torque)
+            self.pair_torque, *bounds)
 
     def advance(self, n_steps):
         """Run ``n_steps`` time steps inside numba."""

@@ -7,10 +7,11 @@ Loop order of one step (HOOMD-style, documented so checkpoints can resume it):
  3. drum angle += omega dt;
  4. if some particle moved more than skin/2 since the last build, rebuild the
     Verlet pair list and carry the contact slots over;
- 5. forces: particle pairs in parallel (dealt to the threads round robin), each
-    pair writing only its own slots and results; then per particle in parallel
-    (likewise): gravity, the sum of its pair
-    results in pair order (race-free, thread-count independent), and walls;
+ 5. forces: particle pairs in parallel (a contiguous block of the pair list per
+    thread, cut by estimated cost: lane_splits), each pair writing only its own
+    slots and results; then per particle in parallel (blocks likewise): gravity,
+    the sum of its pair results in pair order (race-free, thread-count
+    independent), and walls;
  6. half kick with the new forces.
 A call between kernels passes each array as its fields (a 2-D array is 7 words): a call with
 ~60 arrays cost ~250 ns before any work, which was most of a sphere step (1000 falling spheres:
@@ -28,11 +29,11 @@ from . import cells, forces, narrowphase, quaternion, walls as wallkernels
 from ._jit import allocating_kernel, inline_kernel, kernel, parallel_kernel
 
 MAX_PATCHES = narrowphase.MAX_PATCHES
-DEAL = 8
-"""Pairs (particles) in a run dealt to one thread in stage 5 (8 rows of pair_force are 3 cache lines).
-Measured on 2 threads: single pairs, 1000 spheres 2.1e6 particle-steps/s (less than one thread) from
-threads writing the same lines; runs of 8, 2.8e6; runs of 32, 3.0e6 but the 300-SH bed 5-10 % slower
-(coarser runs balance its costly pairs worse)."""
+SPLIT_COST_REACH = 4.0
+"""Cost (in units of a pair whose bounding spheres are apart) of an exact-sphere pair (wall) in reach."""
+SPLIT_COST_LEVELSET = 1000.0
+"""Cost of a level-set pair (wall) in reach, and again of each of its contacts: a narrow phase of
+~3 us against ~3 ns for the test that finds a pair apart."""
 CACHE_MARGIN = 0.05
 """How far (in node-holder equivalent radii) a pair's nodes may move relative to the partner
 before its cached candidate nodes (narrowphase.levelset_pair_cached) are chosen again."""
@@ -287,21 +288,72 @@ def _respond_wall(p, w, tid, count, omega_drum, x, v, q, omega, mass, inertia, r
     w_count[p, w] = count
 
 
-@inline_kernel
-def _lane_runs(lane, lanes, rows):
-    """How many runs of DEAL rows lane gets when runs are dealt round the lanes."""
-    total = (rows + DEAL - 1) // DEAL
-    return (total - lane + lanes - 1) // lanes
+@kernel
+def pair_costs(pairs, x, bound, template, t_sphere, p_count, cost):
+    """Fill cost (pairs,) with each pair's estimated stage 5 work at the current positions, in
+    units of a pair found apart: what lane_split balances."""
+    for k in range(pairs.shape[0]):
+        if _pairs_apart(k, pairs, x, bound):
+            cost[k] = 1.0
+        elif t_sphere[template[pairs[k, 0]]] and t_sphere[template[pairs[k, 1]]]:
+            cost[k] = SPLIT_COST_REACH
+        else:
+            cost[k] = SPLIT_COST_LEVELSET * (1.0 + p_count[k])
 
 
-@inline_kernel
-def _lane_run_start(lane, lanes, runs, r):
-    """First row of the lane's r-th run in its working order. Each lane starts a fraction
-    lane / lanes of the way through its runs and wraps round: in dealt order the lanes step in
-    lockstep, so the runs in work at one moment were neighbours, and their boundary cache lines
-    (of pair_force, p_count, F ...) went back and forth between the cores."""
-    turn = (r + lane * runs // lanes) % runs
-    return (turn * lanes + lane) * DEAL
+@kernel
+def particle_costs(x, template, t_sphere, radius, bound, t_link, walls, inc_offset, w_count, cost):
+    """Fill cost (N,) with each particle's estimated stage 5 work: its sums over pairs, its walls."""
+    for p in range(x.shape[0]):
+        tp = template[p]
+        total = 1.0 + 0.25 * (inc_offset[p + 1] - inc_offset[p])
+        for w in range(walls.shape[0]):
+            if not _clear_of_wall(walls, w, t_sphere[tp], x, p, radius, bound, t_link[tp]):
+                total += SPLIT_COST_REACH if t_sphere[tp] else SPLIT_COST_LEVELSET * (1.0 + w_count[p, w])
+        cost[p] = total
+
+
+@kernel
+def lane_split(cost, bounds):
+    """Fill bounds (lanes + 1,) with contiguous blocks of rows, one per lane, of about equal total
+    cost (rows,): lane l does rows bounds[l] to bounds[l + 1].
+
+    Contiguous, not dealt round the lanes in short runs: each thread then writes its own part of
+    the per-pair (per-particle) results, and neighbouring rows were on other cores all the time
+    (1000-sphere bed on 2 threads: forces 0.21-0.28 ms dealt in runs of 8, 0.18-0.20 in blocks).
+    Blocks of equal length would give one of 2 threads most of an SH bed's contacts, so they are
+    cut by cost. Which rows a lane does never changes a result."""
+    lanes = bounds.shape[0] - 1
+    total = 0.0
+    for r in range(cost.shape[0]):
+        total += cost[r]
+    bounds[0] = 0
+    lane = 1
+    running = 0.0
+    for r in range(cost.shape[0]):
+        while lane < lanes and running >= total * lane / lanes:
+            bounds[lane] = r
+            lane += 1
+        running += cost[r]
+    while lane <= lanes:
+        bounds[lane] = cost.shape[0]
+        lane += 1
+
+
+@allocating_kernel
+def lane_splits(lanes, x, template, t_sphere, radius, bound, t_link, walls, pairs, p_count, inc_offset, w_count):
+    """(pair bounds, particle bounds), each (lanes + 1,): stage 5's blocks (lane_split), cut at
+    the start of a call and at every rebuild of the pair list. The estimate is serial (~10 us for
+    1000 spheres), hence not every step; a stale one only balances worse."""
+    cost = np.empty(pairs.shape[0])
+    pair_costs(pairs, x, bound, template, t_sphere, p_count, cost)
+    pair_bounds = np.empty(lanes + 1, dtype=np.int64)
+    lane_split(cost, pair_bounds)
+    cost = np.empty(x.shape[0])
+    particle_costs(x, template, t_sphere, radius, bound, t_link, walls, inc_offset, w_count, cost)
+    particle_bounds = np.empty(lanes + 1, dtype=np.int64)
+    lane_split(cost, particle_bounds)
+    return pair_bounds, particle_bounds
 
 
 @parallel_kernel
@@ -311,7 +363,7 @@ def evaluate_forces(dt, gravity, omega_drum, x, v, q, omega, F, T, template, mas
                     bin_centre, bin_radius, t_lipschitz, material, walls,
                     pairs, p_count, p_geometry, p_spring, p_cache_pose, p_cache_nodes, p_cache_count,
                     inc_offset, inc_index, inc_side, w_count, w_geometry, w_spring, w_cache_pose, w_cache_nodes,
-                    w_cache_count, scratch, pair_force, pair_torque):
+                    w_cache_count, scratch, pair_force, pair_torque, pair_bounds, particle_bounds):
     """Stage 5 of the loop: all contact forces and torques for the current positions.
 
     Returns the number of penetrating nodes that did not fit the scratch space
@@ -320,92 +372,84 @@ def evaluate_forces(dt, gravity, omega_drum, x, v, q, omega, F, T, template, mas
     (s_index, s_depth, s_normal, s_point, s_parent, s_label, s_patch, s_deepest, s_fit, c_delta, c_normal, c_point,
      c_force, c_torque, old_anchor, old_spring, used, accumulate, wall_omega) = scratch
     overflow = 0
-    # pairs (particles) are dealt to the lanes, one lane per thread, in runs of DEAL: a pair's cost
-    # follows its contacts, and a static split of the pair list gave one of 2 threads 57 % of the
-    # bench bed's contacts (1.6 x one thread; dealt, 1.8 x). Runs, not single pairs, so that two
-    # threads do not write into the same cache lines of the per-pair (per-particle) results.
-    lanes = s_index.shape[0]  # the scratch has a block per thread
+    # one lane per scratch block (a block per thread), each doing a contiguous block of pairs and
+    # then of particles, cut by estimated cost (lane_splits)
+    lanes = s_index.shape[0]
     for lane in prange(lanes):
-        runs = _lane_runs(lane, lanes, pairs.shape[0])
-        for r in range(runs):
-            first = _lane_run_start(lane, lanes, runs, r)
-            for k in range(first, min(first + DEAL, pairs.shape[0])):
-                if _pairs_apart(k, pairs, x, bound):
-                    _clear_pair(k, p_count, pair_force, pair_torque)
+        for k in range(pair_bounds[lane], pair_bounds[lane + 1]):
+            if _pairs_apart(k, pairs, x, bound):
+                _clear_pair(k, p_count, pair_force, pair_torque)
+                continue
+            tid = numba.get_thread_id()
+            if t_sphere[template[pairs[k, 0]]] and t_sphere[template[pairs[k, 1]]]:
+                _sphere_pair_contact(k, tid, pairs, x, v, q, omega, mass, inertia, radius, material, dt,
+                                     p_count, p_geometry, p_spring, c_delta, c_normal, c_point, c_force, c_torque,
+                                     old_anchor, old_spring, used, accumulate, pair_force, pair_torque)
+                continue
+            deepest, extra = _pair_contact(
+                k, tid, pairs, x, v, q, omega, template, mass, inertia, radius, bound,
+                t_sphere, t_radius, t_grid_offset, t_dims, t_origin, t_spacing, grid_values,
+                t_node_offset, nodes, node_normals, t_link, t_bins, bin_axis, bin_angle, bin_nodes, bin_centre,
+                bin_radius, t_lipschitz, material, dt, p_count, p_geometry, p_spring, p_cache_pose, p_cache_nodes,
+                p_cache_count, s_index, s_depth, s_normal, s_point, s_parent, s_label, s_patch, s_deepest, s_fit,
+                c_delta, c_normal, c_point, c_force, c_torque, old_anchor, old_spring, used, accumulate, pair_force,
+                pair_torque)
+            overflow += extra
+    for lane in prange(lanes):
+        for p in range(particle_bounds[lane], particle_bounds[lane + 1]):
+            f0 = mass[p] * gravity[0]
+            f1 = mass[p] * gravity[1]
+            f2 = mass[p] * gravity[2]
+            t0 = 0.0
+            t1 = 0.0
+            t2 = 0.0
+            for e in range(inc_offset[p], inc_offset[p + 1]):
+                k = inc_index[e]
+                if inc_side[e] == 0:
+                    f0 += pair_force[k, 0]
+                    f1 += pair_force[k, 1]
+                    f2 += pair_force[k, 2]
+                    t0 += pair_torque[k, 0, 0]
+                    t1 += pair_torque[k, 0, 1]
+                    t2 += pair_torque[k, 0, 2]
+                else:
+                    f0 -= pair_force[k, 0]
+                    f1 -= pair_force[k, 1]
+                    f2 -= pair_force[k, 2]
+                    t0 += pair_torque[k, 1, 0]
+                    t1 += pair_torque[k, 1, 1]
+                    t2 += pair_torque[k, 1, 2]
+            tp = template[p]
+            for w in range(walls.shape[0]):
+                if _clear_of_wall(walls, w, t_sphere[tp], x, p, radius, bound, t_link[tp]):
+                    if w_count[p, w] != 0:  # unconditional, it dirtied lines the other thread writes
+                        w_count[p, w] = 0  # what a call would leave: no contact, no history
                     continue
                 tid = numba.get_thread_id()
-                if t_sphere[template[pairs[k, 0]]] and t_sphere[template[pairs[k, 1]]]:
-                    _sphere_pair_contact(k, tid, pairs, x, v, q, omega, mass, inertia, radius, material, dt,
-                                         p_count, p_geometry, p_spring, c_delta, c_normal, c_point, c_force, c_torque,
-                                         old_anchor, old_spring, used, accumulate, pair_force, pair_torque)
-                    continue
-                deepest, extra = _pair_contact(
-                    k, tid, pairs, x, v, q, omega, template, mass, inertia, radius, bound,
-                    t_sphere, t_radius, t_grid_offset, t_dims, t_origin, t_spacing, grid_values,
-                    t_node_offset, nodes, node_normals, t_link, t_bins, bin_axis, bin_angle, bin_nodes, bin_centre,
-                    bin_radius, t_lipschitz, material, dt, p_count, p_geometry, p_spring, p_cache_pose, p_cache_nodes,
-                    p_cache_count, s_index, s_depth, s_normal, s_point, s_parent, s_label, s_patch, s_deepest, s_fit,
-                    c_delta, c_normal, c_point, c_force, c_torque, old_anchor, old_spring, used, accumulate, pair_force,
-                    pair_torque)
-                overflow += extra
-    for lane in prange(lanes):
-        runs = _lane_runs(lane, lanes, x.shape[0])
-        for r in range(runs):
-            first = _lane_run_start(lane, lanes, runs, r)
-            for p in range(first, min(first + DEAL, x.shape[0])):
-                f0 = mass[p] * gravity[0]
-                f1 = mass[p] * gravity[1]
-                f2 = mass[p] * gravity[2]
-                t0 = 0.0
-                t1 = 0.0
-                t2 = 0.0
-                for e in range(inc_offset[p], inc_offset[p + 1]):
-                    k = inc_index[e]
-                    if inc_side[e] == 0:
-                        f0 += pair_force[k, 0]
-                        f1 += pair_force[k, 1]
-                        f2 += pair_force[k, 2]
-                        t0 += pair_torque[k, 0, 0]
-                        t1 += pair_torque[k, 0, 1]
-                        t2 += pair_torque[k, 0, 2]
-                    else:
-                        f0 -= pair_force[k, 0]
-                        f1 -= pair_force[k, 1]
-                        f2 -= pair_force[k, 2]
-                        t0 += pair_torque[k, 1, 0]
-                        t1 += pair_torque[k, 1, 1]
-                        t2 += pair_torque[k, 1, 2]
-                tp = template[p]
-                for w in range(walls.shape[0]):
-                    if _clear_of_wall(walls, w, t_sphere[tp], x, p, radius, bound, t_link[tp]):
-                        if w_count[p, w] != 0:  # unconditional, it dirtied lines the other thread writes
-                            w_count[p, w] = 0  # what a call would leave: no contact, no history
-                        continue
-                    tid = numba.get_thread_id()
-                    if t_sphere[tp]:
-                        _sphere_wall_force(p, w, tid, omega_drum, x, v, q, omega, mass, inertia, radius, material,
-                                           walls, dt, w_count, w_geometry, w_spring, c_delta, c_normal, c_point,
-                                           c_force, c_torque, old_anchor, old_spring, used, accumulate, wall_omega)
-                    else:
-                        overflow += _wall_force(
-                            p, w, tid, omega_drum, x, v, q, omega, template, mass, inertia, radius, bound,
-                            t_sphere, nodes, node_normals, t_link, t_bins, bin_nodes, bin_centre, bin_radius, material,
-                            walls, dt, w_count, w_geometry, w_spring, w_cache_pose, w_cache_nodes, w_cache_count,
-                            s_index, s_depth, s_normal, s_point, s_parent, s_label, s_patch, s_deepest, s_fit,
-                            c_delta, c_normal, c_point, c_force, c_torque, old_anchor, old_spring, used, accumulate,
-                            wall_omega)
-                    f0 += accumulate[tid, 0, 0]
-                    f1 += accumulate[tid, 0, 1]
-                    f2 += accumulate[tid, 0, 2]
-                    t0 += accumulate[tid, 1, 0]
-                    t1 += accumulate[tid, 1, 1]
-                    t2 += accumulate[tid, 1, 2]
-                F[p, 0] = f0
-                F[p, 1] = f1
-                F[p, 2] = f2
-                T[p, 0] = t0
-                T[p, 1] = t1
-                T[p, 2] = t2
+                if t_sphere[tp]:
+                    _sphere_wall_force(p, w, tid, omega_drum, x, v, q, omega, mass, inertia, radius, material,
+                                       walls, dt, w_count, w_geometry, w_spring, c_delta, c_normal, c_point,
+                                       c_force, c_torque, old_anchor, old_spring, used, accumulate, wall_omega)
+                else:
+                    overflow += _wall_force(
+                        p, w, tid, omega_drum, x, v, q, omega, template, mass, inertia, radius, bound,
+                        t_sphere, nodes, node_normals, t_link, t_bins, bin_nodes, bin_centre, bin_radius, material,
+                        walls, dt, w_count, w_geometry, w_spring, w_cache_pose, w_cache_nodes, w_cache_count,
+                        s_index, s_depth, s_normal, s_point, s_parent, s_label, s_patch, s_deepest, s_fit,
+                        c_delta, c_normal, c_point, c_force, c_torque, old_anchor, old_spring, used, accumulate,
+                        wall_omega)
+                f0 += accumulate[tid, 0, 0]
+                f1 += accumulate[tid, 0, 1]
+                f2 += accumulate[tid, 0, 2]
+                t0 += accumulate[tid, 1, 0]
+                t1 += accumulate[tid, 1, 1]
+                t2 += accumulate[tid, 1, 2]
+            F[p, 0] = f0
+            F[p, 1] = f1
+            F[p, 2] = f2
+            T[p, 0] = t0
+            T[p, 1] = t1
+            T[p, 2] = t2
     return overflow
 
 
@@ -493,6 +537,9 @@ def advance(n_steps, dt, skin, gravity, omega_drum, drum_angle,
     for t in range(t_sphere.shape[0]):
         if not t_sphere[t]:
             any_levelset = True
+    lanes = scratch[0].shape[0]
+    pair_bounds, particle_bounds = lane_splits(lanes, x, template, t_sphere, radius, bound, t_link, walls, pairs,
+                                               p_count, inc_offset, w_count)
     for step in range(n_steps):
         _kick_drift(dt, x, v, q, L, F, T, mass, inertia, omega)
         drum_angle += omega_drum * dt
@@ -506,6 +553,8 @@ def advance(n_steps, dt, skin, gravity, omega_drum, drum_angle,
             pair_torque = np.zeros((pairs.shape[0], 2, 3))
             reference[:, :] = x
             rebuilds += 1
+            pair_bounds, particle_bounds = lane_splits(lanes, x, template, t_sphere, radius, bound, t_link, walls,
+                                                       pairs, p_count, inc_offset, w_count)
         overflow += evaluate_forces(
             dt, gravity, omega_drum, x, v, q, omega, F, T, template, mass, inertia, radius, bound,
             t_sphere, t_radius, t_grid_offset, t_dims, t_origin, t_spacing, grid_values,
@@ -513,7 +562,7 @@ def advance(n_steps, dt, skin, gravity, omega_drum, drum_angle,
             bin_centre, bin_radius, t_lipschitz, material, walls,
             pairs, p_count, p_geometry, p_spring, p_cache_pose, p_cache_nodes, p_cache_count,
             inc_offset, inc_index, inc_side, w_count, w_geometry, w_spring, w_cache_pose, w_cache_nodes,
-            w_cache_count, scratch, pair_force, pair_torque)
+            w_cache_count, scratch, pair_force, pair_torque, pair_bounds, particle_bounds)
         _kick(dt, x, v, q, L, F, T, mass)
     return (drum_angle, pairs, p_count, p_geometry, p_spring, p_cache_pose, p_cache_nodes, p_cache_count,
             inc_offset, inc_index, inc_side, pair_force, pair_torque, rebuilds, overflow)

@@ -298,20 +298,42 @@ def test_one_and_two_threads_give_the_same_bits(determinism_runs):
 
 
 @pytest.mark.parametrize("lanes", [1, 2, 3, 8])
-def test_dealt_runs_cover_every_row_once(lanes):
-    """Stage 5 deals runs of DEAL pairs (particles) round the lanes, each lane starting part way
-    through its own runs: every row must still be done exactly once, whatever the row count."""
+def test_lane_split_covers_every_row_once_and_balances_cost(lanes):
+    """Stage 5 gives each lane a contiguous block of rows cut by cost: the blocks must cover
+    every row exactly once, in order, whatever the row count, and no lane may carry more than
+    its share of the cost by more than the one costliest row (the best any contiguous cut can do)."""
     from lsdem.kernels import step
 
-    for rows in list(range(0, 3 * lanes * step.DEAL + 2)) + [1000, 3207]:
-        seen = np.zeros(rows, dtype=int)
-        for lane in range(lanes):
-            runs = step._lane_runs.py_func(lane, lanes, rows)
-            starts = [step._lane_run_start.py_func(lane, lanes, runs, r) for r in range(runs)]
-            assert len(set(starts)) == runs
-            for first in starts:
-                seen[first:first + step.DEAL] += 1
-        assert np.all(seen == 1), rows
+    rng = np.random.default_rng(lanes)
+    for rows in list(range(0, 4 * lanes + 2)) + [1000, 3207]:
+        for cost in (np.ones(rows), rng.choice([1.0, 4.0, 1000.0, 3000.0], size=rows), np.arange(rows, 0.0, -1.0)):
+            bounds = np.empty(lanes + 1, dtype=np.int64)
+            step.lane_split.py_func(cost, bounds)
+            assert bounds[0] == 0 and bounds[-1] == rows and np.all(np.diff(bounds) >= 0), (rows, bounds)
+            if rows:
+                load = np.array([cost[bounds[l]:bounds[l + 1]].sum() for l in range(lanes)])
+                assert load.max() <= cost.sum() / lanes + cost.max() + 1e-9, (rows, load)
+
+
+def test_lane_split_follows_the_cost_of_contacts():
+    """A pair list whose costly (level-set, touching) pairs all sit at its start: the pair blocks
+    of two lanes are cut there, not at the middle of the list."""
+    from lsdem.kernels import step
+
+    pairs = np.array([[i, i + 1] for i in range(99)], dtype=np.int64)
+    x = np.zeros((100, 3))
+    x[:, 0] = np.arange(100) * 1.0
+    bound = np.full(100, 0.6)  # neighbours in reach
+    x[20:, 0] += np.arange(80) * 10.0  # from particle 20 on, everyone is apart
+    template = np.zeros(100, dtype=np.int64)
+    t_sphere = np.array([False])
+    p_count = np.zeros(99, dtype=np.int64)
+    cost = np.empty(99)
+    step.pair_costs.py_func(pairs, x, bound, template, t_sphere, p_count, cost)
+    assert np.all(cost[:19] == step.SPLIT_COST_LEVELSET) and np.all(cost[20:] == 1.0)
+    bounds = np.empty(3, dtype=np.int64)
+    step.lane_split.py_func(cost, bounds)
+    assert 5 <= bounds[1] <= 12, bounds
 
 
 def test_node_caches_only_where_a_level_set_body_is(templates):
