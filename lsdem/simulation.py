@@ -175,7 +175,7 @@ class Simulation:
             *self.table.kernel_arguments(), self.material.vector(), self.walls.rows,
             self.pairs, self.pair_count, self.pair_geometry, self.pair_spring, *self.bin_cache, *self.incidence,
             self.wall_count, self.wall_geometry, self.wall_spring, *self.wall_cache, self._scratch, self.pair_force,
-            self.pair_torque, *bounds)
+            self.pair_torque, *bounds, s.angular_momentum, self.reference, np.zeros(len(bounds[0]) - 1), 0.0, False)
 
     def advance(self, n_steps):
         """Run ``n_steps`` time steps inside numba."""

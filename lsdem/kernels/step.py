@@ -13,6 +13,9 @@ Loop order of one step (HOOMD-style, documented so checkpoints can resume it):
     the sum of its pair results in pair order (race-free, thread-count
     independent), and walls;
  6. half kick with the new forces.
+Stages 1-2 of every step but a call's first run in the particle pass of stage 5 of the step
+before, right after that particle's stage 6 (evaluate_forces' ``chain``): the same arithmetic
+in two parallel regions a step instead of four. A call ends after a stage 6, as it always did.
 A call between kernels passes each array as its fields (a 2-D array is 7 words): a call with
 ~60 arrays cost ~250 ns before any work, which was most of a sphere step (1000 falling spheres:
 1.2 ms a step, 0.13 ms after). So stage 5 tests reach inline (bounding spheres apart, a wall out
@@ -363,8 +366,17 @@ def evaluate_forces(dt, gravity, omega_drum, x, v, q, omega, F, T, template, mas
                     bin_centre, bin_radius, t_lipschitz, material, walls,
                     pairs, p_count, p_geometry, p_spring, p_cache_pose, p_cache_nodes, p_cache_count,
                     inc_offset, inc_index, inc_side, w_count, w_geometry, w_spring, w_cache_pose, w_cache_nodes,
-                    w_cache_count, scratch, pair_force, pair_torque, pair_bounds, particle_bounds):
-    """Stage 5 of the loop: all contact forces and torques for the current positions.
+                    w_cache_count, scratch, pair_force, pair_torque, pair_bounds, particle_bounds,
+                    L, reference, moved, kick, chain):
+    """Stage 5 of the loop: all contact forces and torques for the current positions; with
+    ``kick``, also stage 6, and with ``chain`` stages 1-2 of the next step.
+
+    Each particle's stage 6 (and 1-2) needs only its own new force and torque, so it is done
+    right after them, in the same pass over the particles: two parallel regions a step instead of
+    four (a region costs ~5 us to start on 2 threads here, 1000 spheres ~0.24 ms a step), and the
+    same arithmetic. kick: 0.0, forces alone; else the half step (s). chain: after the half kick,
+    the next step's half kick, drift and angular velocity, and in moved (lanes,) each lane's
+    largest squared displacement from reference (what cells.max_displacement_squared finds).
 
     Returns the number of penetrating nodes that did not fit the scratch space
     (should stay 0; a warning sign of huge overlaps).
@@ -396,6 +408,7 @@ def evaluate_forces(dt, gravity, omega_drum, x, v, q, omega, F, T, template, mas
                 pair_torque)
             overflow += extra
     for lane in prange(lanes):
+        farthest = 0.0
         for p in range(particle_bounds[lane], particle_bounds[lane + 1]):
             f0 = mass[p] * gravity[0]
             f1 = mass[p] * gravity[1]
@@ -450,6 +463,17 @@ def evaluate_forces(dt, gravity, omega_drum, x, v, q, omega, F, T, template, mas
             T[p, 0] = t0
             T[p, 1] = t1
             T[p, 2] = t2
+            if kick != 0.0:
+                _half_kick(p, kick, v, q, L, F, T, mass)
+                if chain:
+                    _half_kick(p, kick, v, q, L, F, T, mass)
+                    _drift_one(p, dt, x, v, q, L, inertia)
+                    _world_spin(p, q, L, inertia, omega)
+                    d0 = x[p, 0] - reference[p, 0]
+                    d1 = x[p, 1] - reference[p, 1]
+                    d2 = x[p, 2] - reference[p, 2]
+                    farthest = max(farthest, d0 * d0 + d1 * d1 + d2 * d2)
+        moved[lane] = farthest
     return overflow
 
 
@@ -540,10 +564,15 @@ def advance(n_steps, dt, skin, gravity, omega_drum, drum_angle,
     lanes = scratch[0].shape[0]
     pair_bounds, particle_bounds = lane_splits(lanes, x, template, t_sphere, radius, bound, t_link, walls, pairs,
                                                p_count, inc_offset, w_count)
+    moved = np.zeros(lanes)
     for step in range(n_steps):
-        _kick_drift(dt, x, v, q, L, F, T, mass, inertia, omega)
+        if step == 0:  # later steps' stages 1-2 end the step before (evaluate_forces' chain)
+            _kick_drift(dt, x, v, q, L, F, T, mass, inertia, omega)
+            farthest = cells.max_displacement_squared(x, reference)
+        else:
+            farthest = moved.max()
         drum_angle += omega_drum * dt
-        if cells.max_displacement_squared(x, reference) > limit:
+        if farthest > limit:
             new_pairs = cells.build_pairs(x, bound + 0.5 * skin, scratch[0].shape[0])
             p_count, p_geometry, p_spring = remap_slots(pairs, p_count, p_geometry, p_spring, new_pairs, x.shape[0])
             pairs = new_pairs
@@ -562,7 +591,7 @@ def advance(n_steps, dt, skin, gravity, omega_drum, drum_angle,
             bin_centre, bin_radius, t_lipschitz, material, walls,
             pairs, p_count, p_geometry, p_spring, p_cache_pose, p_cache_nodes, p_cache_count,
             inc_offset, inc_index, inc_side, w_count, w_geometry, w_spring, w_cache_pose, w_cache_nodes,
-            w_cache_count, scratch, pair_force, pair_torque, pair_bounds, particle_bounds)
-        _kick(dt, x, v, q, L, F, T, mass)
+            w_cache_count, scratch, pair_force, pair_torque, pair_bounds, particle_bounds,
+            L, reference, moved, 0.5 * dt, step + 1 < n_steps)
     return (drum_angle, pairs, p_count, p_geometry, p_spring, p_cache_pose, p_cache_nodes, p_cache_count,
             inc_offset, inc_index, inc_side, pair_force, pair_torque, rebuilds, overflow)
