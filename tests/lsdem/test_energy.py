@@ -285,6 +285,24 @@ def _same_bits(x, y):
     assert np.array_equal(x.pair_spring, y.pair_spring) and np.array_equal(x.wall_spring, y.wall_spring)
 
 
+def test_calls_of_any_length_give_the_same_bits(templates):
+    """Within a call, a step's kick and drift run in the particle pass of the step before
+    (step.evaluate_forces' chain); a call starts and ends them on its own. The same 2000 steps
+    in one call and in calls of 1 to 7 steps must give the same bits."""
+    law = MaterialLaw(E, NU, 0.3, 0.002, 0.3, 0.3)
+    whole = gas(templates, [1, 0] * 8, 0.02, seed=11, material=law, dt=2e-6)
+    pieces = gas(templates, [1, 0] * 8, 0.02, seed=11, material=law, dt=2e-6)
+    whole.advance(2000)
+    done, chunk = 0, 0
+    while done < 2000:
+        n = min(1 + chunk % 7, 2000 - done)
+        pieces.advance(n)
+        done, chunk = done + n, chunk + 1
+    assert whole.rebuilds > 0 and len(whole.contacts()["i"]) + int(whole.pair_spring.any()) > 0
+    _same_bits(whole, pieces)
+    assert whole.drum_angle == pieces.drum_angle
+
+
 def test_same_state_gives_the_same_bits(determinism_runs):
     run = determinism_runs["a"]
     assert len(run.contacts()["i"]) > 0 or run.rebuilds > 0  # something happened
