@@ -49,8 +49,13 @@ MEASURED = ("measured (2026-12-12, lsdem at d8798aa): Lacey curves 0.063 RMS apa
             "Lacey curves 0.059 RMS apart (final M 0.632 / 0.523, M_r 0.332 / 0.307), repose 43.2 / 42.2 deg; "
             "200 particles cannot resolve 0.05 RMS. Again at 31c1230 (2026-12-13): 0.052 RMS from LIGGGHTS "
             "(final M 0.632 / 0.728, M_r 0.332 / 0.339), inside that scatter (`reference compare --twin`); "
-            "repose +0.78 deg, coordination -1.4 %, kinetic energy +0.3 %. Needs a larger case or an average "
-            "over perturbed runs, not a wider tolerance")
+            "repose +0.78 deg, coordination -1.4 %, kinetic energy +0.3 %. Averaged over perturbed runs "
+            "(2026-12-13, at 6e5f426): a LIGGGHTS twin with dt 1.83e-5 s (2 ranks) is 0.051 RMS from the "
+            "first LIGGGHTS run, as lsdem's twin is 0.059 from lsdem; the four lsdem-LIGGGHTS pairs are 0.052, "
+            "0.056, 0.074 and 0.054 apart, and the mean curves of the two pairs of twins 0.045 (final M 0.577 / "
+            "0.691). Mean squares: lsdem-LIGGGHTS 0.00358 against 0.00304 within an engine, so the part of "
+            "the difference beyond chance is ~0.023 RMS. One run each cannot resolve 0.05 here; the tolerance "
+            "stays")
 
 
 @pytest.mark.parametrize("measure", ["angle of repose", "coordination number", "mean kinetic energy"])
