@@ -37,9 +37,14 @@ SPLIT_COST_REACH = 4.0
 SPLIT_COST_LEVELSET = 1000.0
 """Cost of a level-set pair (wall) in reach, and again of each of its contacts: a narrow phase of
 ~3 us against ~3 ns for the test that finds a pair apart."""
-CACHE_MARGIN = 0.05
+CACHE_MARGIN = 0.02
 """How far (in node-holder equivalent radii) a pair's nodes may move relative to the partner
-before its cached candidate nodes (narrowphase.levelset_pair_cached) are chosen again."""
+before its cached candidate nodes (narrowphase.levelset_pair_cached) are chosen again.
+A wider margin keeps more candidates that are tested every step, a narrower one chooses more
+often (~4 us a choice at 1000 nodes). Bench bed, 1000 nodes, caches carried over rebuilds:
+0.05 tested 35,000 nodes a step for ~15,000 in the band, 0.02 20,000; one thread 6.6-6.7e4
+-> 7.05-7.2e4 particle-steps/s (0.01: 7.0-7.1e4). The flowing ellipsoid drum
+(cases/reference/drum_ellipsoids.toml, 200 bodies at 1000 nodes) gains as much: 6.15e4 -> 6.5-6.8e4."""
 
 
 def empty_wall_cache(particle_count, wall_count):
@@ -59,33 +64,42 @@ def empty_bin_cache(pair_count):
 
 
 @parallel_kernel
-def remap_slots(old_pairs, old_count, old_geometry, old_spring, new_pairs, particle_count):
-    """Contact slots of a rebuilt pair list, carried over from the old one (both sorted).
-
-    Parallel over the new pairs, each looking up its old self among the old pairs of its first
-    member (a merge of the two lists was a fifth of a rebuild); rows past a slot count are zero.
-    """
+def matching_rows(old_pairs, new_pairs, particle_count):
+    """(new pairs,) the row of each new pair in the old list, -1 for a pair new to it (both lists
+    sorted). Parallel over the new pairs, each looking up its old self among the old pairs of its
+    first member (a merge of the two lists was a fifth of a rebuild)."""
     old_start = np.zeros(particle_count + 1, dtype=np.int64)
     for a in range(old_pairs.shape[0]):
         old_start[old_pairs[a, 0] + 1] += 1
     for p in range(particle_count):
         old_start[p + 1] += old_start[p]
-    count = np.empty(new_pairs.shape[0], dtype=np.int64)
-    geometry = np.empty((new_pairs.shape[0], MAX_PATCHES, forces.GEOMETRY))
-    spring = np.empty((new_pairs.shape[0], MAX_PATCHES, 3))
+    row = np.empty(new_pairs.shape[0], dtype=np.int64)
     for b in prange(new_pairs.shape[0]):
         i, j = new_pairs[b, 0], new_pairs[b, 1]
-        kept = 0
+        row[b] = -1
         for a in range(old_start[i], old_start[i + 1]):
             if old_pairs[a, 1] >= j:
                 if old_pairs[a, 1] == j:
-                    kept = old_count[a]
-                    for c in range(kept):
-                        for e in range(forces.GEOMETRY):
-                            geometry[b, c, e] = old_geometry[a, c, e]
-                        for e in range(3):
-                            spring[b, c, e] = old_spring[a, c, e]
+                    row[b] = a
                 break
+    return row
+
+
+@parallel_kernel
+def remap_slots(old_row, old_count, old_geometry, old_spring):
+    """Contact slots of a rebuilt pair list, carried over from the old one (old_row:
+    ``matching_rows``); rows past a slot count are zero."""
+    count = np.empty(old_row.shape[0], dtype=np.int64)
+    geometry = np.empty((old_row.shape[0], MAX_PATCHES, forces.GEOMETRY))
+    spring = np.empty((old_row.shape[0], MAX_PATCHES, 3))
+    for b in prange(old_row.shape[0]):
+        a = old_row[b]
+        kept = old_count[a] if a >= 0 else 0
+        for c in range(kept):
+            for e in range(forces.GEOMETRY):
+                geometry[b, c, e] = old_geometry[a, c, e]
+            for e in range(3):
+                spring[b, c, e] = old_spring[a, c, e]
         count[b] = kept
         for c in range(kept, MAX_PATCHES):
             for e in range(forces.GEOMETRY):
@@ -93,6 +107,31 @@ def remap_slots(old_pairs, old_count, old_geometry, old_spring, new_pairs, parti
             for e in range(3):
                 spring[b, c, e] = 0.0
     return count, geometry, spring
+
+
+@parallel_kernel
+def remap_bin_cache(old_row, old_pose, old_nodes, old_count, any_levelset):
+    """The node caches of a rebuilt pair list: a pair of the old list keeps its own (a cache
+    holds for its pair's relative pose, whichever list the pair is in), a new pair starts empty.
+    Emptied at every rebuild, they were chosen again for every pair in reach: 13 rebuilds in the
+    bench bed's 1000 steps, 18 of its ~24 choices a step. Without a level-set body, no rows
+    (``empty_bin_cache``)."""
+    rows = old_row.shape[0] if any_levelset else 0
+    pose = np.empty((rows, 12))
+    nodes = np.empty((rows, narrowphase.CACHE_NODES), dtype=np.int16)
+    count = np.zeros(rows, dtype=np.int64)
+    for b in prange(rows):
+        a = old_row[b]
+        if a < 0:
+            for e in range(12):
+                pose[b, e] = np.nan
+            continue
+        for e in range(12):
+            pose[b, e] = old_pose[a, e]
+        count[b] = old_count[a]
+        for c in range(max(old_count[a], 0)):
+            nodes[b, c] = old_nodes[a, c]
+    return pose, nodes, count
 
 
 @kernel
@@ -551,8 +590,8 @@ def advance(n_steps, dt, skin, gravity, omega_drum, drum_angle,
     and everything sized by it may be rebuilt, so they are returned:
     (drum_angle, pairs, p_count, p_geometry, p_spring, p_cache_pose, p_cache_nodes,
     p_cache_count, inc_offset, inc_index, inc_side, pair_force, pair_torque, rebuilds, overflow).
-    The node caches of a rebuilt pair list start empty: they only speed up the narrow
-    phase and never change its result.
+    A rebuilt pair list carries its pairs' contact slots and node caches over; the caches only
+    speed up the narrow phase and never change its result.
     """
     rebuilds = 0
     overflow = 0
@@ -574,9 +613,11 @@ def advance(n_steps, dt, skin, gravity, omega_drum, drum_angle,
         drum_angle += omega_drum * dt
         if farthest > limit:
             new_pairs = cells.build_pairs(x, bound + 0.5 * skin, scratch[0].shape[0])
-            p_count, p_geometry, p_spring = remap_slots(pairs, p_count, p_geometry, p_spring, new_pairs, x.shape[0])
+            old_row = matching_rows(pairs, new_pairs, x.shape[0])
+            p_count, p_geometry, p_spring = remap_slots(old_row, p_count, p_geometry, p_spring)
+            p_cache_pose, p_cache_nodes, p_cache_count = remap_bin_cache(old_row, p_cache_pose, p_cache_nodes,
+                                                                         p_cache_count, any_levelset)
             pairs = new_pairs
-            p_cache_pose, p_cache_nodes, p_cache_count = empty_bin_cache(pairs.shape[0] if any_levelset else 0)
             inc_offset, inc_index, inc_side = cells.pair_incidence(pairs, x.shape[0])
             pair_force = np.zeros((pairs.shape[0], 3))
             pair_torque = np.zeros((pairs.shape[0], 2, 3))

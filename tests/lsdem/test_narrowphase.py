@@ -18,7 +18,7 @@ from scipy.spatial.transform import Rotation
 
 import naive
 from lsdem.kernels import levelset as ls_kernel
-from lsdem.kernels import narrowphase, quaternion, walls as wall_kernels
+from lsdem.kernels import narrowphase, quaternion, step as step_kernels, walls as wall_kernels
 from lsdem.simulation import MaterialLaw, Simulation
 from lsdem.state import Particles, State
 from lsdem.templates import TemplateTable
@@ -283,7 +283,7 @@ def test_cached_candidates_give_the_full_result_along_a_trajectory(table, rng, c
     templates, tab = table
     reused = chosen = overflowed = touching = 0
     for tn, tg in ((0, 1), (1, 2), (2, 0), (1, 4), (3, 1), (2, 2)):
-        margin = 0.05 * tab.radius[tn]
+        margin = step_kernels.CACHE_MARGIN * tab.radius[tn]  # the solver's
         cache = (np.full(12, np.nan), np.zeros(capacity, np.int16), np.zeros(1, np.int64))
         reach = tab.bounding_radius[tn] + tab.bounding_radius[tg]
         x_n, q_n, x_g, q_g = random_overlap(rng, tab, tn, tg, 1e-4)
@@ -315,10 +315,9 @@ def test_cached_candidates_give_the_full_result_along_a_trajectory(table, rng, c
 
 def test_cached_candidates_give_the_same_trajectory_as_no_cache(table):
     """A turning drum of concave peanuts and SH bodies: the run with the pair and wall
-    caches kept from step to step and the run that empties them before every step end bit
-    for bit equal."""
+    caches kept from step to step (and carried over when the pair list is rebuilt) and the run
+    that empties them before every step end bit for bit equal."""
     from lsdem import drum, fill
-    from lsdem.kernels import step as step_kernels
     from lsdem.simulation import Walls
 
     templates, tab = table
@@ -358,6 +357,7 @@ def test_cached_candidates_give_the_same_trajectory_as_no_cache(table):
         return sim
 
     kept, emptied = run(False), run(True)
+    assert kept.rebuilds > 0  # the carried caches are tested too
     for name in ("position", "velocity", "quaternion", "angular_momentum", "force", "torque"):
         assert np.array_equal(getattr(kept.state, name), getattr(emptied.state, name)), name
     contacts = kept.contacts()
@@ -372,7 +372,7 @@ def test_cached_wall_candidates_give_the_full_result_along_a_trajectory(table, r
     templates, tab = table
     reused = chosen = touching = 0
     for tn in (0, 1, 2, 3):
-        margin = 0.05 * tab.radius[tn]
+        margin = step_kernels.CACHE_MARGIN * tab.radius[tn]  # the solver's
         bound = tab.bounding_radius[tn]
         cache = (np.full(12, np.nan), np.zeros(narrowphase.CACHE_NODES, np.int16), np.zeros(1, np.int64))
         q = Rotation.random(random_state=rng.integers(2**31)).as_quat(scalar_first=True)
