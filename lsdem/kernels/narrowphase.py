@@ -65,8 +65,8 @@ every node, see the tests):
 3. the solver's ``levelset_pair_cached`` keeps, per pair, the few candidate
    nodes (``select_nodes``) that can reach phi < band while no node moves more
    than a margin relative to the partner, using a Lipschitz bound of the
-   interpolated phi; in a settled bed a pair then tests ~10 of 1000 nodes a
-   step and chooses its candidates again every few hundred steps.
+   interpolated phi; in the bench's turning bed (1000 nodes) a pair in reach then
+   tests ~15 of its 1000 nodes a step and chooses them again every ~40 steps.
 """
 
 import numpy as np
