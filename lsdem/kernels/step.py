@@ -114,7 +114,8 @@ def remap_bin_cache(old_row, old_pose, old_nodes, old_count, any_levelset):
     """The node caches of a rebuilt pair list: a pair of the old list keeps its own (a cache
     holds for its pair's relative pose, whichever list the pair is in), a new pair starts empty.
     Emptied at every rebuild, they were chosen again for every pair in reach: 13 rebuilds in the
-    bench bed's 1000 steps, 18 of its ~24 choices a step. Without a level-set body, no rows
+    bench bed's 1000 steps made 18 of its ~24 choices a step (at a 0.05 margin). Without a
+    level-set body, no rows
     (``empty_bin_cache``)."""
     rows = old_row.shape[0] if any_levelset else 0
     pose = np.empty((rows, 12))
