@@ -110,14 +110,13 @@ def remap_slots(old_row, old_count, old_geometry, old_spring):
 
 
 @parallel_kernel
-def remap_bin_cache(old_row, old_pose, old_nodes, old_count, any_levelset):
+def remap_bin_cache(old_row, old_pose, old_nodes, old_count):
     """The node caches of a rebuilt pair list: a pair of the old list keeps its own (a cache
     holds for its pair's relative pose, whichever list the pair is in), a new pair starts empty.
     Emptied at every rebuild, they were chosen again for every pair in reach: 13 rebuilds in the
-    bench bed's 1000 steps made 18 of its ~24 choices a step (at a 0.05 margin). Without a
-    level-set body, no rows
-    (``empty_bin_cache``)."""
-    rows = old_row.shape[0] if any_levelset else 0
+    bench bed's 1000 steps made 18 of its ~24 choices a step (at a 0.05 margin). Called only
+    with a level-set body: exact spheres keep the empty caches of ``empty_bin_cache(0)``."""
+    rows = old_row.shape[0]
     pose = np.empty((rows, 12))
     nodes = np.empty((rows, narrowphase.CACHE_NODES), dtype=np.int16)
     count = np.zeros(rows, dtype=np.int64)
@@ -616,8 +615,9 @@ def advance(n_steps, dt, skin, gravity, omega_drum, drum_angle,
             new_pairs = cells.build_pairs(x, bound + 0.5 * skin, scratch[0].shape[0])
             old_row = matching_rows(pairs, new_pairs, x.shape[0])
             p_count, p_geometry, p_spring = remap_slots(old_row, p_count, p_geometry, p_spring)
-            p_cache_pose, p_cache_nodes, p_cache_count = remap_bin_cache(old_row, p_cache_pose, p_cache_nodes,
-                                                                         p_cache_count, any_levelset)
+            if any_levelset:
+                p_cache_pose, p_cache_nodes, p_cache_count = remap_bin_cache(old_row, p_cache_pose, p_cache_nodes,
+                                                                             p_cache_count)
             pairs = new_pairs
             inc_offset, inc_index, inc_side = cells.pair_incidence(pairs, x.shape[0])
             pair_force = np.zeros((pairs.shape[0], 3))
