@@ -841,24 +841,3 @@ def hertz_point_contact(delta, e_star, r_star, c, x_n, out_normal, out_point, ou
     out_torque[c, 0] = r1 * out_force[c, 2] - r2 * out_force[c, 1]
     out_torque[c, 1] = r2 * out_force[c, 0] - r0 * out_force[c, 2]
     out_torque[c, 2] = r0 * out_force[c, 1] - r1 * out_force[c, 0]
-
-
-@kernel
-def sphere_sphere(x_n, r_n, x_g, r_g, e_star, r_star, out_delta, out_normal, out_point, out_force, out_torque):
-    """Analytic contact of two exact spheres; the normal points from g to n. Returns 0 or 1."""
-    d0 = x_n[0] - x_g[0]
-    d1 = x_n[1] - x_g[1]
-    d2 = x_n[2] - x_g[2]
-    dist = np.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
-    delta = r_n + r_g - dist
-    if delta <= 0.0 or dist == 0.0:
-        return 0
-    out_delta[0] = delta
-    out_normal[0, 0] = d0 / dist
-    out_normal[0, 1] = d1 / dist
-    out_normal[0, 2] = d2 / dist
-    reach = r_g - 0.5 * delta
-    for e in range(3):
-        out_point[0, e] = x_g[e] + reach * out_normal[0, e]
-    hertz_point_contact(delta, e_star, r_star, 0, x_n, out_normal, out_point, out_force, out_torque)
-    return 1

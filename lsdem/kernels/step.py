@@ -19,7 +19,8 @@ in two parallel regions a step instead of four. A call ends after a stage 6, as 
 A call between kernels passes each array as its fields (a 2-D array is 7 words): a call with
 ~60 arrays cost ~250 ns before any work, which was most of a sphere step (1000 falling spheres:
 1.2 ms a step, 0.13 ms after). So stage 5 tests reach inline (bounding spheres apart, a wall out
-of reach) and calls a kernel only for pairs and walls in reach, pairs of exact spheres a slim one.
+of reach) and calls a kernel only for level-set pairs and walls in reach; exact spheres (pairs and
+walls) are inlined whole (kernels/spheres.py).
 Nothing in the loop depends on the thread count, so the same input gives the
 same bits on any number of threads.
 """
@@ -28,7 +29,7 @@ import numba
 import numpy as np
 from numba import prange
 
-from . import cells, forces, narrowphase, quaternion, walls as wallkernels
+from . import cells, forces, narrowphase, quaternion, spheres, walls as wallkernels
 from ._jit import allocating_kernel, inline_kernel, kernel, parallel_kernel
 
 MAX_PATCHES = narrowphase.MAX_PATCHES
@@ -172,24 +173,6 @@ def _pair_contact(k, tid, pairs, x, v, q, omega, template, mass, inertia, radius
     return deepest, overflow
 
 
-@kernel
-def _sphere_pair_contact(k, tid, pairs, x, v, q, omega, mass, inertia, radius, material, dt,
-                         p_count, p_geometry, p_spring, c_delta, c_normal, c_point, c_force, c_torque,
-                         old_anchor, old_spring, used, accumulate, pair_force, pair_torque):
-    """Pair k of two exact spheres (the fast path, with a third of _pair_contact's arguments:
-    the call itself cost as much as the contact). Returns the overlap (0 apart)."""
-    i = pairs[k, 0]
-    j = pairs[k, 1]
-    r_star = forces_effective(radius[i], radius[j])
-    count = narrowphase.sphere_sphere(x[i], radius[i], x[j], radius[j], material[forces.E_STAR], r_star,
-                                      c_delta[tid], c_normal[tid], c_point[tid], c_force[tid], c_torque[tid])
-    if count == 0 and p_count[k] == 0:  # nothing now or before: force and torques are zero already
-        return 0.0
-    return _respond_pair(k, tid, i, j, i, count, r_star, x, v, q, omega, mass, inertia, radius, material, dt,
-                         p_count, p_geometry, p_spring, c_delta, c_normal, c_point, c_force, c_torque,
-                         old_anchor, old_spring, used, accumulate, pair_force, pair_torque)
-
-
 @inline_kernel
 def _respond_pair(k, tid, n, g, i, count, r_star, x, v, q, omega, mass, inertia, radius, material, dt,
                   p_count, p_geometry, p_spring, c_delta, c_normal, c_point, c_force, c_torque,
@@ -292,18 +275,6 @@ def _wall_force(p, w, tid, omega_drum, x, v, q, omega, template, mass, inertia, 
                   w_count, w_geometry, w_spring, c_delta, c_normal, c_point, c_force, c_torque, old_anchor,
                   old_spring, used, accumulate, wall_omega)
     return overflow
-
-
-@kernel
-def _sphere_wall_force(p, w, tid, omega_drum, x, v, q, omega, mass, inertia, radius, material, walls, dt,
-                       w_count, w_geometry, w_spring, c_delta, c_normal, c_point, c_force, c_torque, old_anchor,
-                       old_spring, used, accumulate, wall_omega):
-    """``_wall_force`` of an exact sphere, with the fast path's few arguments."""
-    count = wallkernels.sphere_wall(walls[w], radius[p], x[p], material[forces.E_STAR], c_delta[tid],
-                                    c_normal[tid], c_point[tid], c_force[tid], c_torque[tid])
-    _respond_wall(p, w, tid, count, omega_drum, x, v, q, omega, mass, inertia, radius, material, walls, dt,
-                  w_count, w_geometry, w_spring, c_delta, c_normal, c_point, c_force, c_torque, old_anchor,
-                  old_spring, used, accumulate, wall_omega)
 
 
 @inline_kernel
@@ -433,9 +404,8 @@ def evaluate_forces(dt, gravity, omega_drum, x, v, q, omega, F, T, template, mas
                 continue
             tid = numba.get_thread_id()
             if t_sphere[template[pairs[k, 0]]] and t_sphere[template[pairs[k, 1]]]:
-                _sphere_pair_contact(k, tid, pairs, x, v, q, omega, mass, inertia, radius, material, dt,
-                                     p_count, p_geometry, p_spring, c_delta, c_normal, c_point, c_force, c_torque,
-                                     old_anchor, old_spring, used, accumulate, pair_force, pair_torque)
+                spheres.sphere_pair(k, pairs, x, v, q, omega, mass, inertia, radius, material, dt, p_count,
+                                    p_geometry, p_spring, pair_force, pair_torque)
                 continue
             deepest, extra = _pair_contact(
                 k, tid, pairs, x, v, q, omega, template, mass, inertia, radius, bound,
@@ -477,19 +447,25 @@ def evaluate_forces(dt, gravity, omega_drum, x, v, q, omega, F, T, template, mas
                     if w_count[p, w] != 0:  # unconditional, it dirtied lines the other thread writes
                         w_count[p, w] = 0  # what a call would leave: no contact, no history
                     continue
-                tid = numba.get_thread_id()
                 if t_sphere[tp]:
-                    _sphere_wall_force(p, w, tid, omega_drum, x, v, q, omega, mass, inertia, radius, material,
-                                       walls, dt, w_count, w_geometry, w_spring, c_delta, c_normal, c_point,
-                                       c_force, c_torque, old_anchor, old_spring, used, accumulate, wall_omega)
-                else:
-                    overflow += _wall_force(
-                        p, w, tid, omega_drum, x, v, q, omega, template, mass, inertia, radius, bound,
-                        t_sphere, nodes, node_normals, t_link, t_bins, bin_nodes, bin_centre, bin_radius, material,
-                        walls, dt, w_count, w_geometry, w_spring, w_cache_pose, w_cache_nodes, w_cache_count,
-                        s_index, s_depth, s_normal, s_point, s_parent, s_label, s_patch, s_deepest, s_fit,
-                        c_delta, c_normal, c_point, c_force, c_torque, old_anchor, old_spring, used, accumulate,
-                        wall_omega)
+                    w0, w1, w2, m0, m1, m2 = spheres.sphere_wall(p, w, walls, omega_drum, x, v, q, omega, mass,
+                                                                 inertia, radius, material, dt, w_count,
+                                                                 w_geometry, w_spring)
+                    f0 += w0
+                    f1 += w1
+                    f2 += w2
+                    t0 += m0
+                    t1 += m1
+                    t2 += m2
+                    continue
+                tid = numba.get_thread_id()
+                overflow += _wall_force(
+                    p, w, tid, omega_drum, x, v, q, omega, template, mass, inertia, radius, bound,
+                    t_sphere, nodes, node_normals, t_link, t_bins, bin_nodes, bin_centre, bin_radius, material,
+                    walls, dt, w_count, w_geometry, w_spring, w_cache_pose, w_cache_nodes, w_cache_count,
+                    s_index, s_depth, s_normal, s_point, s_parent, s_label, s_patch, s_deepest, s_fit,
+                    c_delta, c_normal, c_point, c_force, c_torque, old_anchor, old_spring, used, accumulate,
+                    wall_omega)
                 f0 += accumulate[tid, 0, 0]
                 f1 += accumulate[tid, 0, 1]
                 f2 += accumulate[tid, 0, 2]

@@ -89,14 +89,6 @@ def _sphere_contact(centre, c0, c1, c2, radius, x, e_star, out_delta, out_normal
     return 1
 
 
-@kernel
-def sphere_wall(wall, radius, x, e_star, out_delta, out_normal, out_point, out_force, out_torque):
-    """``wall_contacts`` of an exact sphere (the fast path's few arguments). Returns 0 or 1."""
-    centre, c0, c1, c2 = wall_phi(wall, x[0], x[1], x[2])
-    return _sphere_contact(centre, c0, c1, c2, radius, x, e_star, out_delta, out_normal, out_point, out_force,
-                           out_torque)
-
-
 @inline_kernel
 def _wall_node_hit(k, m, overflow, wall, x, rotation, nodes, band, scratch_index, scratch_depth,
                    scratch_normal, scratch_point):
