@@ -25,7 +25,7 @@ def hertz_elastic(delta, e_star, r_star):
     return 4.0 / 3.0 * e_star * np.sqrt(r_star) * (delta * np.sqrt(delta))  # not ** 1.5: libm's pow
 
 
-@kernel
+@inline_kernel
 def normal_force(delta, v_n, e_star, r_star, m_star, damping_normal):
     """Table 1 normal force (N).
 
@@ -42,7 +42,7 @@ def normal_force(delta, v_n, e_star, r_star, m_star, damping_normal):
     return elastic, total
 
 
-@kernel
+@inline_kernel
 def tangential_force(elastic_normal, delta, s0, s1, s2, v0, v1, v2, n0, n1, n2, dt, poisson_ratio,
                      m_star, friction, damping_tangential):
     """Table 1 tangential force with its spring history.
@@ -104,7 +104,7 @@ def tangential_force(elastic_normal, delta, s0, s1, s2, v0, v1, v2, n0, n1, n2, 
     return f0, f1, f2, s0, s1, s2, False
 
 
-@kernel
+@inline_kernel
 def rolling_torque_magnitude(rolling_friction, radius, normal, relative_spin, spin_inertia, dt):
     """|M_r| = mu_r R_i |F_n| (Table 1 with DESIGN.md's mu_r), against the relative spin.
 

@@ -34,7 +34,11 @@ from ._jit import allocating_kernel, inline_kernel, kernel, parallel_kernel
 
 MAX_PATCHES = narrowphase.MAX_PATCHES
 SPLIT_COST_REACH = 4.0
-"""Cost (in units of a pair whose bounding spheres are apart) of an exact-sphere pair (wall) in reach."""
+"""Cost (in units of a pair whose bounding spheres are apart) of an exact-sphere pair in reach."""
+SPLIT_COST_SPHERE_WALL = 2.0
+"""Cost (in units of a particle's own work: gravity, kicks, drift) of an exact sphere's wall in reach.
+Settled 1000-sphere bed, 2 threads, cycles of each lane's particle block counted: 4.0 gave
+232k / 201k cycles a step (the lane with more walls, fewer particles, finished first), 2.0 212k / 213k."""
 SPLIT_COST_LEVELSET = 1000.0
 """Cost of a level-set pair (wall) in reach, and again of each of its contacts: a narrow phase of
 ~3 us against ~3 ns for the test that finds a pair apart."""
@@ -322,7 +326,7 @@ def particle_costs(x, template, t_sphere, radius, bound, t_link, walls, inc_offs
         total = 1.0 + 0.25 * (inc_offset[p + 1] - inc_offset[p])
         for w in range(walls.shape[0]):
             if not _clear_of_wall(walls, w, t_sphere[tp], x, p, radius, bound, t_link[tp]):
-                total += SPLIT_COST_REACH if t_sphere[tp] else SPLIT_COST_LEVELSET * (1.0 + w_count[p, w])
+                total += SPLIT_COST_SPHERE_WALL if t_sphere[tp] else SPLIT_COST_LEVELSET * (1.0 + w_count[p, w])
         cost[p] = total
 
 
