@@ -105,7 +105,7 @@ def stage_shares(sim, steps, rebuild_rate, repeats=200):
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--particles", type=int, default=300)
-    parser.add_argument("--nodes", default="500,1000")
+    parser.add_argument("--nodes", default="500,1000", help="node counts of the SH bodies, comma-separated (\"\": none)")
     parser.add_argument("--threads", default="1,2")
     parser.add_argument("--settle", type=float, default=0.15)
     parser.add_argument("--steps", type=int, default=1000)
@@ -130,7 +130,7 @@ def main():
           f"({numba.config.THREADING_LAYER}), {args.particles} particles, settle {args.settle} s")
     bodies = [("sphere (fast path)", templates.build_template(sphere(2e-3)))]
     shape = read_anm(ROOT / "cases" / "shapes" / "sphericity" / "S0.80_N10.anm")
-    for nodes in (int(v) for v in args.nodes.split(",")):
+    for nodes in (int(v) for v in args.nodes.split(",") if v.strip()):  # --nodes "": spheres only
         bodies.append((f"SH S0.80 N10, {nodes} nodes", templates.build_template(shape, node_count=nodes)))
     record = {"machine": f"{platform.machine()} {os.cpu_count()} cores, {platform.node()}",
               "date": time.strftime("%Y-%m-%d"), "source": "bench/solver.py", "particles": args.particles,
