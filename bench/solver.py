@@ -31,6 +31,7 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+sys.path.insert(1, str(ROOT / "bench"))
 STATE = ("position", "velocity", "quaternion", "angular_momentum", "force", "torque")
 
 
@@ -102,6 +103,32 @@ def stage_shares(sim, steps, rebuild_rate, repeats=200):
             "broad phase": broad * rebuild_rate, "integration": integration}
 
 
+def machine_speedup(threads, repeats=5):
+    """{threads: speed-up over one thread} of bench/kernels.independent_chains (2000 chains of 2000
+    links, the best of ``repeats``): the ceiling this machine puts on any kernel's thread scaling
+    (on a shared VM two vCPUs may share a core or its caches)."""
+    import numba
+
+    from kernels import independent_chains
+
+    seeds = np.random.default_rng(0).random(2000)
+    independent_chains(seeds, 10)
+    best = {}
+    previous = numba.get_num_threads()
+    try:
+        for t in threads:
+            numba.set_num_threads(min(t, numba.config.NUMBA_NUM_THREADS))
+            times = []
+            for _ in range(repeats):
+                start = time.perf_counter()
+                independent_chains(seeds, 2000)
+                times.append(time.perf_counter() - start)
+            best[t] = min(times)
+    finally:
+        numba.set_num_threads(previous)
+    return {t: best[threads[0]] / best[t] for t in threads}
+
+
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--particles", type=int, default=300)
@@ -135,6 +162,11 @@ def main():
     record = {"machine": f"{platform.machine()} {os.cpu_count()} cores, {platform.node()}",
               "date": time.strftime("%Y-%m-%d"), "source": "bench/solver.py", "particles": args.particles,
               "sphere": {}, "levelset": {}}
+    thread_counts = [int(t) for t in args.threads.split(",")]
+    ceiling = machine_speedup(thread_counts)
+    print("machine ceiling (independent register-only chains, bench/kernels.py): "
+          + ", ".join(f"{t} threads {ceiling[t]:.2f}x" for t in thread_counts))
+    record["machine_speedup"] = {str(t): round(ceiling[t], 3) for t in thread_counts}
     print(f"{'body':<28} {'grid':>12} {'threads':>7} {'particle-steps/s':>17} {'contacts':>8}")
     for name, template in bodies:
         sim, radius = bed(template, args.particles, np.random.default_rng(1))
@@ -144,7 +176,7 @@ def main():
         start_state = {field: getattr(sim.state, field).copy() for field in STATE}
         start_contacts = {field: array.copy() for field, array in sim.contact_arrays().items()}
         start_angle = sim.drum_angle
-        for threads in (int(v) for v in args.threads.split(",")):
+        for threads in thread_counts:
             numba.set_num_threads(min(threads, numba.config.NUMBA_NUM_THREADS))
             best = np.inf
             for _ in range(max(args.repeats, 1)):
