@@ -41,6 +41,20 @@ def _matches(old_count, a0, a1, a2, o0, o1, o2, match):
 
 
 @inline_kernel
+def _elastic_at(delta, e_star, r_star, n0, n1, n2, p0, p1, p2, x0, x1, x2):
+    """Table 1's elastic force along (n0, n1, n2) at the point p, and its lever arm and torque about
+    the centre x: (force (3), arm (3), torque (3)), as narrowphase.hertz_point_contact computes them."""
+    hertz = laws.hertz_elastic(delta, e_star, r_star)
+    c0 = hertz * n0
+    c1 = hertz * n1
+    c2 = hertz * n2
+    r0 = p0 - x0
+    r1 = p1 - x1
+    r2 = p2 - x2
+    return c0, c1, c2, r0, r1, r2, r1 * c2 - r2 * c1, r2 * c0 - r0 * c2, r0 * c1 - r1 * c0
+
+
+@inline_kernel
 def _law(delta, n0, n1, n2, vr0, vr1, vr2, s0, s1, s2, r_star, m_star, material, dt):
     """Table 1 at one point: (F_n, scale of the elastic force, tangential force (3), spring (3))."""
     vn = vr0 * n0 + vr1 * n1 + vr2 * n2
@@ -86,16 +100,8 @@ def sphere_pair(k, pairs, x, v, q, omega, mass, inertia, radius, material, dt, p
     p0 = x[j, 0] + reach * n0
     p1 = x[j, 1] + reach * n1
     p2 = x[j, 2] + reach * n2
-    hertz = laws.hertz_elastic(delta, material[E_STAR], r_star)
-    c0 = hertz * n0
-    c1 = hertz * n1
-    c2 = hertz * n2
-    rn0 = p0 - x[i, 0]
-    rn1 = p1 - x[i, 1]
-    rn2 = p2 - x[i, 2]
-    ct0 = rn1 * c2 - rn2 * c1
-    ct1 = rn2 * c0 - rn0 * c2
-    ct2 = rn0 * c1 - rn1 * c0
+    c0, c1, c2, rn0, rn1, rn2, ct0, ct1, ct2 = _elastic_at(delta, material[E_STAR], r_star, n0, n1, n2, p0, p1, p2,
+                                                           x[i, 0], x[i, 1], x[i, 2])
     rg0 = p0 - x[j, 0]
     rg1 = p1 - x[j, 1]
     rg2 = p2 - x[j, 2]
@@ -179,16 +185,8 @@ def sphere_wall(p, w, walls, omega_drum, x, v, q, omega, mass, inertia, radius, 
     p0 = x[p, 0] - reach * c0
     p1 = x[p, 1] - reach * c1
     p2 = x[p, 2] - reach * c2
-    hertz = laws.hertz_elastic(delta, material[E_STAR], r)
-    e0 = hertz * c0
-    e1 = hertz * c1
-    e2 = hertz * c2
-    rn0 = p0 - x[p, 0]
-    rn1 = p1 - x[p, 1]
-    rn2 = p2 - x[p, 2]
-    ct0 = rn1 * e2 - rn2 * e1
-    ct1 = rn2 * e0 - rn0 * e2
-    ct2 = rn0 * e1 - rn1 * e0
+    e0, e1, e2, rn0, rn1, rn2, ct0, ct1, ct2 = _elastic_at(delta, material[E_STAR], r, c0, c1, c2, p0, p1, p2,
+                                                           x[p, 0], x[p, 1], x[p, 2])
     # the anchor in the particle's frame, about its own centre
     a0, a1, a2 = quaternion._rotate(q[p, 0], -q[p, 1], -q[p, 2], -q[p, 3], rn0, rn1, rn2)
     s0 = s1 = s2 = 0.0
