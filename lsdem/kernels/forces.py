@@ -19,6 +19,20 @@ GEOMETRY = 9  # delta, F_n, n0, n1, n2, a0, a1, a2, holder
 E_STAR, POISSON, FRICTION, ROLLING, DAMP_N, DAMP_T = 0, 1, 2, 3, 4, 5
 
 
+@inline_kernel
+def harmonic(a, b):
+    """a b / (a + b) of two finite values: R* and m* of a particle pair (laws.effective also
+    takes a wall's inf)."""
+    return a * b / (a + b)
+
+
+@inline_kernel
+def least_moment(inertia, p):
+    """Particle p's smallest principal moment (kg m^2) of inertia (N, 3): the spin inertia of
+    rolling friction. Written out: ndarray.min() allocates, which a ``kernel`` may not."""
+    return min(inertia[p, 0], inertia[p, 1], inertia[p, 2])
+
+
 @kernel
 def cross(a0, a1, a2, b0, b1, b2):
     return a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0

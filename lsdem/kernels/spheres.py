@@ -17,17 +17,7 @@ import numpy as np
 
 from . import laws, quaternion, walls as wallkernels
 from ._jit import inline_kernel
-from .forces import DAMP_N, DAMP_T, E_STAR, FRICTION, POISSON, ROLLING, cross
-
-
-@inline_kernel
-def _harmonic(a, b):
-    return a * b / (a + b)
-
-
-@inline_kernel
-def _least_moment(inertia, p):
-    return min(inertia[p, 0], inertia[p, 1], inertia[p, 2])
+from .forces import DAMP_N, DAMP_T, E_STAR, FRICTION, POISSON, ROLLING, cross, harmonic, least_moment
 
 
 @inline_kernel
@@ -90,9 +80,9 @@ def sphere_pair(k, pairs, x, v, q, omega, mass, inertia, radius, material, dt, p
                 pair_torque[k, 0, e] = 0.0
                 pair_torque[k, 1, e] = 0.0
         return
-    r_star = _harmonic(r_n, r_g)
-    m_star = _harmonic(mass[i], mass[j])
-    spin_inertia = _harmonic(_least_moment(inertia, i), _least_moment(inertia, j))
+    r_star = harmonic(r_n, r_g)
+    m_star = harmonic(mass[i], mass[j])
+    spin_inertia = harmonic(least_moment(inertia, i), least_moment(inertia, j))
     n0 = d0 / dist
     n1 = d1 / dist
     n2 = d2 / dist
@@ -212,7 +202,7 @@ def sphere_wall(p, w, walls, omega_drum, x, v, q, omega, mass, inertia, radius, 
     o2 = omega[p, 2] - wz
     spin = np.sqrt(o0 * o0 + o1 * o1 + o2 * o2)
     if spin > 0.0 and material[ROLLING] > 0.0:
-        mn = laws.rolling_torque_magnitude(material[ROLLING], r, fn, spin, _least_moment(inertia, p), dt) / spin
+        mn = laws.rolling_torque_magnitude(material[ROLLING], r, fn, spin, least_moment(inertia, p), dt) / spin
         torque0 -= mn * o0
         torque1 -= mn * o1
         torque2 -= mn * o2

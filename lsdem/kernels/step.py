@@ -37,8 +37,9 @@ SPLIT_COST_REACH = 4.0
 """Cost (in units of a pair whose bounding spheres are apart) of an exact-sphere pair in reach."""
 SPLIT_COST_SPHERE_WALL = 2.0
 """Cost (in units of a particle's own work: gravity, kicks, drift) of an exact sphere's wall in reach.
-Settled 1000-sphere bed, 2 threads, cycles of each lane's particle block counted: 4.0 gave
-232k / 201k cycles a step (the lane with more walls, fewer particles, finished first), 2.0 212k / 213k."""
+Settled 1000-sphere bed cut into 2 lanes, the cycles of each lane's particle block counted (on one
+thread): 4.0 gave 232k / 201k a step (the lane with more walls and fewer particles was the short
+one), 2.0 212k / 213k."""
 SPLIT_COST_LEVELSET = 1000.0
 """Cost of a level-set pair (wall) in reach, and again of each of its contacts: a narrow phase of
 ~3 us against ~3 ns for the test that finds a pair apart."""
@@ -159,7 +160,7 @@ def _pair_contact(k, tid, pairs, x, v, q, omega, template, mass, inertia, radius
         n, g = j, i
     tn = template[n]
     tg = template[g]
-    r_star = forces_effective(radius[n], radius[g])
+    r_star = forces.harmonic(radius[n], radius[g])
     count, overflow = narrowphase.levelset_pair_cached(
         nodes, node_normals, t_bins[tn], t_bins[tn + 1], bin_axis, bin_angle, bin_nodes, bin_centre, bin_radius,
         t_link[tn], x[n], q[n], bound[n], CACHE_MARGIN * radius[n], material[forces.E_STAR], r_star,
@@ -187,8 +188,8 @@ def _respond_pair(k, tid, n, g, i, count, r_star, x, v, q, omega, mass, inertia,
     for r in range(3):
         for e in range(3):
             acc[r, e] = 0.0
-    m_star = forces_effective(mass[n], mass[g])
-    spin = forces_effective(_least_moment(inertia, n), _least_moment(inertia, g))
+    m_star = forces.harmonic(mass[n], mass[g])
+    spin = forces.harmonic(forces.least_moment(inertia, n), forces.least_moment(inertia, g))
     match = 0.5 * min(radius[n], radius[g])
     deepest = forces.respond(count, c_delta[tid], c_normal[tid], c_point[tid], c_force[tid], c_torque[tid],
                              x[n], v[n], omega[n], radius[n], x[g], v[g], omega[g], radius[g], False,
@@ -205,18 +206,6 @@ def _respond_pair(k, tid, n, g, i, count, r_star, x, v, q, omega, mass, inertia,
         pair_torque[k, 0, e] = acc[1, e] if n == i else acc[2, e]
         pair_torque[k, 1, e] = acc[2, e] if n == i else acc[1, e]
     return deepest
-
-
-@inline_kernel
-def _least_moment(inertia, p):
-    """Particle p's smallest principal moment (kg m^2): the spin inertia of rolling friction.
-    Written out: ndarray.min() allocates, which a ``kernel`` may not."""
-    return min(inertia[p, 0], inertia[p, 1], inertia[p, 2])
-
-
-@kernel
-def forces_effective(a, b):
-    return a * b / (a + b)
 
 
 @inline_kernel
@@ -301,7 +290,7 @@ def _respond_wall(p, w, tid, count, omega_drum, x, v, q, omega, mass, inertia, r
                    x[p], v[p], omega[p], radius[p], x[p], v[p], w_axis, np.inf, True,
                    q[p], w_count[p, w], w_geometry[p, w], w_spring[p, w],
                    old_anchor[tid], old_spring[tid], used[tid], 0.5 * radius[p],
-                   radius[p], mass[p], _least_moment(inertia, p), material, dt, acc)
+                   radius[p], mass[p], forces.least_moment(inertia, p), material, dt, acc)
     w_count[p, w] = count
 
 
@@ -406,11 +395,11 @@ def evaluate_forces(dt, gravity, omega_drum, x, v, q, omega, F, T, template, mas
             if _pairs_apart(k, pairs, x, bound):
                 _clear_pair(k, p_count, pair_force, pair_torque)
                 continue
-            tid = numba.get_thread_id()
             if t_sphere[template[pairs[k, 0]]] and t_sphere[template[pairs[k, 1]]]:
                 spheres.sphere_pair(k, pairs, x, v, q, omega, mass, inertia, radius, material, dt, p_count,
                                     p_geometry, p_spring, pair_force, pair_torque)
                 continue
+            tid = numba.get_thread_id()
             deepest, extra = _pair_contact(
                 k, tid, pairs, x, v, q, omega, template, mass, inertia, radius, bound,
                 t_sphere, t_radius, t_grid_offset, t_dims, t_origin, t_spacing, grid_values,
