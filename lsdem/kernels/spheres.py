@@ -7,7 +7,7 @@ state arrays: no array views and no scratch rows, so these functions are inlined
 force pass (step.evaluate_forces) instead of being called. The call they replace passed ~25
 arrays field by field and the law read its contact back from scratch: in the settled 1000-sphere
 bed of bench/reference.py's fill (~2000 pair and 300 wall contacts) forces took 0.85 ms a step on
-one thread, 0.56 ms now.
+one thread, 0.53 ms after (0.49 ms with the laws inlined, laws.py).
 
 A sphere pair or sphere-wall contact has at most one slot; its history is matched by anchor
 like every contact (forces' module docstring), so both paths keep the same physics.
