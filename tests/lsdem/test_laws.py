@@ -90,13 +90,18 @@ def test_normal_force_matches_naive(delta, v_n, e_star, r_star, m_star, c_n):
 # tangential force
 # ---------------------------------------------------------------------------------------------
 
-def test_delta_t_max_formula():
-    # sliding limit: the spring is held at mu (2 - nu) / (2 (1 - nu)) delta
+@pytest.mark.parametrize("nu, ratio", [(0.3, 1.7 / 1.4), (0.0, 1.0), (0.25, 1.75 / 1.5), (0.5, 1.5)])
+def test_delta_t_max_by_hand(nu, ratio):
+    """Sliding holds the spring at delta_t,max = mu (2 - nu) / (2 (1 - nu)) delta, here
+    (2 - nu) / (2 (1 - nu)) worked out by hand: 1.7 / 1.4 at nu = 0.3, 1 at nu = 0, 1.5 at 0.5."""
     fe = 4.0 / 3.0 * 1e-3
-    _, spring, sliding = tangential(fe, DELTA, (1.0, 0.0, 0.0), (0, 0, 0), (0, 0, 1))
+    _, spring, sliding = tangential(fe, DELTA, (1.0, 0.0, 0.0), (0, 0, 0), (0, 0, 1), nu=nu)
     assert sliding
-    assert np.linalg.norm(spring) == pytest.approx(MU * (2 - NU) / (2 * (1 - NU)) * DELTA, rel=1e-13)
-    assert MU * (2 - NU) / (2 * (1 - NU)) == pytest.approx(0.3 * 1.7 / 1.4)
+    assert spring == pytest.approx([MU * ratio * DELTA, 0.0, 0.0], rel=1e-13, abs=1e-25)
+    # a spring just short of delta_t,max still sticks, one just beyond it slides
+    below = tangential(fe, DELTA, ((1 - 1e-9) * MU * ratio * DELTA, 0.0, 0.0), (0, 0, 0), (0, 0, 1), nu=nu)
+    above = tangential(fe, DELTA, ((1 + 1e-9) * MU * ratio * DELTA, 0.0, 0.0), (0, 0, 0), (0, 0, 1), nu=nu)
+    assert not below[2] and above[2]
 
 
 def test_mindlin_elastic_tangential_force_by_hand():
@@ -196,12 +201,25 @@ def test_rolling_torque_magnitude_mu_r_r_fn():
     assert laws.rolling_torque_magnitude(0.002, 2e-3, -0.5, 10.0, 1e-9, 1e-6) == pytest.approx(2e-6, rel=1e-14)
 
 
-def test_rolling_torque_cap_cannot_reverse_spin_in_one_step():
+def test_rolling_torque_cap_by_hand():
     # cap I |omega| / dt = 1e-12 * 1e-3 / 1e-6 = 1e-9 N m < 2e-6 N m
-    torque = laws.rolling_torque_magnitude(0.002, 2e-3, 0.5, 1e-3, 1e-12, 1e-6)
-    assert torque == pytest.approx(1e-9, rel=1e-14)
-    # applying the capped torque for dt stops the spin at most, never reverses it
-    assert 1e-3 - torque * 1e-6 / 1e-12 >= -1e-18
+    assert laws.rolling_torque_magnitude(0.002, 2e-3, 0.5, 1e-3, 1e-12, 1e-6) == pytest.approx(1e-9, rel=1e-14)
+
+
+@settings(max_examples=300, deadline=None)
+@given(mu_r=st.floats(1e-4, 0.1), radius=st.floats(1e-4, 1e-2), normal=st.floats(-10.0, 10.0),
+       spin=st.floats(1e-6, 1e3), inertia=st.floats(1e-14, 1e-8), dt=st.floats(1e-7, 1e-4))
+def test_rolling_torque_never_reverses_the_spin_in_one_step(mu_r, radius, normal, spin, inertia, dt):
+    """One explicit step under the returned torque leaves the spin at zero or on its side, and
+    the torque is Table 1's mu_r R |F_n| whenever that does not reverse the spin."""
+    torque = laws.rolling_torque_magnitude(mu_r, radius, normal, spin, inertia, dt)
+    after = spin - torque * dt / inertia
+    assert torque >= 0.0
+    assert after >= -1e-12 * spin
+    if mu_r * radius * abs(normal) * dt / inertia < spin * (1 - 1e-12):
+        assert torque == pytest.approx(mu_r * radius * abs(normal), rel=1e-14)
+    else:  # the cap: the step stops the relative spin
+        assert after == pytest.approx(0.0, abs=1e-12 * spin)
 
 
 def test_effective_radius_and_mass():
