@@ -19,7 +19,7 @@ def _drop_stale_cache():
 
     numba keys a cached function on its own file only: step.py's compiled
     ``advance`` keeps the old narrow phase inlined after narrowphase.py
-    changes (seen: a stale cache silently ran the previous contact code).
+    changes (a stale cache would silently run the previous contact code).
     A hash of every kernel source is kept beside the cache; a mismatch
     clears the cache so everything recompiles together.
     """
@@ -60,10 +60,9 @@ def kernel(function):
 
     With NRT every array argument of a call, and every view such as ``x[i]``, is an atomic
     increment and decrement of the array's reference count: ~12 ns per array, so a pair's
-    chain of calls with ~150 array arguments cost ~1 us, and two
-    threads that count references to the same arrays fight over those cache lines. Measured
-    on the bench bed (bench/solver.py, 1000 nodes): 6.7 -> 5.0 ms a step on one thread. Such
-    a kernel cannot create arrays (numba says "Only accept returning of array passed into the
+    chain of calls with ~150 array arguments would cost ~1 us, and two threads that count
+    references to the same arrays would fight over those cache lines. Such a kernel cannot
+    create arrays (numba says "Only accept returning of array passed into the
     function as argument"): scratch comes from the caller, and kernels that allocate are
     ``allocating_kernel``s.
     """

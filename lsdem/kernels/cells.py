@@ -68,7 +68,7 @@ def _partners(i, position, reach, coords, dims, start, members, blocks, lane, m,
             for dz in range(max(cz - 1, 0), min(cz + 2, dims[2])):
                 c = (dx * dims[1] + dy) * dims[2] + dz
                 # a cell's members are ascending: skip those <= i in one run (a test per
-                # member mispredicted half the time, ~0.4 us per particle)
+                # member would mispredict half the time)
                 first = start[c]
                 while first < start[c + 1] and members[first] <= i:
                     first += 1
@@ -86,7 +86,7 @@ def _partners(i, position, reach, coords, dims, start, members, blocks, lane, m,
     if m > capacity:
         return m
     # partners come cell by cell; sort them so the list is canonical (an insertion sort in
-    # place: a handful each, and np.sort's copy per particle was a third of the build)
+    # place: a handful each, where np.sort would copy them for every particle)
     for a in range(first_m + 1, m):
         j = blocks[lane, a, 1]
         b = a
@@ -103,7 +103,7 @@ def build_pairs(position, reach, lanes):
 
     position (N, 3) m; reach (N,) m; lanes: how many contiguous ranges of particles to list
     in parallel, one per thread, each into its own block. The blocks are joined in order, so
-    the list does not depend on lanes. (Serial, the rebuild was a third of a falling fill's
+    the list does not depend on lanes. (A serial build would be a third of a falling fill's
     step on 2 threads.) Cells are 2 max(reach) wide, so only the 27 neighbouring cells can
     hold a partner.
     """

@@ -45,9 +45,9 @@ Measured on level-set spheres (tests/lsdem/test_impact.py): restitution within
 0.1 % and contact duration within 0.25 % of the Table 1 ODE at 500, 1000 and
 2000 nodes in every pose, pairs and walls; a sphere's force tilts by at most
 0.14 deg from the line of centres; rolling decelerates at the rolling-friction
-rate (the node polytope's own rolling resistance is gone). The price: ~15-25
-nodes of a contact are sampled tricubically and fitted each step, about 2 x
-the cost per contact of a law on the penetrating nodes alone (bench/solver.py).
+rate (no rolling resistance from the node polytope). The price: ~15-25 nodes
+of a contact are sampled tricubically and fitted each step, about half of a
+pair's narrow phase at 1000 nodes (bench/RESULTS.md).
 
 Which body holds the grid: a sphere's level set is exact (|x - c| - R), so a
 sphere is the grid holder whenever one body is a sphere; otherwise the body
@@ -282,9 +282,9 @@ def fitted_contacts(m, count, label, node_index, depth, gradients, points, band,
                 deepest = a
         if depth[deepest] >= between_nodes:
             continue  # delta is at most -d_max + h^2 / (2 R*) (the ceiling below): no contact
-        # the window: nodes less than ``band`` shallower than the deepest (or than phi = 0 before
-        # any node is inside: every node of the window is then recorded), weight y^2 with
-        # y = band - (phi - top) (band at the deepest node, 0 at the window's edge)
+        # the window: nodes less than WINDOW band shallower than the deepest (or than phi = 0
+        # before any node is inside: every node of the window is then recorded), weight y^3 with
+        # y = WINDOW band - (phi - top) (WINDOW band at the deepest node, 0 at the window's edge)
         touching = depth[deepest] < 0.0
         top = depth[deepest] if touching else 0.0
         weight = n0 = n1 = n2 = r0 = r1 = r2 = lift = 0.0

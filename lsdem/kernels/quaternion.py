@@ -66,8 +66,8 @@ def _rotate_about_body_axis(q, L, axis, angle):
     """
     c = np.cos(0.5 * angle)
     s = np.sin(0.5 * angle)
-    # the whole angle's by the double-angle formulas: sin and cos were 10 libm calls a
-    # particle-step (8 % of a 1000-sphere drum's time), and these agree with them to round-off
+    # the whole angle's by the double-angle formulas: one sin and cos per turn instead of two,
+    # agreeing with them to round-off
     ca = c * c - s * s
     sa = 2.0 * s * c
     w, x, y, z = q[0], q[1], q[2], q[3]

@@ -4,10 +4,9 @@ The analytic contact (the point midway in the overlap, the Hertz force of Table 
 centres or along the wall normal) and forces.respond's law with at most one old and one new slot,
 with the same arithmetic (tests/lsdem/test_spheres.py: the same bits), but read straight from the
 state arrays: no array views and no scratch rows, so these functions are inlined in the parallel
-force pass (step.evaluate_forces) instead of being called. The call they replace passed ~25
-arrays field by field and the law read its contact back from scratch: in the settled 1000-sphere
-bed of bench/reference.py's fill (~2000 pair and 300 wall contacts) forces took 0.85 ms a step on
-one thread, 0.53 ms after (0.49 ms with the laws inlined, laws.py).
+force pass (step.evaluate_forces) instead of being called: a call would pass ~25 arrays field
+by field and the law would read its contact back from scratch, costing about as much again as the
+contact's own arithmetic (bench/RESULTS.md).
 
 A sphere pair or sphere-wall contact has at most one slot; its history is matched by anchor
 like every contact (forces' module docstring), so both paths keep the same physics.

@@ -15,12 +15,14 @@ Loop order of one step (HOOMD-style, documented so checkpoints can resume it):
  6. half kick with the new forces.
 Stages 1-2 of every step but a call's first run in the particle pass of stage 5 of the step
 before, right after that particle's stage 6 (evaluate_forces' ``chain``): the same arithmetic
-in two parallel regions a step instead of four. A call ends after a stage 6, as it always did.
+in two parallel regions a step instead of four. A call ends after a stage 6, so between calls
+(frames, checkpoints) positions and velocities belong to the same time, and how the steps are
+split into calls never changes a result (tests/lsdem/test_energy.py).
 A call between kernels passes each array as its fields (a 2-D array is 7 words): a call with
-~60 arrays cost ~250 ns before any work, which was most of a sphere step (1000 falling spheres:
-1.2 ms a step, 0.13 ms after). So stage 5 tests reach inline (bounding spheres apart, a wall out
-of reach) and calls a kernel only for level-set pairs and walls in reach; exact spheres (pairs and
-walls) are inlined whole (kernels/spheres.py).
+~60 arrays costs ~250 ns before any work, more than the whole contact of two exact spheres. So
+stage 5 tests reach inline (bounding spheres apart, a wall out of reach) and calls a kernel only
+for level-set pairs and walls in reach; exact spheres (pairs and walls) are inlined whole
+(kernels/spheres.py).
 Nothing in the loop depends on the thread count, so the same input gives the
 same bits on any number of threads.
 """
@@ -37,9 +39,8 @@ SPLIT_COST_REACH = 4.0
 """Cost (in units of a pair whose bounding spheres are apart) of an exact-sphere pair in reach."""
 SPLIT_COST_SPHERE_WALL = 2.0
 """Cost (in units of a particle's own work: gravity, kicks, drift) of an exact sphere's wall in reach.
-Settled 1000-sphere bed cut into 2 lanes, the cycles of each lane's particle block counted (on one
-thread): 4.0 gave 232k / 201k a step (the lane with more walls and fewer particles was the short
-one), 2.0 212k / 213k."""
+The value that balances the two lanes' particle blocks of a settled 1000-sphere bed (cycles per
+lane counted on one thread; a larger weight leaves the lane with more walls short)."""
 SPLIT_COST_LEVELSET = 1000.0
 """Cost of a level-set pair (wall) in reach, and again of each of its contacts: a narrow phase of
 ~3 us against ~3 ns for the test that finds a pair apart."""
@@ -47,10 +48,9 @@ CACHE_MARGIN = 0.02
 """How far (in node-holder equivalent radii) a pair's nodes may move relative to the partner
 before its cached candidate nodes (narrowphase.levelset_pair_cached) are chosen again.
 A wider margin keeps more candidates that are tested every step, a narrower one chooses more
-often (~4 us a choice at 1000 nodes). Bench bed, 1000 nodes, caches carried over rebuilds:
-0.05 tested 35,000 nodes a step for ~15,000 in the band, 0.02 20,000; one thread 6.6-6.7e4
--> 7.05-7.2e4 particle-steps/s (0.01: 7.0-7.1e4). The flowing ellipsoid drum
-(cases/reference/drum_ellipsoids.toml, 200 bodies at 1000 nodes) gains as much: 6.15e4 -> 6.5-6.8e4."""
+often (~4 us a choice at 1000 nodes). At 0.02 the bench bed (bench/solver.py, 1000 nodes)
+tests ~20,000 nodes a step for ~15,000 in the band, and a pair chooses again every ~40 steps;
+it was the fastest of 0.01, 0.02 and 0.05 there (bench/RESULTS.md)."""
 
 
 def empty_wall_cache(particle_count, wall_count):
@@ -73,7 +73,7 @@ def empty_bin_cache(pair_count):
 def matching_rows(old_pairs, new_pairs, particle_count):
     """(new pairs,) the row of each new pair in the old list, -1 for a pair new to it (both lists
     sorted). Parallel over the new pairs, each looking up its old self among the old pairs of its
-    first member (a merge of the two lists was a fifth of a rebuild)."""
+    first member (a serial merge of the two lists would be a fifth of a rebuild)."""
     old_start = np.zeros(particle_count + 1, dtype=np.int64)
     for a in range(old_pairs.shape[0]):
         old_start[old_pairs[a, 0] + 1] += 1
@@ -119,9 +119,9 @@ def remap_slots(old_row, old_count, old_geometry, old_spring):
 def remap_bin_cache(old_row, old_pose, old_nodes, old_count):
     """The node caches of a rebuilt pair list: a pair of the old list keeps its own (a cache
     holds for its pair's relative pose, whichever list the pair is in), a new pair starts empty.
-    Emptied at every rebuild, they were chosen again for every pair in reach: 13 rebuilds in the
-    bench bed's 1000 steps made 18 of its ~24 choices a step (at a 0.05 margin). Called only
-    with a level-set body: exact spheres keep the empty caches of ``empty_bin_cache(0)``."""
+    Emptied caches would be chosen again for every pair in reach at every rebuild (13 in the
+    bench bed's 1000 steps): most choices would then be forced by rebuilds. Called only with a
+    level-set body: exact spheres keep the empty caches of ``empty_bin_cache(0)``."""
     rows = old_row.shape[0]
     pose = np.empty((rows, 12))
     nodes = np.empty((rows, narrowphase.CACHE_NODES), dtype=np.int16)
@@ -224,9 +224,8 @@ def _pairs_apart(k, pairs, x, bound):
 @inline_kernel
 def _clear_pair(k, p_count, pair_force, pair_torque):
     """No contact and no history for pair k. A pair with no slots has zero force and torques
-    already (a rebuilt list starts them at zero), and writing them again dirtied cache lines that
-    the other thread was writing (false sharing): 0.29 -> 0.25 ms for the 1000-sphere bed's
-    forces on 2 threads."""
+    already (a rebuilt list starts them at zero), so nothing is written: the stores would dirty
+    cache lines that the other thread is writing (false sharing)."""
     if p_count[k] == 0:
         return
     p_count[k] = 0
@@ -325,10 +324,9 @@ def lane_split(cost, bounds):
     cost (rows,): lane l does rows bounds[l] to bounds[l + 1].
 
     Contiguous, not dealt round the lanes in short runs: each thread then writes its own part of
-    the per-pair (per-particle) results, and neighbouring rows were on other cores all the time
-    (1000-sphere bed on 2 threads: forces 0.21-0.28 ms dealt in runs of 8, 0.18-0.20 in blocks).
-    Blocks of equal length would give one of 2 threads most of an SH bed's contacts, so they are
-    cut by cost. Which rows a lane does never changes a result."""
+    the per-pair (per-particle) results, where dealt runs put neighbouring rows on the other core
+    all the time. Blocks of equal length would give one of 2 threads most of an SH bed's contacts,
+    so they are cut by cost. Which rows a lane does never changes a result."""
     lanes = bounds.shape[0] - 1
     total = 0.0
     for r in range(cost.shape[0]):
