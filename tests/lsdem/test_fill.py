@@ -28,8 +28,10 @@ def test_shape_fill_places_bodies_apart_inside_the_drum(sh_template):
     for world in nodes:
         assert np.all(np.hypot(world[:, 0], world[:, 1]) < radius)
         assert np.all(np.abs(world[:, 2]) < 0.5 * length)
-    # no node of one body inside another (checked with the grid of the other, in its own frame)
-    worst = np.inf
+    # no node of one body within the fill's clearance (gap 0.05 equivalent radii) of another,
+    # checked with the grid of the other in its own frame
+    clearance = 0.05 * sh_template.equivalent_radius
+    worst, checked = np.inf, 0
     for a in range(count):
         for b in range(count):
             if a == b or np.linalg.norm(x[a] - x[b]) > 2 * sh_template.bounding_radius:
@@ -38,8 +40,12 @@ def test_shape_fill_places_bodies_apart_inside_the_drum(sh_template):
             phi, _ = sh_template.grid.interpolate(rotate(conj, nodes[a] - x[b]))
             inside_grid = ~np.isnan(phi)  # NaN: outside b's grid box, so outside b
             if inside_grid.any():
+                checked += 1
                 worst = min(worst, phi[inside_grid].min())
-    assert worst > 0.0
+    # the check saw close pairs: most bodies have a neighbour whose grid box holds some of their
+    # nodes, and the closest pair is within twice the clearance (a dense bed, not a sparse one)
+    assert checked >= count, f"only {checked} ordered pairs near each other"
+    assert clearance * (1 - 1e-9) <= worst < 2 * clearance
     # highest sites first: the bed starts in the upper part of the drum
     assert np.mean(x[:, 1]) > 0.0
 
