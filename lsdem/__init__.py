@@ -2,14 +2,13 @@
 
 Importing the package (and its kernels) pins numba's threading layer to
 OpenMP (unless the user chose a layer through NUMBA_THREADING_LAYER): with Debian's libtbb, numba's
-default TBB layer leaked ~7 kB and slowed every later parallel call, so a run
-got slower by the step (13 us to 565 us per call within 12,000 calls).
+default TBB layer leaks ~7 kB and slows every later parallel call, so a run
+gets slower by the step (13 us to 565 us per call within 12,000 calls).
 
 OpenMP threads spin briefly between the parallel regions of a step and then
 sleep (GOMP_SPINCOUNT = 30000, unless OMP_WAIT_POLICY or GOMP_SPINCOUNT are
-set): measured for 400 spheres on 2 cores, 469 us per step against 1009 us
-with passive waiting (slower than one thread) and 376 us with pure spinning,
-which starves other work on a loaded 2-core machine.
+set): with passive waiting 2 threads are slower than one, and pure spinning
+starves other work on a loaded 2-core machine (bench/RESULTS.md).
 """
 
 import os

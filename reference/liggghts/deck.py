@@ -142,8 +142,9 @@ def _script(case, packing, v, steps, low, high, drum, r_min, out, fits=None):
         f"region domain block {low[0]:.12g} {high[0]:.12g} {low[1]:.12g} {high[1]:.12g} {low[2]:.12g} {high[2]:.12g} "
         "units box\ncreate_box 2 domain",
         # 0.1 of the particle's (not a clump member's) equivalent diameter: a member-sized skin
-        # made LIGGGHTS rebuild its particle and mesh neighbour lists every few steps (measured:
-        # 37 steps/s for 200 ellipsoid clumps of 20 spheres in a turning drum)
+        # makes LIGGGHTS rebuild its particle and mesh neighbour lists every few steps (37 steps/s
+        # for 200 ellipsoid clumps of 20 spheres in a turning drum; ~85 on a shared core and ~190
+        # on a free one with this skin)
         f"neighbor {0.2 * float(packing.radius.min()):.6g} bin  # skin 0.1 d",
         "neigh_modify delay 0",
         "",

@@ -22,8 +22,9 @@ Written for cases with axis-aligned plane walls or a drum, and any star-shaped t
 
 Every body gets lsdem's mass and principal inertia. Contacts (ENGINES.md):
 ``Ig2_LevelSet_LevelSet_ScGeom`` (YADE tests the smaller body's nodes, by YADE's voxel volume,
-against the larger's grid -- one direction only, where lsdem tests both -- and makes one contact
-point, the deepest node, where lsdem distributes the force over the penetrating patch) and
+against the larger's grid -- one direction, as lsdem does by bounding radius -- and makes one
+contact point, the deepest node, where lsdem fits the overlap of the surfaces over the patch,
+lsdem.kernels.narrowphase) and
 ``Ig2_Wall_LevelSet_ScGeom`` against ``Wall`` bodies, with the Hertz-Mindlin law and the sphere
 decks' material mapping (reference.mapping.yade_mapping). A level-set body at a ``Wall`` has
 refR1 = refR2 = rho, rho the distance from its centre to the contact node (R* = rho/2; for a
