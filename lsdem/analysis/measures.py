@@ -9,7 +9,7 @@ quaternions (w, x, y, z) body -> world.  Degrees appear only in
 Contents
 --------
 lacey_index, lacey_series      Lacey mixing index, Eqs. (13)-(14)
-fit_mixing_rate                mixing rate M_r of Eq. (15)
+fit_mixing_rate                mixing rate M_r of Eq. (15), its error and residual
 repose_angle, repose_series    dynamic angle of repose from the free surface
 coordination_number            particle-particle and particle-wall contacts per particle
 kinetic_energies, window_mean  translational/rotational energy, time-window averages
@@ -29,6 +29,8 @@ __all__ = [
     "LaceyResult",
     "lacey_index",
     "lacey_series",
+    "MixingFit",
+    "MIXING_MODELS",
     "fit_mixing_rate",
     "ReposeResult",
     "repose_angle",
@@ -235,33 +237,66 @@ def lacey_series(positions, species, volume, cube_size, by="volume", origin=None
 # --------------------------------------------------------------------------- mixing rate
 
 
-def _erf_model(t, rate, t0):
-    return erf(rate * (t - t0))
+def _erf_model(t, rate, t0, m0=0.0):
+    return m0 + (1.0 - m0) * erf(rate * (t - t0))
 
 
-def fit_mixing_rate(time, M, t0=0.0):
-    """Mixing rate M_r of Eq. (15), M(t) = erf(M_r (t − t0)) with M_0 = 0, M_f = 1.
+MIXING_MODELS = {False: "erf(M_r t)", True: "M0 + (1 - M0) erf(M_r t)"}
+"""The ``model`` text of a :class:`MixingFit`: Eq. (15) with M_0 = 0, or with M_0 measured."""
+
+
+@dataclass(frozen=True)
+class MixingFit:
+    """A fit of Eq. (15) to a Lacey curve.
+
+    rate       M_r, 1/s
+    stderr     standard error of M_r, 1/s (with a measured M0, its share of M0's noise included)
+    residual   RMS of M − model over the fitted frames (Lacey units): the noise plus the misfit
+    M0         the unmixed index the model starts from (0, or the first frame's M)
+    model      the model's formula, one of :data:`MIXING_MODELS`
+    frames     number of frames fitted
+    """
+
+    rate: float
+    stderr: float
+    residual: float
+    M0: float
+    model: str
+    frames: int
+
+
+def fit_mixing_rate(time, M, t0=0.0, fit_m0=False):
+    """Mixing rate M_r of Eq. (15), M(t) = M_0 + (1 − M_0) erf(M_r (t − t0)), M_f = 1.
+
+    ``fit_m0=False`` (the paper's definition): M_0 = 0.  ``fit_m0=True``: M_0 is the
+    measured index of the first frame at t ≥ t0 (a small drum's first frame is
+    already partly mixed, where the cubes straddle the interface), and only M_r
+    is fitted.
 
     A least-squares fit (scipy.optimize.curve_fit) over the frames with t ≥ t0 —
     before t0 the drum has not started mixing and Eq. (15) does not apply.  The
     noise level is unknown, so the covariance is scaled by the residual variance
-    (``absolute_sigma=False``) and the standard error is √cov.
+    (``absolute_sigma=False``).  A measured M_0 carries that noise too; its
+    share of the error of M_r, |∂M_r/∂M_0| σ with σ² the residual variance and
+    ∂M_r/∂M_0 = −(JᵀJ)⁻¹ Jᵀ (1 − erf(M_r t)) from the normal equations, is added
+    in quadrature.
 
     Parameters
     ----------
     time : (F,) float, s.
     M : (F,) float, Lacey index at ``time``.
     t0 : float, s. Start of rotation.
+    fit_m0 : bool. Start the model from the first frame's M instead of 0.
 
     Returns
     -------
-    (M_r, stderr) : floats, 1/s.
+    MixingFit.
 
     Raises
     ------
     ValueError
-        Mismatched or non-finite input, fewer than two frames at t > t0, or a fit
-        that does not converge.
+        Mismatched or non-finite input, fewer than two frames at t > t0, a first
+        frame already mixed (M_0 ≥ 1), or a fit that does not converge.
     """
     t = _float_array("time", time, ndim=1)
     m = _float_array("M", M, ndim=1)
@@ -274,15 +309,20 @@ def fit_mixing_rate(time, M, t0=0.0):
     t, m = t[keep], m[keep]
     if np.count_nonzero(t > t0) < 2:
         raise ValueError("fit_mixing_rate needs at least two frames after t0")
+    m0 = 0.0
+    if fit_m0:
+        m0 = float(m[np.argmin(t)])
+        if m0 >= 1.0:
+            raise ValueError(f"the first frame is already mixed (M0 = {m0:.3g}): Eq. (15) has nothing to fit")
 
-    # Start from the half-mixing time: erf(M_r t_half) = 1/2.
+    # Start from the half-mixing time: M0 + (1 - M0) erf(M_r t_half) = (1 + M0) / 2.
     span = t.max() - t0
-    above = np.nonzero(m >= 0.5)[0]
+    above = np.nonzero(m >= 0.5 * (1.0 + m0))[0]
     t_half = t[above[0]] - t0 if above.size and t[above[0]] > t0 else span / 2.0
     guess = erfinv(0.5) / t_half
     try:
         popt, pcov = curve_fit(
-            lambda tt, rate: _erf_model(tt, rate, t0),
+            lambda tt, rate: _erf_model(tt, rate, t0, m0),
             t,
             m,
             p0=[guess],
@@ -290,8 +330,20 @@ def fit_mixing_rate(time, M, t0=0.0):
         )
     except RuntimeError as exc:
         raise ValueError(f"the erf fit of Eq. (15) did not converge: {exc}") from exc
-    stderr = float(np.sqrt(pcov[0, 0])) if np.isfinite(pcov[0, 0]) else float("nan")
-    return float(popt[0]), stderr
+    rate = float(popt[0])
+    misfit = m - _erf_model(t, rate, t0, m0)
+    variance = float(np.sum(misfit ** 2)) / max(t.size - 1, 1)
+    error2 = float(pcov[0, 0])
+    if fit_m0:
+        tau = t - t0
+        jacobian = (1.0 - m0) * tau * (2.0 / np.sqrt(np.pi)) * np.exp(-(rate * tau) ** 2)
+        normal = float(jacobian @ jacobian)
+        if normal > 0.0:
+            sensitivity = -float(jacobian @ (1.0 - erf(rate * tau))) / normal
+            error2 += sensitivity ** 2 * variance
+    stderr = float(np.sqrt(error2)) if np.isfinite(error2) else float("nan")
+    return MixingFit(rate, stderr, float(np.sqrt(np.mean(misfit ** 2))), m0, MIXING_MODELS[bool(fit_m0)],
+                     int(t.size))
 
 
 # --------------------------------------------------------------------------- angle of repose

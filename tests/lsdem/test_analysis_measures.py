@@ -209,11 +209,14 @@ def test_fit_mixing_rate_recovers_rate_with_honest_stderr(rate):
     fits, errs = [], []
     for seed in range(40):
         noisy = truth + 0.03 * np.random.default_rng(seed).standard_normal(time.size)
-        m_r, se = ms.fit_mixing_rate(time, noisy)
-        assert 0.0 < se < 0.1 * rate
-        assert abs(m_r - rate) < 5.0 * se
-        fits.append(m_r)
-        errs.append(se)
+        fit = ms.fit_mixing_rate(time, noisy)
+        assert fit.M0 == 0.0 and fit.model == "erf(M_r t)" and fit.frames == time.size
+        assert 0.0 < fit.stderr < 0.1 * rate
+        assert abs(fit.rate - rate) < 5.0 * fit.stderr
+        # M0 = 0 data: the default fit's residual is the noise, nothing more.
+        assert fit.residual == pytest.approx(0.03, rel=0.2)
+        fits.append(fit.rate)
+        errs.append(fit.stderr)
     fits = np.array(fits)
     # The reported stderr matches the scatter of the estimates over seeds.
     assert 0.5 < fits.std(ddof=1) / np.mean(errs) < 2.0
@@ -225,11 +228,61 @@ def test_fit_mixing_rate_honours_t0():
     time = np.linspace(0.0, 12.0, 200)
     truth = np.where(time >= t0, erf(rate * (time - t0)), 0.0)
     noisy = truth + 0.03 * np.random.default_rng(11).standard_normal(time.size)
-    m_r, se = ms.fit_mixing_rate(time, noisy, t0=t0)
-    assert abs(m_r - rate) < 5 * se
+    fit = ms.fit_mixing_rate(time, noisy, t0=t0)
+    assert abs(fit.rate - rate) < 5 * fit.stderr
+    assert fit.frames == np.count_nonzero(time >= t0)
     # Ignoring t0 misreads the delayed curve as a slower one.
-    m_wrong, se_wrong = ms.fit_mixing_rate(time, noisy)
-    assert m_wrong < rate - 5 * se_wrong
+    wrong = ms.fit_mixing_rate(time, noisy)
+    assert wrong.rate < rate - 5 * wrong.stderr
+
+
+def test_fit_mixing_rate_residual_is_the_rms_misfit():
+    time = np.linspace(0.0, 10.0, 60)
+    exact = ms.fit_mixing_rate(time, erf(0.4 * time))
+    assert exact.rate == pytest.approx(0.4, rel=1e-6) and exact.residual < 1e-6
+    bumped = erf(0.4 * time) + 0.05 * np.sin(3.0 * time)
+    fit = ms.fit_mixing_rate(time, bumped)
+    model = erf(fit.rate * time)
+    assert fit.residual == pytest.approx(np.sqrt(np.mean((bumped - model) ** 2)), rel=1e-12)
+
+
+M0_TRUE, SIGMA = 0.3, 0.02
+
+
+@pytest.mark.parametrize("rate", [0.2, 1.0])
+def test_fit_m0_recovers_m0_and_rate_and_its_residual_is_the_noise(rate):
+    time = np.linspace(0.0, 3.0 / rate, 100)
+    truth = M0_TRUE + (1.0 - M0_TRUE) * erf(rate * time)
+    fits, errs, m0s, residuals = [], [], [], []
+    for seed in range(60):
+        noisy = truth + SIGMA * np.random.default_rng(seed).standard_normal(time.size)
+        fit = ms.fit_mixing_rate(time, noisy, fit_m0=True)
+        assert fit.model == "M0 + (1 - M0) erf(M_r t)"
+        assert fit.M0 == noisy[0]  # taken from the first frame, not fitted
+        assert abs(fit.rate - rate) < 5.0 * fit.stderr
+        fits.append(fit.rate)
+        errs.append(fit.stderr)
+        m0s.append(fit.M0)
+        residuals.append(fit.residual)
+    fits = np.array(fits)
+    assert np.mean(m0s) == pytest.approx(M0_TRUE, abs=4 * SIGMA / np.sqrt(len(m0s)))
+    assert abs(fits.mean() - rate) < 4.0 * fits.std(ddof=1) / np.sqrt(fits.size)
+    # The stderr counts the first frame's noise in M0 too: it matches the scatter over seeds.
+    assert 0.75 < fits.std(ddof=1) / np.mean(errs) < 1.33
+    # The residual of the right model is the noise (the first frame lies on the model: (n-1)/n of it).
+    assert np.mean(residuals) == pytest.approx(SIGMA * np.sqrt(1 - 1 / time.size), rel=0.05)
+
+
+def test_the_m0_zero_fit_of_a_partly_mixed_start_has_a_large_residual():
+    rate = 0.5
+    time = np.linspace(0.0, 6.0, 50)
+    noisy = M0_TRUE + (1.0 - M0_TRUE) * erf(rate * time) + SIGMA * np.random.default_rng(3).standard_normal(50)
+    paper = ms.fit_mixing_rate(time, noisy)
+    measured = ms.fit_mixing_rate(time, noisy, fit_m0=True)
+    assert paper.residual > 3.0 * SIGMA       # Eq. (15) with M0 = 0 misses the data
+    assert measured.residual < 1.3 * SIGMA    # the measured start fits it to the noise
+    assert paper.rate > rate + 5 * paper.stderr  # and M0 = 0 reads the head start as a faster rate
+    assert abs(measured.rate - rate) < 5 * measured.stderr
 
 
 def test_fit_mixing_rate_bad_input():
@@ -239,6 +292,8 @@ def test_fit_mixing_rate_bad_input():
         ms.fit_mixing_rate(np.array([0.0, 1.0]), np.array([0.0, 0.5]))
     with pytest.raises(ValueError, match="NaN"):
         ms.fit_mixing_rate(np.arange(5.0), np.array([0, 0.1, np.nan, 0.5, 0.6]))
+    with pytest.raises(ValueError, match="already mixed"):
+        ms.fit_mixing_rate(np.arange(5.0), np.array([1.0, 0.98, 1.0, 0.99, 1.0]), fit_m0=True)
 
 
 # --------------------------------------------------------------------------- angle of repose
