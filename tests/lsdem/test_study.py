@@ -3,6 +3,7 @@
 import json
 from pathlib import Path
 
+import distributed
 import pandas as pd
 import pytest
 
@@ -74,7 +75,6 @@ def test_local_study_reports_a_failed_case_goes_on_and_reruns_skip_finished(tmp_
 
 
 def test_study_on_a_local_dask_cluster_of_two_worker_processes(tmp_path, capsys):
-    distributed = pytest.importorskip("distributed")
     path = _study(tmp_path, '"drum.rpm" = [30.0, 60.0]')
     out = tmp_path / "out"
     with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cluster:
