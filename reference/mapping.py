@@ -12,8 +12,9 @@ zero::
 
 Its restitution coefficient depends on C_n only (not on E*, R*, m* or the
 impact speed: the law is scale free); :func:`restitution` integrates it as an ODE
-(the same integration as tests/naive.hertz_impact, which the solver's impact
-tests use): C_n = 0.3 gives e = 0.4231 clipped and 0.3352 unclipped.
+(:func:`impact_ode`, also the reference of the solver's impact tests; checked against
+a two-body ODE and the closed-form Hertz duration in tests/reference/test_impact.py):
+C_n = 0.3 gives e = 0.4231 clipped and 0.3352 unclipped.
 
 * LIGGGHTS ``model hertz`` takes a restitution coefficient e_L and damps with
   gamma_n = 2 sqrt(5/6) beta sqrt(m* S_n), S_n = 2 Y* sqrt(R* d),
@@ -74,7 +75,7 @@ def impact_ode(e_star, r_star, m_star, c_n, v0=1.0, clip=True):
 
     m* d'' = -F(d, d'), F = 4/3 E* sqrt(R*) d^1.5 + C_n sqrt(8 m* E* sqrt(R* d)) d'
     (clipped at zero when ``clip``), integrated by DOP853 (rtol 1e-12) until the
-    overlap is zero again -- the integration of tests/naive.hertz_impact.
+    overlap is zero again. The reference of every impact test (lsdem's and the engines').
 
     e_star (Pa), r_star (m), m_star (kg), c_n (-), v0 (m/s) > 0.
     Returns (restitution, contact duration s, largest overlap m).

@@ -566,39 +566,6 @@ def table1_tangential(f_n_elastic, delta, spring, v_rel, normal, dt, nu, m_star,
     return force, s, False
 
 
-def hertz_impact(e_star, r_star, m_star, c_n, v0, clip=True):
-    """Collision of the Table 1 normal law from first touch at approach speed v0:
-    m* d'' = -F(d, d'), F = 4/3 E* sqrt(R*) d^1.5 + C_n sqrt(8 m* E* sqrt(R* d)) d'
-    (clipped at 0), integrated by scipy's DOP853 to 1e-12 until the overlap is
-    zero again. Returns (restitution, contact duration, largest overlap)."""
-    from scipy.integrate import solve_ivp
-
-    hertz = 4.0 / 3.0 * e_star * math.sqrt(r_star)
-
-    def rhs(t, y):
-        d, rate = y
-        if d <= 0:
-            return [rate, 0.0]
-        force = hertz * d ** 1.5 + c_n * math.sqrt(8.0 * m_star * e_star * math.sqrt(r_star * d)) * rate
-        if clip:
-            force = max(force, 0.0)
-        return [rate, -force / m_star]
-
-    def separated(t, y):
-        return y[0]
-
-    separated.terminal = True
-    separated.direction = -1
-    # a Hertz collision lasts ~3.2 (m*^2 / (E*^2 R* v0))^(1/5); integrate far beyond that
-    scale = (m_star ** 2 / (e_star ** 2 * r_star * v0)) ** 0.2
-    sol = solve_ivp(rhs, (0.0, 100 * scale), [0.0, v0], method="DOP853", events=separated,
-                    rtol=1e-12, atol=1e-18 * max(1.0, v0), dense_output=True, first_step=1e-6 * scale)
-    t_end = sol.t_events[0][-1]
-    rate_end = sol.y_events[0][-1][1]
-    grid = np.linspace(0.0, t_end, 2001)
-    return -rate_end / v0, t_end, float(np.max(sol.sol(grid)[0]))
-
-
 def free_top_flip_period(inertia, l_body):
     """Period of the body-frame angular momentum of a torque-free asymmetric top
     (Landau & Lifshitz §37): T = 4 K(k) / lambda. inertia (3,) ascending, l_body (3,).

@@ -129,9 +129,9 @@ def test_a_soft_sphere_hitting_the_wall_as_fast_as_a_fall_across_the_drum_is_hea
     C_n = 0.3; a 2000-sphere fill reached 10.5 %): sound physics (the time step is 1/22 of the
     Hertz time) that a fixed 10 % limit stopped. The run's limit is twice the Hertz wall overlap
     at its speed bound (here the initial speed + the fall + the wall speed, so the ceiling)."""
-    import naive
     from lsdem import drum
     from lsdem.case import load_case
+    from reference.mapping import impact_ode
 
     case_path = tmp_path / "fall.toml"
     case_path.write_text(FALL)
@@ -145,7 +145,7 @@ def test_a_soft_sphere_hitting_the_wall_as_fast_as_a_fall_across_the_drum_is_hea
     deepest = pd.read_csv(tmp_path / "run" / "thermo.csv")["max_overlap_ratio"].max()
     radius, mass = 0.002, 2500.0 * 4.0 / 3.0 * np.pi * 0.002 ** 3
     hit = np.sqrt(1.95 ** 2 + 2 * 9.81 * (0.1 - radius - 0.09))
-    ode = naive.hertz_impact(1e7 / (2 * (1 - 0.3 ** 2)), radius, mass, 0.0, hit)[2] / radius
+    ode = impact_ode(1e7 / (2 * (1 - 0.3 ** 2)), radius, mass, 0.0, hit)[2] / radius
     # frames every 2e-5 s sample the 5e-4 s contact within 0.2 % of its deepest point
     assert deepest == pytest.approx(ode, rel=1e-2) and OVERLAP_LIMIT < deepest < limit
 

@@ -1,4 +1,5 @@
-"""Impacts against the Table 1 law integrated as an ODE (tests/naive.hertz_impact).
+"""Impacts against the Table 1 law integrated as an ODE (reference.mapping.impact_ode, itself checked
+against a two-body ODE and the closed-form Hertz duration in tests/reference/test_impact.py).
 
 Two spheres, R = 2 mm, rho = 2500, E = 1e7, nu = 0.3, head-on at 1 m/s without
 gravity, dt = 1e-6 s; the exact-sphere fast path (``sphere(R)``) and the
@@ -26,9 +27,9 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-import naive
 from lsdem.simulation import MaterialLaw, Simulation, Walls
 from lsdem.state import Particles, State
+from reference.mapping import impact_ode
 from shtools import shape as S
 from shtools import template as T
 
@@ -64,9 +65,9 @@ def templates():
 def ode():
     m = RHO * 4.0 / 3.0 * np.pi * R ** 3
     return {
-        ("pair", 0.3): naive.hertz_impact(E_STAR, R / 2, m / 2, 0.3, 1.0),
-        ("pair", 0.0): naive.hertz_impact(E_STAR, R / 2, m / 2, 0.0, 1.0),
-        ("wall", 0.3): naive.hertz_impact(E_STAR, R, m, 0.3, 1.0),
+        ("pair", 0.3): impact_ode(E_STAR, R / 2, m / 2, 0.3, 1.0),
+        ("pair", 0.0): impact_ode(E_STAR, R / 2, m / 2, 0.0, 1.0),
+        ("wall", 0.3): impact_ode(E_STAR, R, m, 0.3, 1.0),
     }
 
 
@@ -189,7 +190,7 @@ def test_the_health_checks_wall_overlap_is_the_hertz_odes(radius, speed):
     from lsdem import drum
 
     m = RHO * 4.0 / 3.0 * np.pi * radius ** 3
-    deepest = naive.hertz_impact(E_STAR, radius, m, 0.0, speed)[2]
+    deepest = impact_ode(E_STAR, radius, m, 0.0, speed)[2]
     assert drum.hertz_wall_overlap_ratio(RHO, E, NU, speed) == pytest.approx(deepest / radius, rel=1e-6)
 
 

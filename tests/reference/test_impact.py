@@ -6,8 +6,9 @@ The cases (cases/reference/impact_*.toml, and a drum case built here) are R = 2 
 Table 2 material without friction, 1 m/s, dt = 1e-6 s, a frame every step; each engine
 runs through the whole harness (deck -> run -> parse -> run folder), and the measures are
 taken from the run folders by the same code (reference.impact). The ODE is
-reference.mapping.impact_ode, checked here against tests/naive.hertz_impact (what the
-solver's own impact tests use).
+reference.mapping.impact_ode (also the reference of lsdem's own impact tests,
+tests/lsdem/test_impact.py), checked here against what it does not share: a two-body ODE
+written from Table 1 as printed, and the closed-form duration of an undamped Hertz impact.
 
 A sphere hitting YADE's facet drum where two triangles meet is caught by both: YADE then
 applies two Hertz contacts (twice the stiffness; damping ratio sqrt(2) C_n); a test pins
@@ -19,8 +20,7 @@ import math
 import numpy as np
 import pytest
 
-import naive
-from refharness import CASES, run_engine, run_lsdem
+from refharness import CASES, require_engines, run_engine, run_lsdem
 from reference import geometry, mapping
 from reference.impact import measure_impact
 
@@ -102,13 +102,99 @@ def ode(name, c_n=0.3):
     return mapping.impact_ode(E_STAR, r_star, m_star, c_n, 1.0)
 
 
-def test_the_mapping_ode_is_the_solver_tests_ode():
-    for r_star, m_star in ((R / 2, MASS / 2), (R, MASS)):
-        for clip in (True, False):
-            ours = mapping.impact_ode(E_STAR, r_star, m_star, 0.3, 1.0, clip=clip)
-            theirs = naive.hertz_impact(E_STAR, r_star, m_star, 0.3, 1.0, clip=clip)
-            assert ours == pytest.approx(theirs, rel=1e-9)
+def two_body_impact(youngs_modulus, poisson_ratio, radii, masses, c_n, v0, clip=True):
+    """Table 1's normal law between two bodies on a line, written from the printed equations:
+    body i at x_i moving at +v0, body j at x_j at rest, overlap d = R_i + R_j - (x_j - x_i),
+    E* = E / (2 (1 - nu^2)), R* = R_i R_j / (R_i + R_j), m* = m_i m_j / (m_i + m_j),
+    F_n = 4/3 E* sqrt(R*) d^1.5 + C_n sqrt(8 m* E* sqrt(R* d)) d' (>= 0 when ``clip``), pushing
+    i back and j forward. Integrated by scipy's default RK45 from a gap of R_i / 100, with one
+    event for the first touch and one (terminal) for the separation. Returns (restitution,
+    contact duration s, largest overlap m)."""
+    from scipy.integrate import solve_ivp
+
+    (r_i, r_j), (m_i, m_j) = radii, masses
+    e_star = youngs_modulus / (2.0 * (1.0 - poisson_ratio ** 2))
+    r_star, m_star = r_i * r_j / (r_i + r_j), m_i * m_j / (m_i + m_j)
+    gap = r_i / 100
+
+    def overlap(y):
+        return r_i + r_j - (y[1] - y[0])
+
+    def rhs(t, y):
+        d = overlap(y)
+        force = 0.0
+        if d > 0:
+            rate = y[2] - y[3]
+            force = (4.0 / 3.0 * e_star * math.sqrt(r_star) * d ** 1.5
+                     + c_n * math.sqrt(8.0 * m_star * e_star * math.sqrt(r_star * d)) * rate)
+            force = max(force, 0.0) if clip else force
+        return [y[2], y[3], -force / m_i, force / m_j]
+
+    def touch(t, y):
+        return overlap(y)
+
+    touch.direction = 1
+
+    def release(t, y):
+        return overlap(y)
+
+    release.direction = -1
+    release.terminal = True
+    start = [0.0, r_i + r_j + gap, v0, 0.0]
+    horizon = gap / v0 + 1.0
+    sol = solve_ivp(rhs, (0.0, horizon), start, events=(touch, release), rtol=1e-10, atol=1e-16,
+                    max_step=1e-6 * horizon, dense_output=True)
+    (t_touch,), (t_release,) = sol.t_events
+    v_after = sol.y_events[1][0]
+    times = np.linspace(t_touch, t_release, 4001)
+    deepest = float(np.max(overlap(sol.sol(times))))
+    return (v_after[3] - v_after[2]) / v0, t_release - t_touch, deepest
+
+
+@pytest.mark.parametrize("c_n", [0.0, 0.3])
+@pytest.mark.parametrize("clip", [True, False])
+def test_the_impact_ode_is_table_1_between_two_bodies(c_n, clip):
+    """impact_ode (one reduced coordinate, DOP853) against two unequal bodies integrated apart
+    (RK45): restitution, duration and deepest overlap agree to the integrators' accuracy."""
+    radii, masses = (2e-3, 3e-3), (MASS, 2.7 * MASS)
+    want = two_body_impact(E, NU, radii, masses, c_n, 1.0, clip=clip)
+    r_star, m_star = radii[0] * radii[1] / sum(radii), masses[0] * masses[1] / sum(masses)
+    got = mapping.impact_ode(E_STAR, r_star, m_star, c_n, 1.0, clip=clip)
+    print(f"\nC_n = {c_n}, clip {clip}: two bodies e = {want[0]:.6f}, t_c = {want[1]:.6e} s, "
+          f"deepest {want[2]:.6e} m; impact_ode {got[0]:.6f}, {got[1]:.6e} s, {got[2]:.6e} m")
+    assert got[0] == pytest.approx(want[0], rel=1e-6)
+    assert got[1] == pytest.approx(want[1], rel=1e-6)
+    assert got[2] == pytest.approx(want[2], rel=1e-6)
+
+
+@pytest.mark.parametrize("r_star, m_star, speed", [(R / 2, MASS / 2, 1.0), (R, MASS, 1.0), (R, MASS, 0.1),
+                                                    (1e-2, 3e-3, 2.5)])
+def test_the_undamped_impact_ode_is_the_closed_form_hertz_impact(r_star, m_star, speed):
+    """Undamped Hertz impact, F = k d^1.5, k = 4/3 E* sqrt(R*) with Table 1's E* = E / (2 (1 -
+    nu^2)) (Johnson's effective modulus for two bodies of one material). Energy: 1/2 m* v^2 =
+    2/5 k d_max^2.5, so d_max = (5 m* v^2 / (4 k))^(2/5) = (15 m* v^2 / (16 E* sqrt(R*)))^(2/5).
+    Time: t_c = 2 int_0^d_max dd / d' with d' = v sqrt(1 - (d / d_max)^2.5), so t_c =
+    2 (d_max / v) int_0^1 (1 - x^2.5)^(-1/2) dx = (4/5) B(2/5, 1/2) d_max / v = 2.9432 d_max / v
+    = 2.8683 (m*^2 / (R* E*^2 v))^(1/5). (The form 2.943 (m*^2 / (R* E_eff^2 v))^(1/5) holds
+    for the modulus E_eff = 16/15 E*, i.e. k = 5/4 E_eff sqrt(R*).) The restitution is 1."""
+    from scipy.special import beta
+
+    k = 4.0 / 3.0 * E_STAR * math.sqrt(r_star)
+    deepest = (5.0 * m_star * speed ** 2 / (4.0 * k)) ** 0.4
+    duration = 0.8 * beta(0.4, 0.5) * deepest / speed
+    assert 0.8 * beta(0.4, 0.5) == pytest.approx(2.9432, abs=1e-4)
+    assert duration == pytest.approx(2.8683 * (m_star ** 2 / (r_star * E_STAR ** 2 * speed)) ** 0.2, rel=1e-4)
+    e, t_c, d_max = mapping.impact_ode(E_STAR, r_star, m_star, 0.0, speed)
+    assert e == pytest.approx(1.0, abs=1e-9)
+    assert t_c == pytest.approx(duration, rel=1e-8)
+    assert d_max == pytest.approx(deepest, rel=1e-7)
+
+
+def test_table_2_restitution_of_the_clipped_law():
+    """C_n = 0.3 (Table 2): the value every impact test compares with."""
     assert mapping.restitution(0.3) == pytest.approx(0.42311, abs=1e-5)
+    assert mapping.restitution(0.3) == pytest.approx(two_body_impact(E, NU, (R, R), (MASS, MASS), 0.3, 1.0)[0],
+                                                     rel=1e-6)
 
 
 @pytest.mark.parametrize("c_n", [0.05, 0.3, 0.6])
@@ -133,7 +219,7 @@ def test_yade_wall_material_restores_lsdem_wall_stiffness(factor):
 
 @pytest.mark.parametrize("engine", ["lsdem", "liggghts", "yade"])
 @pytest.mark.parametrize("name", ["pair", "wall", "drum"])
-def test_impact_matches_the_ode(cases, tmp_path_factory, engines_installed, name, engine):
+def test_impact_matches_the_ode(cases, tmp_path_factory, name, engine):
     got = measured(cases, name, engine, tmp_path_factory)
     e, t_c, _ = ode(name)
     print(f"\n{name:5s} {engine:8s} e = {got['e']:.5f} (ODE {e:.5f}, {got['e'] / e - 1:+.2%}), t_c = "
@@ -144,7 +230,8 @@ def test_impact_matches_the_ode(cases, tmp_path_factory, engines_installed, name
 
 @pytest.mark.parametrize("engine", ["liggghts", "yade"])
 @pytest.mark.parametrize("name", ["pair", "wall", "drum"])
-def test_engines_agree_with_lsdem(cases, tmp_path_factory, engines_installed, name, engine):
+def test_engines_agree_with_lsdem(cases, tmp_path_factory, name, engine):
+    require_engines(engine)
     ours, theirs = measured(cases, name, "lsdem", tmp_path_factory), measured(cases, name, engine, tmp_path_factory)
     assert theirs["e"] == pytest.approx(ours["e"], rel=0.02)
     assert theirs["duration"] == pytest.approx(ours["duration"], rel=0.02)
