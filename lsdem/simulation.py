@@ -16,7 +16,10 @@ from .kernels.forces import GEOMETRY
 from .state import DRUM_CYLINDER, Particles, State
 from .templates import TemplateTable
 
-PENETRATION_CAPACITY = 512  # penetrating nodes one contact search can hold
+PENETRATION_CAPACITY = 512
+"""Rows of contact scratch a Simulation starts with: the nodes within the band of one contact
+search (a pair, or a particle and a wall) that one thread can hold. A search that finds more
+makes ``advance`` grow the scratch and run the call again (see ``Simulation.advance``)."""
 
 
 @dataclass(frozen=True)
@@ -75,7 +78,15 @@ def _per_thread(threads, shape, dtype=np.float64):
     return np.zeros((threads, rows) + tuple(shape[1:]), dtype=dtype)
 
 
+SCRATCH_MIN_ROWS = -(-2 * CACHE_LINE // np.dtype(np.int64).itemsize)
+"""Fewest rows of contact scratch: with fewer, ``_per_thread`` would pad the one-column blocks
+to more rows than the wider ones, and the kernels read the capacity from the first block."""
+
+
 def _scratch(threads, capacity):
+    """Contact scratch of ``capacity`` rows per thread (raised to SCRATCH_MIN_ROWS) in the order
+    ``kernels.step.evaluate_forces`` unpacks it."""
+    capacity = max(int(capacity), SCRATCH_MIN_ROWS)
     patches = narrowphase.MAX_PATCHES
     return (
         _per_thread(threads, (capacity,), np.int64),
@@ -106,11 +117,17 @@ class Simulation:
     templates : list of shtools ParticleTemplate; particles : Particles;
     state : State (modified in place); material : MaterialLaw; walls : Walls;
     gravity (3,) m/s^2; dt (s); skin (m) of the Verlet list (default 0.2 of the
-    smallest equivalent radius).
+    smallest equivalent radius); contact_capacity: rows of contact scratch to start
+    with (default PENETRATION_CAPACITY; it grows as a run needs, see ``advance``).
+
+    No contact is ever dropped: a kernel call whose contact search finds more nodes
+    within the band than the scratch holds is run again from the same state with more
+    scratch (``advance``). ``scratch_growths`` lists each growth as (rows before, rows
+    after, nodes that did not fit); ``overflow`` counts those nodes over all growths.
     """
 
     def __init__(self, templates, particles, state, material, walls=None, gravity=(0.0, 0.0, 0.0), dt=1e-5,
-                 skin=None, omega_drum=0.0, drum_angle=0.0, initialize=True):
+                 skin=None, omega_drum=0.0, drum_angle=0.0, initialize=True, contact_capacity=None):
         self.templates = list(templates)
         self.table = TemplateTable.from_templates(self.templates)
         self.particles = particles
@@ -125,7 +142,15 @@ class Simulation:
         n = particles.count
         self.omega = np.zeros((n, 3))
         step.update_angular_velocity(state.quaternion, state.angular_momentum, particles.inertia, self.omega)
-        self._scratch = _scratch(numba.config.NUMBA_NUM_THREADS, PENETRATION_CAPACITY)
+        capacity = PENETRATION_CAPACITY if contact_capacity is None else int(contact_capacity)
+        if capacity < 1:
+            raise ValueError(f"contact_capacity must be a positive number of rows, not {contact_capacity}")
+        self._scratch = _scratch(numba.config.NUMBA_NUM_THREADS, capacity)
+        # the most nodes one contact search can find: every node of the largest level-set body
+        # (exact spheres give no nodes: their pairs and walls are analytic)
+        node_counts = np.diff(self.table.node_offset)[~self.table.is_sphere]
+        self.node_limit = int(node_counts.max()) if len(node_counts) else 0
+        self.scratch_growths = []
         w = len(self.walls.rows)
         self.wall_count = np.zeros((n, w), dtype=np.int64)
         self.wall_geometry = np.zeros((n, w, narrowphase.MAX_PATCHES, GEOMETRY))
@@ -162,6 +187,48 @@ class Simulation:
                 p.template, p.mass, p.inertia, p.radius, p.bounding_radius,
                 *self.table.kernel_arguments(), self.material.vector(), self.walls.rows)
 
+    @property
+    def contact_capacity(self):
+        """Rows of contact scratch each thread has now."""
+        return self._scratch[0].shape[1]
+
+    def _changed_in_place(self):
+        """The arrays a kernel call may write into: state, omega, contact slots, results and node
+        caches. The pair list and its incidence are only read (a rebuild returns new ones), and
+        what the call returns is assigned only once the call has dropped nothing."""
+        s = self.state
+        return [s.position, s.velocity, s.quaternion, s.angular_momentum, s.force, s.torque, self.omega,
+                self.pair_count, self.pair_geometry, self.pair_spring, self.pair_force, self.pair_torque,
+                self.reference, self.wall_count, self.wall_geometry, self.wall_spring, *self.bin_cache,
+                *self.wall_cache]
+
+    def _without_overflow(self, call):
+        """``call()``, a kernel call returning (result, penetrating nodes that did not fit the
+        scratch), repeated with more scratch until it drops none; returns its result.
+
+        Before the first try the arrays it changes are copied; a try that drops nodes is undone
+        (the copies written back) and run again with max(2, 1 + dropped / rows) times the rows,
+        at most ``node_limit``, where no search can drop a node. The scratch's size changes no
+        arithmetic, so the result is bit for bit that of a scratch that never overflowed. With
+        ``node_limit`` rows already (templates of few nodes, exact spheres) nothing is copied."""
+        saved = None
+        if self.contact_capacity < self.node_limit:
+            saved = [a.copy() for a in self._changed_in_place()]
+        while True:
+            result, dropped = call()
+            if dropped == 0:
+                return result
+            if saved is None:
+                raise RuntimeError(f"{dropped} penetrating nodes did not fit {self.contact_capacity} rows of "
+                                   f"contact scratch, which hold every node of the largest body ({self.node_limit})")
+            for live, copy in zip(self._changed_in_place(), saved):
+                np.copyto(live, copy)
+            before = self.contact_capacity
+            rows = min(max(2 * before, before + int(dropped)), self.node_limit)
+            self._scratch = _scratch(numba.config.NUMBA_NUM_THREADS, rows)
+            self.overflow += int(dropped)
+            self.scratch_growths.append((before, self.contact_capacity, int(dropped)))
+
     def evaluate_forces(self):
         """Forces and torques at the current state (used before the first step)."""
         s, p = self.state, self.particles
@@ -169,27 +236,35 @@ class Simulation:
         bounds = step.lane_splits(len(self._scratch[0]), s.position, p.template, self.table.is_sphere, p.radius,
                                   p.bounding_radius, self.table.link, self.walls.rows, self.pairs, self.pair_count,
                                   self.incidence[0], self.wall_count)
-        self.overflow += step.evaluate_forces(
-            self.dt, self.gravity, self.omega_drum, s.position, s.velocity, s.quaternion, self.omega,
-            s.force, s.torque, p.template, p.mass, p.inertia, p.radius, p.bounding_radius,
-            *self.table.kernel_arguments(), self.material.vector(), self.walls.rows,
-            self.pairs, self.pair_count, self.pair_geometry, self.pair_spring, *self.bin_cache, *self.incidence,
-            self.wall_count, self.wall_geometry, self.wall_spring, *self.wall_cache, self._scratch, self.pair_force,
-            self.pair_torque, *bounds, s.angular_momentum, self.reference, np.zeros(len(bounds[0]) - 1), 0.0, False)
+
+        def call():
+            return None, step.evaluate_forces(
+                self.dt, self.gravity, self.omega_drum, s.position, s.velocity, s.quaternion, self.omega,
+                s.force, s.torque, p.template, p.mass, p.inertia, p.radius, p.bounding_radius,
+                *self.table.kernel_arguments(), self.material.vector(), self.walls.rows,
+                self.pairs, self.pair_count, self.pair_geometry, self.pair_spring, *self.bin_cache, *self.incidence,
+                self.wall_count, self.wall_geometry, self.wall_spring, *self.wall_cache, self._scratch,
+                self.pair_force, self.pair_torque, *bounds, s.angular_momentum, self.reference,
+                np.zeros(len(bounds[0]) - 1), 0.0, False)
+
+        self._without_overflow(call)
 
     def advance(self, n_steps):
-        """Run ``n_steps`` time steps inside numba."""
-        result = step.advance(
-            int(n_steps), self.dt, self.skin, self.gravity, self.omega_drum, self.drum_angle, *self._common(),
-            self.pairs, self.pair_count, self.pair_geometry, self.pair_spring, *self.bin_cache, *self.incidence,
-            self.reference, self.wall_count, self.wall_geometry, self.wall_spring, *self.wall_cache, self._scratch,
-            self.pair_force, self.pair_torque)
+        """Run ``n_steps`` time steps inside numba (with more contact scratch if the steps need it:
+        ``_without_overflow``)."""
+        def call():
+            result = step.advance(
+                int(n_steps), self.dt, self.skin, self.gravity, self.omega_drum, self.drum_angle, *self._common(),
+                self.pairs, self.pair_count, self.pair_geometry, self.pair_spring, *self.bin_cache, *self.incidence,
+                self.reference, self.wall_count, self.wall_geometry, self.wall_spring, *self.wall_cache,
+                self._scratch, self.pair_force, self.pair_torque)
+            return result, result[-1]
+
         (self.drum_angle, self.pairs, self.pair_count, self.pair_geometry, self.pair_spring, pose, bins, count,
-         off, idx, side, self.pair_force, self.pair_torque, rebuilds, overflow) = result
+         off, idx, side, self.pair_force, self.pair_torque, rebuilds, _) = self._without_overflow(call)
         self.bin_cache = (pose, bins, count)
         self.incidence = (off, idx, side)
         self.rebuilds += rebuilds
-        self.overflow += overflow
 
     # -- exact restart --------------------------------------------------------------------
     CONTACT_ARRAYS = ("pairs", "pair_count", "pair_geometry", "pair_spring", "pair_force", "pair_torque",
