@@ -35,7 +35,9 @@ gravitational + Hertz elastic) since the previous check beyond what the turning 
 of the energy scale. Contacts, friction and damping only take energy out,
 so a rise beyond that is the integrator gaining energy: a time step too large
 for the stiffness. A failed write (a full disk) stops the run the same way,
-with the previous checkpoint intact.
+with the previous checkpoint intact. No contact is dropped for want of scratch
+space: ``Simulation.advance`` runs such steps again with more; each growth is
+said on stderr and kept in provenance.json (``contact_scratch``).
 """
 
 import math
@@ -45,13 +47,14 @@ import signal
 import sys
 import tempfile
 import time
-from contextlib import contextmanager
+from contextlib import contextmanager, nullcontext
 from pathlib import Path
 
 import numpy as np
 
 from . import drum as drums, fill, provenance
 from .case import Case, case_to_toml, load_case
+from .progress import LiveLine
 from .simulation import MaterialLaw, Simulation, Walls
 from .state import Clock, ContactHistory, Particles, State
 from .write import checkpoint as checkpoints, faults
@@ -120,8 +123,11 @@ def build_templates(case):
     return built, index
 
 
-def initial_conditions(case, templates, group_template, rng):
-    """Particles and State at t = 0 from the case (explicit arrays or the seeded fill)."""
+def initial_conditions(case, templates, group_template, rng, progress=False):
+    """Particles and State at t = 0 from the case (explicit arrays or the seeded fill).
+
+    progress : show the shape-checked fill's progress on stderr (it can take minutes for a large bed).
+    """
     density = case.material.density
     template_ids, positions, velocities, spins, orientations = [], [], [], [], []
     fill_groups = []
@@ -155,7 +161,9 @@ def initial_conditions(case, templates, group_template, rng):
                 turns = None
             else:  # bounding spheres would waste most of the drum: check shape against shape
                 template_of = np.array([fill_groups[k][2] for k in owner])
-                sites, turns = fill.shape_fill(templates, template_of, case.drum.radius, case.drum.length, rng)
+                with LiveLine(sys.stderr) if progress else nullcontext() as line:
+                    sites, turns = fill.shape_fill(templates, template_of, case.drum.radius, case.drum.length, rng,
+                                                   progress=line)
         except fill.FillError as error:
             raise RunError(f"{_source(case)}particles: {error}") from None
         for k, (number, group, t) in enumerate(fill_groups):
@@ -307,6 +315,9 @@ class Run:
         self.last_checkpoint = None  # step of the newest checkpoint this run folder holds
         self._signals = None  # installed by start/resume, restored when execute ends
         self._energy = None  # (step, mechanical energy) at the last health check
+        # provenance.json's record of the contact scratch (Simulation.scratch_growths): its rows at
+        # the end, and each growth with the steps that were run again
+        self.contact_scratch = {"rows": None, "growths": []}
 
     # -- setup ---------------------------------------------------------------------------------
     def _prepare(self):
@@ -381,12 +392,15 @@ class Run:
         """State at t = 0, in memory only (the seeded fill draws from the case's SeedSequence)."""
         case = self.case
         self.rng = np.random.default_rng(case.seed_sequence())
-        particles, state = initial_conditions(case, self.templates, self.group_template, self.rng)
+        particles, state = initial_conditions(case, self.templates, self.group_template, self.rng,
+                                              progress=not self.quiet)
         self.particles, self.state = particles, state
         self.clock = Clock(rng_state=self.rng.bit_generator.state)
         self.rotation_start = None if self.schedule.energy_mode else self.schedule.settle_steps
         self.sim = Simulation(self.templates, particles, state, material_law(case), self.walls,
                               gravity=case.time.gravity, dt=self.dt)
+        self.contact_scratch["growths"].clear()
+        self._report_scratch(0, 0)
         self._energy = None
         self._check_health(initial=True)
 
@@ -411,6 +425,19 @@ class Run:
         faults.point("run.start", self.dir)
         self._open_writers(resume=False)
         self._write_frame()
+
+    def _report_scratch(self, first_step, last_step):
+        """Say once for each growth of the contact scratch since the last report (a contact search
+        in steps first_step .. last_step found more nodes than it held; those steps were run again
+        with more, so no contact was dropped), and keep it for provenance.json."""
+        growths = self.contact_scratch["growths"]
+        for before, after, dropped in self.sim.scratch_growths[len(growths):]:
+            where = f"step {first_step}" if first_step == last_step else f"steps {first_step}-{last_step}"
+            self._say(f"contact scratch grown to {after} nodes at {where} ({dropped} penetrating nodes did not "
+                      f"fit its {before} rows: run again from the same state, so no contact was dropped)")
+            growths.append({"first_step": first_step, "last_step": last_step, "rows_before": before,
+                            "rows": after, "nodes_that_did_not_fit": dropped})
+        self.contact_scratch["rows"] = self.sim.contact_capacity
 
     def _check_space(self):
         """Fail before writing when the disk cannot hold the start of the run; warn when it cannot hold it all."""
@@ -478,7 +505,8 @@ class Run:
         run.clock = clock
         run.rng = np.random.default_rng(case.seed_sequence())
         run.rng.bit_generator.state = clock.rng_state
-        particles, _ = initial_conditions(case, run.templates, run.group_template, np.random.default_rng(0))
+        particles, _ = initial_conditions(case, run.templates, run.group_template, np.random.default_rng(0),
+                                          progress=not quiet)
         particles.species = np.asarray(extra["species"], dtype=np.int64)
         run.particles, run.state = particles, state
         start = int(extra.get("rotation_start", -1))
@@ -506,7 +534,9 @@ class Run:
 
         self.provenance = provenance.collect(self.command_line, numba.get_num_threads(),
                                              extra={"dt": self.dt, "resumed": resume,
-                                                    "overlap_limit": self.overlap_limit})
+                                                    "overlap_limit": self.overlap_limit,
+                                                    "contact_scratch": self.contact_scratch})
+        self.contact_scratch["rows"] = self.sim.contact_capacity
         if resume:
             self.trajectory = TrajectoryWriter.open_existing(self.dir / "trajectory.h5", self.clock.frames)
             try:
@@ -793,6 +823,7 @@ class Run:
                 with provenance.phase(self.provenance, "time loop"):
                     self.sim.advance(target - step)
                 elapsed = time.perf_counter() - began
+                self._report_scratch(step + 1, target)
                 rate = (target - step) / max(elapsed, 1e-9)
                 recent_rate = rate if recent_rate is None else 0.7 * recent_rate + 0.3 * rate
                 self._steps_per_second = recent_rate
