@@ -48,6 +48,36 @@ checkpoint_interval = {checkpoint}
 checkpoints_kept = {kept}
 """
 
+# 20 concave S_r 0.80 bodies (SH degree 10, 200 nodes) fall into a small drum and turn: they
+# meet from t ~ 0.04 s on, and from ~ 0.05 s some pairs touch at two or more patches. A frame
+# every 0.004 s (231 steps), a checkpoint every two frames; every checkpoint is kept, so a
+# reference run lists the states that hold multi-patch tangential history.
+LEVELSET_SHAPE = REPO / "cases" / "shapes" / "sphericity" / "S0.80_N10.anm"
+LEVELSET = """\
+seed = 4
+[run]
+deterministic = true
+threads = 1
+[drum]
+radius = 0.016
+length = 0.008
+rpm = 40.0
+[[particles]]
+shape = "{shape}"
+count = 20
+equivalent_diameter = 0.004
+[levelset]
+cells_per_diameter = 12
+nodes = 200
+[time]
+settle = {settle}
+duration = {duration}
+[output]
+frame_interval = 0.004
+checkpoint_interval = 0.008
+checkpoints_kept = 1000
+"""
+
 TRAJECTORY_KEYS = ("frames/time", "frames/position", "frames/quaternion", "frames/velocity",
                    "frames/angular_velocity", "frames/drum_angle", "particles/species", "particles/template",
                    "particles/radius", "particles/mass", "contacts/frame_offset", "contacts/i", "contacts/j",
@@ -62,6 +92,23 @@ def write_case(folder, name="tiny.toml", seed=3, count=8, settle=0.02, duration=
     path.write_text(TINY.format(seed=seed, count=count, settle=settle, duration=duration, frame=frame,
                                 checkpoint=checkpoint, kept=kept) + extra)
     return path
+
+
+def write_levelset_case(folder, name="levelset.toml", settle=0.04, duration=0.08):
+    path = Path(folder) / name
+    path.write_text(LEVELSET.format(shape=LEVELSET_SHAPE.as_posix(), settle=settle, duration=duration))
+    return path
+
+
+def multi_patch_pairs(checkpoint_path):
+    """Particle pairs of a checkpoint that touch at >= 2 patches, each with a non-zero tangential
+    spring (the history a resumed level-set run must carry on bit for bit)."""
+    extra = load_checkpoint(checkpoint_path)[3]
+    count = np.asarray(extra["pair_count"])  # (pairs,) patches in use
+    spring = np.asarray(extra["pair_spring"])  # (pairs, MAX_PATCHES, 3) m
+    in_use = np.arange(spring.shape[1])[None, :] < count[:, None]
+    held = np.count_nonzero(in_use & np.any(spring != 0.0, axis=2), axis=1)
+    return int(np.count_nonzero((count >= 2) & (held >= 2)))
 
 
 def lsdem_env(fault=None):
