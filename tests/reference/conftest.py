@@ -9,4 +9,4 @@ _HERE = str(Path(__file__).resolve().parent)
 if _HERE not in sys.path:
     sys.path.insert(0, _HERE)
 
-from refharness import engines_installed  # noqa: E402,F401  (the session fixture)
+from refharness import engines_installed, liggghts_installed, yade_installed  # noqa: E402,F401  (session fixtures)

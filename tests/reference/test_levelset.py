@@ -96,7 +96,7 @@ def test_yade_deck_is_a_level_set_deck(tmp_path):
     assert values["wall_young"] == pytest.approx(ew) and values["wall_poisson"] == pytest.approx(nuw)
 
 
-def test_yade_level_set_wall_impact_matches_the_ode(tmp_path_factory, engines_installed, ode):
+def test_yade_level_set_wall_impact_matches_the_ode(tmp_path_factory, yade_installed, ode):
     got = measured("yade", tmp_path_factory)
     _report("yade", got, ode)
     assert got["e"] == pytest.approx(ode[0], rel=0.02)
@@ -110,7 +110,7 @@ def test_lsdem_level_set_wall_impact_matches_the_ode(tmp_path_factory, ode):
     assert -0.05 <= got["duration"] / ode[1] - 1 <= 0.01
 
 
-def test_yade_and_lsdem_level_set_spheres_agree(tmp_path_factory, engines_installed):
+def test_yade_and_lsdem_level_set_spheres_agree(tmp_path_factory, yade_installed):
     ours, theirs = measured("lsdem", tmp_path_factory), measured("yade", tmp_path_factory)
     assert theirs["e"] == pytest.approx(ours["e"], rel=0.02)
     assert theirs["duration"] == pytest.approx(ours["duration"], rel=0.05)
@@ -143,7 +143,7 @@ def packing_of(case_path):
 
 
 @pytest.fixture(scope="module")
-def floor_runs(tmp_path_factory, engines_installed):
+def floor_runs(tmp_path_factory, yade_installed):
     """The ellipsoid-on-a-floor case through YADE (deck -> run -> parse) and through lsdem."""
     import time
 
@@ -348,7 +348,7 @@ def spin_measures(run_dir):
             "energy_drift": float(np.abs(energy / energy[0] - 1).max())}
 
 
-def test_ellipsoid_free_rotation_alike_in_yade_and_lsdem(tmp_path, engines_installed):
+def test_ellipsoid_free_rotation_alike_in_yade_and_lsdem(tmp_path, yade_installed):
     """A spinning ellipsoid off its principal axes precesses alike in both engines.
 
     YADE integrates an aspherical body's rotation from its angular momentum (world frame) with the
@@ -423,7 +423,7 @@ def touching_pairs(run_dir, slack=0.0):
 
 
 @pytest.fixture(scope="module")
-def sphere_bed(tmp_path_factory, engines_installed):
+def sphere_bed(tmp_path_factory, yade_installed):
     out = tmp_path_factory.mktemp("levelset_bed")
     ours, theirs = run_lsdem(BED, out / "lsdem"), run_engine(BED, "yade", out / "yade", model="levelset")[1]
     got = {"lsdem": bed_measures(ours), "yade": bed_measures(theirs)}
@@ -511,7 +511,7 @@ def network_measures(run_dir, window=WINDOW):
 
 
 @pytest.fixture(scope="module")
-def ellipsoid_bed(tmp_path_factory, engines_installed):
+def ellipsoid_bed(tmp_path_factory, yade_installed):
     import time
 
     out = tmp_path_factory.mktemp("levelset_bed_ellipsoids")

@@ -100,7 +100,7 @@ def _kinetic_per_particle(run, at):
 
 
 @pytest.mark.slow
-def test_yade_level_set_drum_drags_the_bed_as_lsdem_does(tmp_path, engines_installed):
+def test_yade_level_set_drum_drags_the_bed_as_lsdem_does(tmp_path, yade_installed):
     deck, yade_run = run_engine(CASE, "yade", tmp_path / "yade", model="levelset")
     lsdem_run = run_lsdem(CASE, tmp_path / "lsdem")
     import json
