@@ -10,7 +10,12 @@ overlap, whatever the shapes or orientations. All randomness comes from the
 generator passed in (seeded by the case).
 """
 
+import math
+import time
+
 import numpy as np
+
+from .progress import seconds_text
 
 
 class FillError(ValueError):
@@ -89,7 +94,7 @@ def _clear_of(grid, nodes_world, centre, rotation, margin):
     return not np.any(phi[inside_grid] < margin)
 
 
-def shape_fill(templates, template_of, drum_radius, drum_length, rng, gap=0.05, tries=30):
+def shape_fill(templates, template_of, drum_radius, drum_length, rng, gap=0.05, tries=30, progress=None):
     """Random positions and orientations of non-spherical bodies, checked shape against shape.
 
     A bounding-sphere lattice wastes most of the drum on bodies whose bounding
@@ -103,6 +108,8 @@ def shape_fill(templates, template_of, drum_radius, drum_length, rng, gap=0.05, 
     orientation fits is skipped.
 
     templates : the ParticleTemplate objects; template_of : (n,) template index per particle.
+    progress : a lsdem.progress.LiveLine that shows the bodies placed so far and an ETA
+        (it only reads the counts and the wall clock: the result is the same without it).
     Returns centres (n, 3) m and orientations (n, 4) (w, x, y, z), in particle order.
     """
     template_of = np.asarray(template_of, dtype=np.int64)
@@ -121,7 +128,13 @@ def shape_fill(templates, template_of, drum_radius, drum_length, rng, gap=0.05, 
     world_nodes = [None] * count
     bound = np.array([templates[t].bounding_radius for t in template_of])
     site = 0
+    began = time.perf_counter()
     for k in range(count):
+        if progress is not None and progress.due():
+            elapsed = time.perf_counter() - began
+            eta = seconds_text(elapsed * (count - k) / k if k else math.nan)
+            progress.update(f"lsdem: fill: {k}/{count} bodies placed ({site} of {len(sites)} sites tried), "
+                            f"{elapsed:.0f} s, ETA {eta}")
         template = templates[template_of[k]]
         placed = False
         while not placed:
@@ -149,4 +162,7 @@ def shape_fill(templates, template_of, drum_radius, drum_length, rng, gap=0.05, 
                     centres[k], orientations[k], world_nodes[k] = centre, q, nodes
                     placed = True
                     break
+    if progress is not None:
+        progress.close(f"lsdem: fill: {count} bodies placed in {time.perf_counter() - began:.1f} s "
+                       f"({site} of {len(sites)} sites tried)")
     return centres, orientations

@@ -47,13 +47,14 @@ import signal
 import sys
 import tempfile
 import time
-from contextlib import contextmanager
+from contextlib import contextmanager, nullcontext
 from pathlib import Path
 
 import numpy as np
 
 from . import drum as drums, fill, provenance
 from .case import Case, case_to_toml, load_case
+from .progress import LiveLine
 from .simulation import MaterialLaw, Simulation, Walls
 from .state import Clock, ContactHistory, Particles, State
 from .write import checkpoint as checkpoints, faults
@@ -122,8 +123,11 @@ def build_templates(case):
     return built, index
 
 
-def initial_conditions(case, templates, group_template, rng):
-    """Particles and State at t = 0 from the case (explicit arrays or the seeded fill)."""
+def initial_conditions(case, templates, group_template, rng, progress=False):
+    """Particles and State at t = 0 from the case (explicit arrays or the seeded fill).
+
+    progress : show the shape-checked fill's progress on stderr (it can take minutes for a large bed).
+    """
     density = case.material.density
     template_ids, positions, velocities, spins, orientations = [], [], [], [], []
     fill_groups = []
@@ -157,7 +161,9 @@ def initial_conditions(case, templates, group_template, rng):
                 turns = None
             else:  # bounding spheres would waste most of the drum: check shape against shape
                 template_of = np.array([fill_groups[k][2] for k in owner])
-                sites, turns = fill.shape_fill(templates, template_of, case.drum.radius, case.drum.length, rng)
+                with LiveLine(sys.stderr) if progress else nullcontext() as line:
+                    sites, turns = fill.shape_fill(templates, template_of, case.drum.radius, case.drum.length, rng,
+                                                   progress=line)
         except fill.FillError as error:
             raise RunError(f"{_source(case)}particles: {error}") from None
         for k, (number, group, t) in enumerate(fill_groups):
@@ -386,7 +392,8 @@ class Run:
         """State at t = 0, in memory only (the seeded fill draws from the case's SeedSequence)."""
         case = self.case
         self.rng = np.random.default_rng(case.seed_sequence())
-        particles, state = initial_conditions(case, self.templates, self.group_template, self.rng)
+        particles, state = initial_conditions(case, self.templates, self.group_template, self.rng,
+                                              progress=not self.quiet)
         self.particles, self.state = particles, state
         self.clock = Clock(rng_state=self.rng.bit_generator.state)
         self.rotation_start = None if self.schedule.energy_mode else self.schedule.settle_steps
@@ -498,7 +505,8 @@ class Run:
         run.clock = clock
         run.rng = np.random.default_rng(case.seed_sequence())
         run.rng.bit_generator.state = clock.rng_state
-        particles, _ = initial_conditions(case, run.templates, run.group_template, np.random.default_rng(0))
+        particles, _ = initial_conditions(case, run.templates, run.group_template, np.random.default_rng(0),
+                                          progress=not quiet)
         particles.species = np.asarray(extra["species"], dtype=np.int64)
         run.particles, run.state = particles, state
         start = int(extra.get("rotation_start", -1))
