@@ -53,6 +53,8 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from .progress import LiveLine, seconds_text
+
 try:
     import tomllib
 except ImportError:  # Python < 3.11
@@ -304,36 +306,246 @@ def run_case(spec: CaseSpec):
     return row
 
 
-def _submit_local(specs, workers, report):
-    from concurrent.futures import ProcessPoolExecutor, as_completed
+# A progress line in a case's log, as ``lsdem run`` prints it when its stderr is not a terminal
+# (lsdem.run.Run._progress): simulated time, step, the run's total steps (in settle_mode = "energy"
+# the total drops to the rotation start plus the duration once the drum turns), the phase.
+_RUN_PROGRESS = re.compile(r"^t =\s*([-+0-9.eE]+) s\s+step (\d+)/(\d+)\s")
+_CASE_HEADER = re.compile(r"^=== .* case (\S+)$")
+PLAIN_INTERVAL = 30.0  # s between two aggregate lines when stdout is not a terminal
+
+
+def _target_time(case_file):
+    """settle + duration (s) of a resolved case file: the run's end when it settles for the whole
+    ``settle`` (settle_mode = "energy" may start turning, and end, earlier); NaN if unreadable."""
+    try:
+        timing = tomllib.loads(Path(case_file).read_text(encoding="utf-8"))["time"]
+        return float(timing["settle"]) + float(timing["duration"])
+    except (OSError, ValueError, KeyError, TypeError):
+        return math.nan
+
+
+@dataclass
+class _Watch:
+    """What the main process has read of one case: its log from ``offset`` on, its run folder."""
+
+    spec: CaseSpec
+    offset: int  # bytes of the log read so far (the size at the study's start: older sessions are skipped)
+    target: float  # simulated seconds the run ends at
+    state: str = "waiting"  # waiting, setting up, running, analysing, then the row's status
+    partial: str = ""  # a log line not yet ended by a newline
+    started_at: float | None = None  # wall clock (the tracker's) of the start line
+    finished_at: float | None = None
+    dt: float | None = None  # the run's time step (s), from thermo.csv
+    time: float | None = None  # the latest simulated time read (s)
+    first: tuple | None = None  # (wall, simulated time) of the first progress line read
+    latest: tuple | None = None  # (wall, simulated time) of the latest one
+    starts: int = 0  # case headers seen (a Dask worker lost mid-case runs it again)
+
+
+class StudyProgress:
+    """The study's progress, read from each case's log and run folder by the main process.
+
+    A case has started when its log gains a ``=== <date> case <id>`` header (written by
+    :func:`run_case` in the worker); its simulated time and target come from the
+    progress lines ``lsdem run`` writes into the log (about one a second) and the
+    time step from its thermo.csv (step, time), the target before the first
+    progress line from the resolved case (settle + duration). Workers need no
+    channel of their own.
+
+    specs : the CaseSpec list; slots : cases that run at once (workers), for the ETA;
+    clock : the wall clock (s; tests pass their own).
+    """
+
+    def __init__(self, specs, slots, name="", clock=time.monotonic):
+        self.name = name
+        self.slots = max(1, int(slots))
+        self.clock = clock
+        self.watches = {}
+        for spec in specs:
+            try:
+                offset = os.path.getsize(spec.log_file)
+            except OSError:
+                offset = 0
+            self.watches[spec.case_id] = _Watch(spec, offset, _target_time(spec.case_file))
+
+    def poll(self):
+        """Read what the logs gained; returns the ids of the cases that started (or started again) since."""
+        now = self.clock()
+        started = []
+        for watch in self.watches.values():
+            if watch.finished_at is not None:
+                continue
+            try:
+                with open(watch.spec.log_file, "rb") as handle:
+                    handle.seek(watch.offset)
+                    data = handle.read()
+            except OSError:
+                continue
+            if not data:
+                continue
+            watch.offset += len(data)
+            lines = (watch.partial + data.decode("utf-8", errors="replace")).split("\n")
+            watch.partial = lines.pop()
+            for line in lines:
+                self._read_line(watch, line.strip(), now, started)
+        return started
+
+    def _read_line(self, watch, line, now, started):
+        header = _CASE_HEADER.match(line)
+        if header and header.group(1) == watch.spec.case_id:
+            watch.starts += 1
+            watch.state = "setting up"
+            watch.first = watch.latest = None
+            if watch.started_at is None:
+                watch.started_at = now
+            started.append(watch.spec.case_id)
+        elif line.startswith("$ ") and " analyze " in f"{line} ":
+            watch.state = "analysing"
+        elif (match := _RUN_PROGRESS.match(line)) is not None:
+            step, total = int(match.group(2)), int(match.group(3))
+            if watch.dt is None and step > 0:
+                watch.dt = self._time_step(watch)
+            simulated = step * watch.dt if watch.dt else float(match.group(1))
+            if watch.dt:
+                watch.target = total * watch.dt
+            watch.state, watch.time = "running", simulated
+            watch.latest = (now, simulated)
+            if watch.first is None:
+                watch.first = watch.latest
+
+    @staticmethod
+    def _time_step(watch):
+        """dt (s) = time / step of the first thermo row past step 0, or None before there is one."""
+        try:
+            with open(Path(watch.spec.run_dir) / "thermo.csv") as handle:
+                columns = handle.readline().strip().split(",")
+                for line in itertools.islice(handle, 4):
+                    row = dict(zip(columns, line.strip().split(",")))
+                    if int(row["step"]) > 0:
+                        return float(row["time"]) / int(row["step"])
+        except (OSError, ValueError, KeyError):
+            pass
+        return None
+
+    def finish(self, case_id, status):
+        """The case's row came back with ``status`` (completed, done or failed)."""
+        watch = self.watches[case_id]
+        watch.state, watch.finished_at = status, self.clock()
+        if watch.started_at is None:
+            watch.started_at = watch.finished_at
+
+    def _rate(self, watch):
+        """Simulated seconds per wall second of a running case, from its progress lines read so far."""
+        if watch.first is None or watch.latest[0] <= watch.first[0] or watch.latest[1] <= watch.first[1]:
+            return None
+        return (watch.latest[1] - watch.first[1]) / (watch.latest[0] - watch.first[0])
+
+    def eta(self):
+        """Wall seconds (estimated) until every case has ended; NaN before any rate is known.
+
+        A running case needs its remaining simulated time at its own rate; a waiting
+        case its whole target at the mean rate of the cases that ran this session
+        (whole wall time from start to end for the finished ones, set-up and analysis
+        included), given to the slot that frees first.
+        """
+        now = self.clock()
+        running = [w for w in self.watches.values() if w.started_at is not None and w.finished_at is None]
+        finished = [w for w in self.watches.values() if w.state == "completed" and w.finished_at > w.started_at]
+        rates = [w.target / (w.finished_at - w.started_at) for w in finished if math.isfinite(w.target)]
+        running_rates = {w.spec.case_id: self._rate(w) for w in running}
+        known = rates or [r for r in running_rates.values() if r]
+        if not known:
+            return math.nan
+        mean_rate = sum(known) / len(known)
+        free = []
+        for watch in running:
+            rate = running_rates[watch.spec.case_id] or mean_rate
+            done = watch.time if watch.time is not None and watch.state == "running" else 0.0
+            left = 0.0 if watch.state == "analysing" else max(0.0, watch.target - done) / rate
+            free.append(left)
+        free = sorted(free + [0.0] * max(0, self.slots - len(free)))
+        for watch in self.watches.values():
+            if watch.started_at is None:
+                free[0] += watch.target / mean_rate
+                free.sort()
+        return max(free)
+
+    def counts(self):
+        """(done, running, failed, waiting): done counts completed and skipped cases."""
+        states = [w.state for w in self.watches.values()]
+        failed = states.count("failed")
+        done = sum(s in ("completed", "done") for s in states)
+        waiting = states.count("waiting")
+        return done, len(states) - done - failed - waiting, failed, waiting
+
+    def line(self):
+        """The aggregate line: counts, each running case's simulated time against its target, the ETA."""
+        done, running, failed, waiting = self.counts()
+        parts = []
+        for watch in self.watches.values():
+            if watch.finished_at is not None or watch.started_at is None:
+                continue
+            if watch.state == "running":
+                parts.append(f"{watch.spec.case_id} {watch.time:.3f}/{watch.target:.3f} s")
+            else:
+                parts.append(f"{watch.spec.case_id} {watch.state}")
+        text = f"study {self.name}: {done} done, {running} running, {failed} failed, {waiting} waiting"
+        if parts:
+            text += "; " + ", ".join(parts)
+        return text + f"; ETA {seconds_text(self.eta())}"
+
+
+def _collect(pending, wait_some, report, tick, poll):
+    """Report each future of ``pending`` (future -> spec) as it ends; ``tick()`` at least every ``poll`` s."""
+    while pending:
+        for future in wait_some(list(pending), poll):
+            report(pending.pop(future), future)
+        tick()
+
+
+def _submit_local(specs, workers, report, tick, poll=1.0):
+    from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
     import multiprocessing
 
     with ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn")) as pool:
-        futures = {pool.submit(run_case, spec): spec for spec in specs}
-        for future in as_completed(futures):
-            report(futures[future], future)
+        pending = {pool.submit(run_case, spec): spec for spec in specs}
+        _collect(pending, lambda futures, timeout: wait(futures, timeout, FIRST_COMPLETED).done, report, tick, poll)
 
 
-def _submit_dask(specs, address, report):
+def _submit_dask(specs, address, report, tick, progress, poll=1.0):
     try:
-        from distributed import Client, as_completed
+        from distributed import Client, wait
     except ImportError:
         raise StudyError("--scheduler needs dask.distributed: pip install 'dask[distributed]'") from None
     try:
         client = Client(address, timeout=30)
     except (OSError, TimeoutError) as error:
         raise StudyError(f"--scheduler {address}: cannot reach the Dask scheduler ({error})") from None
+
+    def wait_some(futures, timeout):
+        try:
+            wait(futures, timeout=timeout, return_when="FIRST_COMPLETED")
+        except TimeoutError:
+            pass
+        return [future for future in futures if future.done()]
+
     try:
-        futures = {client.submit(run_case, spec, key=f"lsdem-{spec.case_id}-{time.time_ns()}", pure=False): spec
+        progress.slots = max(1, len(client.scheduler_info().get("workers", {})))
+        pending = {client.submit(run_case, spec, key=f"lsdem-{spec.case_id}-{time.time_ns()}", pure=False): spec
                    for spec in specs}
-        for future in as_completed(list(futures)):
-            report(futures[future], future)
+        _collect(pending, wait_some, report, tick, poll)
     finally:
         client.close()
 
 
-def run_study(study_file, out=None, workers=None, scheduler=None, dry_run=False, echo=print):
-    """Expand, run and analyse a study; write OUT/results.csv and OUT/figures/. Returns (rows, failed)."""
+def run_study(study_file, out=None, workers=None, scheduler=None, dry_run=False, echo=print,
+              progress_interval=PLAIN_INTERVAL):
+    """Expand, run and analyse a study; write OUT/results.csv and OUT/figures/. Returns (rows, failed).
+
+    Prints a line as each case starts and ends, and the aggregate line of
+    :class:`StudyProgress`: redrawn in place when ``echo`` is print and stdout
+    is a terminal, else passed to ``echo`` at most every ``progress_interval`` s.
+    """
     import pandas as pd
     from shtools.io import atomic_write_text
 
@@ -368,6 +580,22 @@ def run_study(study_file, out=None, workers=None, scheduler=None, dry_run=False,
     echo(f"study {study.name}: {len(specs)} cases -> {out}")
     rows, failed = [], []
     began = time.time()
+    slots = workers or max(1, (os.cpu_count() or 1) // max(1, study.threads))
+    progress = StudyProgress(specs, slots, name=study.name)
+    live = LiveLine(sys.stdout, interval=progress_interval, tty=None if echo is print else False,
+                    write=lambda text: echo(text, flush=True))
+
+    def stamp():
+        return f"[{len(rows)}/{len(specs)} {time.time() - began:6.0f} s]"
+
+    def announce_starts():
+        for case_id in progress.poll():
+            again = " again" if progress.watches[case_id].starts > 1 else ""
+            live.print(f"{stamp()} {case_id}: started{again}")
+
+    def tick():
+        announce_starts()
+        live.update(progress.line())
 
     def report(spec, future):
         try:
@@ -375,21 +603,24 @@ def run_study(study_file, out=None, workers=None, scheduler=None, dry_run=False,
         except Exception as error:  # the worker itself died: the case failed, the study goes on
             row = {"case": spec.case_id, **spec.values, **spec.descriptors, "status": "failed",
                    "error": f"{type(error).__name__}: {error}"}
+        announce_starts()
+        progress.finish(spec.case_id, row["status"])
         rows.append(row)
         if row["status"] == "failed":
             failed.append(row)
-        done = len(rows)
         extra = row.get("error") if row["status"] == "failed" else (
             f"M_r = {row.get('mixing_rate') or float('nan'):.3g} 1/s, "
             f"repose = {row.get('repose_angle_deg') or float('nan'):.1f} deg, "
             f"CN = {row.get('mean_coordination_number') or float('nan'):.2f}")
-        echo(f"[{done}/{len(specs)} {time.time() - began:6.0f} s] {spec.case_id}: {row['status']}: {extra}",
-             flush=True)
+        live.print(f"{stamp()} {spec.case_id}: {row['status']}: {extra}")
 
-    if scheduler:
-        _submit_dask(specs, scheduler, report)
-    else:
-        _submit_local(specs, workers or max(1, (os.cpu_count() or 1) // max(1, study.threads)), report)
+    try:
+        if scheduler:
+            _submit_dask(specs, scheduler, report, tick, progress)
+        else:
+            _submit_local(specs, slots, report, tick)
+    finally:
+        live.close()
     order = {spec.case_id: k for k, spec in enumerate(specs)}
     rows.sort(key=lambda r: order[r["case"]])
     table = pd.DataFrame(rows)
