@@ -47,9 +47,13 @@ def cmd_deck(args):
 
 
 def cmd_run(args):
+    from lsdem.progress import LiveLine
+
     from .engines import run_deck
 
-    status, wall = run_deck(args.dir, threads=args.threads, quiet=args.quiet)
+    # the engine's simulated time against the target: redrawn on a terminal, a plain line every 30 s otherwise
+    with LiveLine(sys.stderr) as progress:
+        status, wall = run_deck(args.dir, threads=args.threads, quiet=args.quiet, progress=progress)
     print(f"{args.dir}: finished in {wall:.1f} s; parse it with `lsdem reference parse {args.dir} --out RUN`")
     return status
 
@@ -102,7 +106,8 @@ def register(subparsers):
     run.add_argument("dir", help="the deck folder")
     run.add_argument("--threads", type=_threads, default=1,
                      help="LIGGGHTS: MPI ranks (mpirun -np N); YADE: OpenMP threads (-jN)")
-    run.add_argument("--quiet", action="store_true", help="do not echo the engine's output")
+    run.add_argument("--quiet", action="store_true",
+                     help="do not echo the engine's output (the progress line stays)")
     run.set_defaults(handler=cmd_run)
 
     parse = sub.add_parser("parse", help="convert an engine's dumps into a run folder")

@@ -2,10 +2,12 @@
 
 :func:`write_deck` reads a case (``lsdem.case.load_case``), builds lsdem's initial
 packing and hands it to the engine's deck writer. :func:`run_deck` runs the engine
-on a deck folder, streaming its output to the terminal and into DIR/stdout.log.
+on a deck folder, streaming its output to the terminal and into DIR/stdout.log;
+:class:`EngineProgress` reads the simulated time out of that output.
 """
 
 import os
+import re
 import shlex
 import shutil
 import subprocess
@@ -81,10 +83,89 @@ def engine_command(record, deck_dir, threads=1):
     return [exe, f"-j{max(1, threads)}", "-n", "-x", files["input"]]
 
 
-def run_deck(deck_dir, threads=1, quiet=False, timeout=None):
+# YADE's decks print "yade: step S/END  t = ..." about every 2 s (END moves to the rotation start plus
+# the rotation steps once the drum turns); LIGGGHTS prints a thermo row (step first) every frame
+_YADE_PROGRESS = re.compile(r"^yade: step (\d+)/(\d+)\s")
+
+
+class EngineProgress:
+    """An engine run's simulated time against its target, read from the engine's output lines.
+
+    record : the deck's deck.json dict (engine, dt, settle_steps, rotation_steps, files).
+    clock : the wall clock (s) the rate is measured on.
+    The target is settle + rotation steps; LIGGGHTS' deck writes the step the drum
+    starts at into the rotation file (settle_mode = "energy" may start it early), and
+    YADE prints its own end step.
+    """
+
+    def __init__(self, record, deck_dir, clock=time.monotonic):
+        self.engine = record["engine"]
+        self.dt = float(record["dt"])
+        self.rotation_steps = int(record["rotation_steps"])
+        self.total = int(record["settle_steps"]) + self.rotation_steps
+        rotation = record["files"].get("rotation")
+        self._rotation_file = Path(deck_dir) / rotation if rotation else None
+        self._rotation_known = False
+        self._columns = 0  # the number of columns of the thermo rows being printed (0: not in a thermo table)
+        self.clock = clock
+        self.step = None
+        self.first = self.latest = None  # (wall, step) of the first and latest progress read
+
+    def feed(self, line):
+        """Read one line of the engine's output."""
+        step = None
+        if self.engine == "yade":
+            match = _YADE_PROGRESS.match(line)
+            if match:
+                step, self.total = int(match.group(1)), int(match.group(2))
+        else:
+            fields = line.split()
+            if fields and fields[0] == "Step":
+                self._columns = len(fields)
+            elif self._columns and len(fields) == self._columns and fields[0].isdigit():
+                step = int(fields[0])
+                self._read_rotation_start()
+            else:
+                self._columns = 0
+        if step is not None:
+            self.step = step
+            self.latest = (self.clock(), step)
+            if self.first is None:
+                self.first = self.latest
+
+    def _read_rotation_start(self):
+        if self._rotation_known or self._rotation_file is None:
+            return
+        try:
+            start = int(self._rotation_file.read_text().split()[0])
+        except (OSError, ValueError, IndexError):  # not written yet (still settling), or half written
+            return
+        self.total = start + self.rotation_steps
+        self._rotation_known = True
+
+    def text(self):
+        """The progress line: simulated time and step against the target, the rate and an ETA."""
+        from lsdem.progress import seconds_text
+
+        if self.step is None:
+            return f"{self.engine}: setting up ({self.total * self.dt:.4f} s, {self.total} steps to run)"
+        rate = None
+        if self.latest[0] > self.first[0] and self.latest[1] > self.first[1]:
+            rate = (self.latest[1] - self.first[1]) / (self.latest[0] - self.first[0])
+        eta = seconds_text(max(0, self.total - self.step) / rate) if rate else "?"
+        speed = f"{rate:.0f} steps/s" if rate else "? steps/s"
+        return (f"{self.engine}: t = {self.step * self.dt:.4f}/{self.total * self.dt:.4f} s "
+                f"(step {self.step}/{self.total}), {speed}, ETA {eta}")
+
+
+def run_deck(deck_dir, threads=1, quiet=False, timeout=None, progress=None):
     """Run the engine on a deck folder. Streams output (unless ``quiet``) and stores it in
     DIR/stdout.log; returns (exit status, wall seconds). A non-zero status raises
-    ReferenceError quoting the last error line of the engine's output."""
+    ReferenceError quoting the last error line of the engine's output.
+
+    progress : a lsdem.progress.LiveLine that shows :class:`EngineProgress`'s line; the
+    engine's own lines then go through it (above the live line on a terminal).
+    """
     deck_dir = Path(deck_dir)
     record = read_deck(deck_dir)
     if threads < 1:
@@ -98,6 +179,7 @@ def run_deck(deck_dir, threads=1, quiet=False, timeout=None):
     env["OMP_NUM_THREADS"] = str(threads)
     env.setdefault("PYTHONUNBUFFERED", "1")
     log_path = deck_dir / "stdout.log"
+    watch = EngineProgress(record, deck_dir)
     start = time.perf_counter()
     tail = []
     with open(log_path, "w") as log:
@@ -116,7 +198,14 @@ def run_deck(deck_dir, threads=1, quiet=False, timeout=None):
                 tail.append(line.rstrip("\n"))
                 del tail[:-40]
                 if not quiet:
-                    print(line, end="", file=sys.stderr, flush=True)
+                    if progress is not None:
+                        progress.print(line.rstrip("\n"))
+                    else:
+                        print(line, end="", file=sys.stderr, flush=True)
+                if progress is not None:
+                    watch.feed(line)
+                    if progress.due():
+                        progress.update(watch.text())
                 if timeout is not None and time.perf_counter() - start > timeout:
                     process.kill()
                     raise ReferenceError(f"{deck_dir}: {record['engine']} ran past {timeout} s; killed "
