@@ -8,21 +8,27 @@ cases/reference/levelset_sphere_2mm.toml; 1000 nodes, 30 cells per diameter); YA
 ``levelSetBody`` sphere with the same node count and grid spacing on a ``Wall``. Both go
 through the harness (deck -> run -> parse) and are measured by reference.impact.
 
-Tolerances, from the discretisation (tests/lsdem/test_impact.py gives the causes):
+Tolerances: restitution and contact time within 1 % of the ODE (e = 0.4231, t_c = 5.354e-4 s)
+in both engines, so within 2 % of each other.
 
-* restitution within 2 % of the ODE (0.4231) in both engines: lsdem's patch force is a node
-  quadrature of the Hertz pressure over a few nodes, measured within +0.2..+1.2 % at 1000
-  nodes for pairs; YADE's contact is one point (the deepest node) on a trilinear grid.
-* contact time: YADE within 2 % of the ODE (5.354e-4 s; one contact point, no quadrature).
-  lsdem's contact exists only while some node penetrates: the node nearest the axis sits up
-  to h / sqrt(3) off it (h = 0.24 mm at 1000 nodes on R = 2 mm), where the surfaces are up
-  to (h / sqrt(3))^2 / (2 R) = 4.8 um apart at a wall, plus the grid's 1.6 um inward bias:
-  up to ~6.4 um lost at each end, i.e. ~6 steps at the 1 m/s approach and ~15 at the
-  0.42 m/s separation, -4 % of the ODE's 535 steps. lsdem's t_c is held to -5 %..+1 %,
-  and YADE's and lsdem's t_c to 5 % of each other.
+* lsdem: its level-set contact is the fitted law (lsdem/kernels/narrowphase.py): a patch's
+  overlap is that of the surfaces (a weighted fit of the nodes' depths on the tricubic grid),
+  not the deepest node's, so the contact starts and ends with the true overlap. Its own impact
+  tests (tests/lsdem/test_impact.py) hold level-set spheres on a wall to 1 % in e and t_c in
+  six poses at 500-2000 nodes (measured within 0.25 %); this test holds the harness's run to
+  the same 1 %. The duration is counted in whole steps, 0.19 % of t_c.
+* YADE: its ``Ig2_Wall_LevelSet_ScGeom`` contact is one point, the deepest node against the
+  plane, with that node's distance from the centre as the contact radius. For a sphere that
+  does not turn (a head-on, frictionless hit) the deepest node is one node throughout, and a
+  node off the contact axis only shifts the overlap by a constant: the impact in the shifted
+  overlap is the same ODE, so e and t_c do not change; what is left is the radius of that node
+  (the grid's zero set) entering R*, and the pose. In this pose and four random ones (measured
+  2026-12, Rotation.random seeds 11/22/33/44) YADE stays within 1 %: e -0.74..+0.44 %, t_c
+  -0.08..+0.85 %, so 1 % holds it here as it holds lsdem (lsdem in the same five poses: e
+  -0.08..-0.07 %, t_c -0.08..+0.10 %).
 
-Measured here (1000 nodes): lsdem e = 0.4257 (+0.6 %), t_c = 5.21e-4 s (-2.7 %);
-YADE e = 0.4207 (-0.6 %), t_c = 5.35e-4 s (-0.1 %).
+Measured here (1000 nodes): lsdem e = 0.4228 (-0.08 %), t_c = 5.350e-4 s (-0.08 %);
+YADE e = 0.4207 (-0.57 %), t_c = 5.350e-4 s (-0.08 %).
 
 Non-spherical templates (cases/reference/levelset_ellipsoid_floor.toml): one prolate ellipsoid
 (2.5 x 2.5 x 5 mm, 200 nodes) whose YADE body is built from lsdem's own grid (distField) and
@@ -99,21 +105,22 @@ def test_yade_deck_is_a_level_set_deck(tmp_path):
 def test_yade_level_set_wall_impact_matches_the_ode(tmp_path_factory, yade_installed, ode):
     got = measured("yade", tmp_path_factory)
     _report("yade", got, ode)
-    assert got["e"] == pytest.approx(ode[0], rel=0.02)
-    assert got["duration"] == pytest.approx(ode[1], rel=0.02)
+    assert got["e"] == pytest.approx(ode[0], rel=0.01)
+    assert got["duration"] == pytest.approx(ode[1], rel=0.01)
 
 
 def test_lsdem_level_set_wall_impact_matches_the_ode(tmp_path_factory, ode):
     got = measured("lsdem", tmp_path_factory)
     _report("lsdem", got, ode)
-    assert got["e"] == pytest.approx(ode[0], rel=0.02)
-    assert -0.05 <= got["duration"] / ode[1] - 1 <= 0.01
+    assert got["e"] == pytest.approx(ode[0], rel=0.01)
+    assert got["duration"] == pytest.approx(ode[1], rel=0.01)
 
 
 def test_yade_and_lsdem_level_set_spheres_agree(tmp_path_factory, yade_installed):
+    """Each within 1 % of the ODE, so within 2 % of each other."""
     ours, theirs = measured("lsdem", tmp_path_factory), measured("yade", tmp_path_factory)
     assert theirs["e"] == pytest.approx(ours["e"], rel=0.02)
-    assert theirs["duration"] == pytest.approx(ours["duration"], rel=0.05)
+    assert theirs["duration"] == pytest.approx(ours["duration"], rel=0.02)
 
 
 # ---------------------------------------------------------------------------------------------
