@@ -3,7 +3,7 @@
     lsdem run CASE --out DIR [--set section.key=value ...] [--threads N] [--dry-run]
     lsdem run --resume DIR [--threads N]
     lsdem info DIR
-    lsdem analyze RUN [--window T0 T1] [--plots]
+    lsdem analyze RUN [--window T0 T1] [--plots] [--fit-m0]
     lsdem study STUDY.toml [--out DIR] [--workers N | --scheduler ADDRESS] [--dry-run]
     lsdem reference deck|run|parse|compare ...   (LIGGGHTS/YADE cross-checks: reference/cli.py)
 
@@ -65,11 +65,12 @@ def cmd_analyze(args):
     from .analysis.analyze import analyze_run
 
     metrics = analyze_run(args.run, window=args.window, plots=args.plots, by=args.by,
-                          cube_factor=args.cube_factor)
-    rate, stderr = metrics["mixing_rate"], metrics["mixing_rate_stderr"]
+                          cube_factor=args.cube_factor, fit_m0=args.fit_m0, quiet=False)
     summary = {
         "run": str(args.run), "engine": metrics["engine"], "frames": metrics["frames"], "window": metrics["window"],
-        "mixing_rate": rate, "mixing_rate_stderr": stderr, "final_lacey": metrics["lacey"]["M"][-1],
+        "mixing_rate": metrics["mixing_rate"], "mixing_rate_stderr": metrics["mixing_rate_stderr"],
+        "mixing_rate_residual": metrics["mixing_rate_residual"], "mixing_model": metrics["mixing_model"],
+        "mixing_m0": metrics["mixing_m0"], "final_lacey": metrics["lacey"]["M"][-1],
         "repose_angle_deg": metrics["repose_angle_deg"], "coordination_number": metrics["mean_coordination_number"],
         "mean_kinetic_energy": metrics["mean_kinetic_energy"],
         "written": str(Path(args.run) / "analysis" / "metrics.json"),
@@ -150,6 +151,9 @@ def build_parser():
                          help="Lacey species share by volume (the paper) or by number")
     analyze.add_argument("--cube-factor", type=float, default=3.0,
                          help="Lacey cube side in equivalent diameters (the paper: 3)")
+    analyze.add_argument("--fit-m0", action="store_true",
+                         help="fit M = M0 + (1 - M0) erf(M_r t) with M0 the first frame's Lacey index "
+                              "(default: Eq. 15 with M0 = 0, the paper's)")
     analyze.set_defaults(handler=cmd_analyze)
     study = sub.add_parser("study", help="run a parameter study (a sweep of cases) and its figures")
     study.add_argument("study", help="study file (TOML)")

@@ -14,6 +14,7 @@ values is one case::
     [analysis]                     # optional: what `lsdem analyze` gets
     window = [1.5, 3.0]            # rotation-time window (s) of the steady-flow averages
     plots = true
+    fit_m0 = false                 # true: lsdem analyze --fit-m0 (Eq. 15 from the first frame's M0)
 
 Keys are the ``--set`` paths of the case (``section.key``, array entries by
 index); relative shape paths in ``[set]`` and ``[sweep]`` are resolved against
@@ -61,10 +62,10 @@ except ImportError:  # Python < 3.11
     import tomli as tomllib
 
 STUDY_KEYS = {"name", "case", "threads", "set", "sweep", "analysis"}
-ANALYSIS_KEYS = {"window", "plots"}
-MEASURES = ("mixing_rate", "mixing_rate_stderr", "repose_angle_deg", "mean_coordination_number",
-            "mean_wall_coordination_number", "mean_translational_energy", "mean_rotational_energy",
-            "final_lacey")
+ANALYSIS_KEYS = {"window", "plots", "fit_m0"}
+MEASURES = ("mixing_rate", "mixing_rate_stderr", "mixing_rate_residual", "mixing_m0", "repose_angle_deg",
+            "mean_coordination_number", "mean_wall_coordination_number", "mean_translational_energy",
+            "mean_rotational_energy", "final_lacey")
 
 
 class StudyError(ValueError):
@@ -85,6 +86,7 @@ class CaseSpec:
     window: tuple | None
     plots: bool
     descriptors: dict = field(default_factory=dict)
+    fit_m0: bool = False
 
 
 @dataclass(frozen=True)
@@ -97,6 +99,7 @@ class Study:
     sweep: dict
     window: tuple | None
     plots: bool
+    fit_m0: bool = False
 
 
 def load_study(path):
@@ -136,7 +139,7 @@ def load_study(path):
     analysis = data.get("analysis", {})
     if not isinstance(analysis, dict) or set(analysis) - ANALYSIS_KEYS:
         bad = sorted(set(analysis) - ANALYSIS_KEYS) if isinstance(analysis, dict) else ["analysis"]
-        raise StudyError(f"{path}: [analysis] unknown key {bad[0]!r} (expected window, plots)")
+        raise StudyError(f"{path}: [analysis] unknown key {bad[0]!r} (expected window, plots, fit_m0)")
     window = analysis.get("window")
     if window is not None:
         if (not isinstance(window, list) or len(window) != 2
@@ -147,10 +150,13 @@ def load_study(path):
     plots = analysis.get("plots", True)
     if not isinstance(plots, bool):
         raise StudyError(f"{path}: [analysis] plots = {plots!r} must be true or false")
+    fit_m0 = analysis.get("fit_m0", False)
+    if not isinstance(fit_m0, bool):
+        raise StudyError(f"{path}: [analysis] fit_m0 = {fit_m0!r} must be true or false")
     name = data.get("name", path.stem)
     if not isinstance(name, str) or not name:
         raise StudyError(f"{path}: name must be a non-empty string")
-    return Study(name, path, base, threads, fixed, sweep, window, plots)
+    return Study(name, path, base, threads, fixed, sweep, window, plots, fit_m0=fit_m0)
 
 
 def _override_text(key, value):
@@ -217,7 +223,8 @@ def expand(study, out):
             raise StudyError(f"{study.source}: case {case_id}: particles[0].shape: {error}") from None
         specs.append((CaseSpec(case_id, values, overrides, str(out / "cases" / f"{case_id}.toml"),
                                str(out / "runs" / case_id), str(out / "logs" / f"{case_id}.log"),
-                               study.threads, study.window, study.plots, descriptors), case_to_toml(case)))
+                               study.threads, study.window, study.plots, descriptors, fit_m0=study.fit_m0),
+                      case_to_toml(case)))
     return specs
 
 
@@ -279,6 +286,8 @@ def run_case(spec: CaseSpec):
                     command += ["--window", repr(spec.window[0]), repr(spec.window[1])]
                 if spec.plots:
                     command.append("--plots")
+                if spec.fit_m0:
+                    command.append("--fit-m0")
                 handle.write("$ " + " ".join(command) + "\n")
                 handle.flush()
                 code = subprocess.run(command, stdout=handle, stderr=subprocess.STDOUT, env=env).returncode
@@ -292,6 +301,7 @@ def run_case(spec: CaseSpec):
                 "wall_seconds": time.time() - start}
     lacey = metrics["lacey"]["M"]
     row.update(mixing_rate=metrics.get("mixing_rate"), mixing_rate_stderr=metrics.get("mixing_rate_stderr"),
+               mixing_rate_residual=metrics.get("mixing_rate_residual"), mixing_m0=metrics.get("mixing_m0"),
                repose_angle_deg=metrics.get("repose_angle_deg"),
                mean_coordination_number=metrics.get("mean_coordination_number"),
                mean_wall_coordination_number=metrics.get("mean_wall_coordination_number"),

@@ -1,4 +1,4 @@
-"""Analyse a run folder: ``lsdem analyze RUN [--window T0 T1] [--plots]``.
+"""Analyse a run folder: ``lsdem analyze RUN [--window T0 T1] [--plots] [--fit-m0]``.
 
 Reads only the run-folder layout of DESIGN.md §5 (``case.toml`` and
 ``trajectory.h5``), so it works unchanged on runs parsed from LIGGGHTS and
@@ -11,13 +11,16 @@ YADE. Writes ``RUN/analysis/``:
     repose.csv          time, angle_deg            (frames of the window)
     force_pdf.csv       bin_centre, density        (f / <f>, particle-particle contacts in the window)
     velocity_field.csv  x, y, mean_speed, count    (bin centres, window frames)
-    *.png               with --plots: Lacey curve, snapshots, velocity field, energies,
-                        coordination number, force PDF
+    *.png               with --plots: Lacey curve, cross-section snapshots (each body's
+                        section by the mid-plane z = 0), a 3-D snapshot of the last frame
+                        (skipped, with a note, without a headless OpenGL), velocity field,
+                        energies, coordination number, force PDF
 
 Times. The trajectory's ``rotation_start_time`` attribute marks when the drum
 started (the end of settling); every time in metrics.json is **rotation time**,
 t - rotation_start_time, in s. The Lacey curve and the mixing-rate fit use
-all frames from the start of rotation on (Eq. 15 with M_0 = 0 at t = 0).
+all frames from the start of rotation on (Eq. 15 with M_0 = 0 at t = 0, or,
+with ``--fit-m0``, with M_0 the first frame's measured index).
 The *window* (``--window T0 T1``, rotation time) is where the steady-flow
 measures are averaged: angle of repose (the free surface in columns of two
 particle diameters, one in drums smaller than 15 diameters), coordination number, kinetic
@@ -26,7 +29,9 @@ rotation (the paper averages over 3-14 s of a 50 s run; a short demo has
 no such steady stretch, and its second half is the best stand-in).
 
 metrics.json keys (a contract, shared with ``reference compare``): ``lacey``
-{time, M}, ``mixing_rate`` (1/s), ``mixing_rate_stderr``, ``repose_angle_deg``
+{time, M}, ``mixing_rate`` (1/s), ``mixing_rate_stderr``, ``mixing_rate_residual``
+(RMS of M - model over the fitted frames), ``mixing_model`` (the fitted formula,
+``erf(M_r t)`` or ``M0 + (1 - M0) erf(M_r t)``), ``mixing_m0``, ``repose_angle_deg``
 (window mean; null without a drum), ``coordination_number`` {time, value}
 (particle-particle contacts per particle; wall contacts per particle under
 ``wall``), ``kinetic_energy`` {time, translational, rotational} (J),
@@ -75,7 +80,7 @@ def _frame_chunks(path, frames, contacts):
         yield read_trajectory(path, frames=frames[start:start + CHUNK_FRAMES], contacts=contacts)
 
 
-def analyze_run(run_dir, window=None, plots=False, cube_factor=3.0, by="volume", quiet=True):
+def analyze_run(run_dir, window=None, plots=False, cube_factor=3.0, by="volume", fit_m0=False, quiet=True):
     """Compute every measure of a run folder and write ``RUN/analysis/``.
 
     run_dir : a run folder (lsdem's, or one written by ``lsdem reference parse``).
@@ -84,6 +89,7 @@ def analyze_run(run_dir, window=None, plots=False, cube_factor=3.0, by="volume",
     plots : also write the PNG figures.
     cube_factor : Lacey cube side in equivalent diameters (the paper: 3).
     by : "volume" or "number" -- how a cube's species share is counted.
+    fit_m0 : fit Eq. (15) from the first frame's measured M0 instead of M0 = 0.
     Returns the metrics dict that is written to ``analysis/metrics.json``.
     """
     from ..write.trajectory import TrajectoryError, read_trajectory
@@ -174,7 +180,7 @@ def analyze_run(run_dir, window=None, plots=False, cube_factor=3.0, by="volume",
         for local, frame in enumerate(frames):
             frame = int(frame)
             if frame in snapshot_frames:
-                snapshots[frame] = position[local]
+                snapshots[frame] = (position[local], data["frames/quaternion"][local])
             if frame not in window_set:
                 continue
             if drum is not None:
@@ -193,14 +199,16 @@ def analyze_run(run_dir, window=None, plots=False, cube_factor=3.0, by="volume",
                "rotation_start_time": float(start), "window": [t0, t1], "cube_size": cube, "lacey_by": by,
                "lacey": {"time": t_rot.tolist(), "M": [None if not np.isfinite(m) else float(m) for m in lacey]},
                "notes": notes}
+    metrics["mixing_model"] = measures.MIXING_MODELS[bool(fit_m0)]
     try:
         if not np.all(np.isfinite(lacey)):
             raise ValueError("the Lacey index is undefined in some frames")
-        rate, stderr = measures.fit_mixing_rate(t_rot, lacey)
-        metrics["mixing_rate"], metrics["mixing_rate_stderr"] = float(rate), float(stderr)
+        fit = measures.fit_mixing_rate(t_rot, lacey, fit_m0=fit_m0)
+        metrics.update(mixing_rate=fit.rate, mixing_rate_stderr=fit.stderr, mixing_rate_residual=fit.residual,
+                       mixing_m0=fit.M0)
     except (RuntimeError, ValueError) as error:  # a curve erf cannot fit: report, do not invent a rate
-        metrics["mixing_rate"], metrics["mixing_rate_stderr"] = None, None
-        metrics["mixing_rate_error"] = str(error)
+        metrics.update(mixing_rate=None, mixing_rate_stderr=None, mixing_rate_residual=None, mixing_m0=None,
+                       mixing_rate_error=str(error))
     repose = np.asarray(repose, dtype=float)
     good = np.isfinite(repose)
     metrics["repose_angle_deg"] = float(np.mean(repose[good])) if good.any() else None
@@ -229,7 +237,8 @@ def analyze_run(run_dir, window=None, plots=False, cube_factor=3.0, by="volume",
     out.mkdir(exist_ok=True)
     _write_tables(out, metrics, in_window, rotation_time, repose, field)
     if plots:
-        _write_plots(out, metrics, species, radius, drum, snapshots, rotation_time, field)
+        bodies = {"template": head["particles/template"], "records": head["templates"], "run_dir": run_dir}
+        _write_plots(out, metrics, species, radius, drum, snapshots, rotation_time, field, bodies, quiet)
     _write_json(out / "metrics.json", metrics)
     return metrics
 
@@ -275,15 +284,24 @@ def _write_tables(out, metrics, in_window, rotation_time, repose, field):
                                                              "count": field.count.ravel()}))
 
 
-def _write_plots(out, metrics, species, radius, drum, snapshots, rotation_time, field):
+SCENE_TRIANGLES = 2_000_000
+"""Triangles a 3-D snapshot draws at most with the analysis' fine meshes; beyond, the trajectory's coarse ones."""
+
+
+def _write_plots(out, metrics, species, radius, drum, snapshots, rotation_time, field, bodies, quiet=True):
+    import sys
+
     from . import figures
+    from .bodies import BodyMesh, load_body_meshes
+    from .scene import snapshot_3d
 
     lacey = metrics["lacey"]
     lacey_m = np.array(lacey["M"], dtype=float)  # None (undefined) -> nan
     if np.isfinite(lacey_m).any():
         keep = np.isfinite(lacey_m)
         figures.plot_lacey(np.array(lacey["time"])[keep], lacey_m[keep], out / "lacey.png",
-                           M_r=metrics["mixing_rate"], label=metrics["engine"])
+                           M_r=metrics["mixing_rate"], label=metrics["engine"], M0=metrics["mixing_m0"] or 0.0,
+                           residual=metrics["mixing_rate_residual"])
     ke = metrics["kinetic_energy"]
     figures.plot_series(np.array(ke["time"]), {"translational": np.array(ke["translational"]),
                                                "rotational": np.array(ke["rotational"])},
@@ -297,9 +315,24 @@ def _write_plots(out, metrics, species, radius, drum, snapshots, rotation_time, 
         figures.plot_force_pdf({metrics["engine"]: (np.array(pdf["bin_centres"]), np.array(pdf["density"]))},
                                out / "force_pdf.png")
     if drum is not None:
-        for frame, position in sorted(snapshots.items()):
+        meshes, notes = load_body_meshes(bodies["run_dir"], bodies["records"])
+        metrics["notes"].extend(notes)
+        template = bodies["template"]
+        for frame, (position, quaternion) in sorted(snapshots.items()):
             t = rotation_time[frame]
             figures.plot_snapshot(position, species, radius, drum.radius, out / f"snapshot_t{t:07.3f}s.png",
-                                  title=f"t = {t:.2f} s of rotation")
+                                  title=f"t = {t:.2f} s of rotation, section z = 0", quaternion=quaternion,
+                                  template=template, meshes=meshes, plane_z=0.0)
+        frame = max(snapshots)
+        t = rotation_time[frame]
+        triangles = int(np.array([len(m.faces) for m in meshes])[template].sum())
+        drawn = meshes if triangles <= SCENE_TRIANGLES else [BodyMesh.from_mesh(r["vertices"], r["faces"])
+                                                             for r in bodies["records"]]
+        written, message = snapshot_3d(out / f"snapshot3d_t{t:07.3f}s.png", *snapshots[frame], species, template,
+                                       drawn, drum.radius, drum.length, title=f"t = {t:.2f} s of rotation")
+        if message:
+            metrics["notes"].append(message)
+            if not quiet:
+                print(f"lsdem analyze: {message}", file=sys.stderr)
         figures.plot_velocity_field(field, drum.radius, out / "velocity_field.png",
                                     title=f"mean speed, {metrics['window'][0]:.2f}-{metrics['window'][1]:.2f} s")

@@ -38,6 +38,8 @@ __all__ = [
 BLUE = (0.12, 0.30, 0.85)
 RED = (0.85, 0.12, 0.12)
 _DPI = 120
+SPEED_COLORMAP = "viridis"
+"""Perceptually uniform: equal steps in speed look like equal steps in colour, also in grey."""
 
 
 def _new_figure(size=(6.0, 4.5)):
@@ -94,26 +96,38 @@ def _positive(name, value):
     return value
 
 
-def plot_snapshot(position, species, radius, drum_radius, path, title=""):
-    """Mixing pattern in the x-y cross-section (Fig. 9 style).
+def plot_snapshot(position, species, radius, drum_radius, path, title="", quaternion=None, template=None,
+                  meshes=None, plane_z=0.0):
+    """Mixing pattern in the cross-section z = plane_z (Fig. 9 style).
 
-    Particles are circles of their volume-equivalent radius, blue for species 0 and
-    red for species 1, drawn back to front in z (the view looks down the -z axis
-    from +z) inside the drum outline, with equal aspect.
+    Each body the plane cuts is drawn as its section, blue for species 0 and red
+    for species 1, inside the drum outline, with equal aspect: an exact sphere as
+    the circle of radius √(r² − (z − plane_z)²), a meshed body as the outline of
+    its mesh at its pose (:func:`lsdem.analysis.bodies.section_by_plane`).
 
     Parameters
     ----------
     position : (N, 3) float, m.
     species : (N,) int, 0 or 1.
-    radius : (N,) float, m.
+    radius : (N,) float, m (the exact spheres' radii).
     drum_radius : float, m.
     path : str or Path of the PNG.
     title : str.
+    quaternion : (N, 4) float (w, x, y, z) body -> world; identity when left out.
+    template : (N,) int index into ``meshes``; all 0 when left out.
+    meshes : list of :class:`lsdem.analysis.bodies.BodyMesh`; left out, every body
+        is an exact sphere of its ``radius``.
+    plane_z : float, m, the section plane (the drum's mid-plane is 0).
 
     Returns
     -------
     Path of the PNG.
     """
+    from matplotlib.collections import PathCollection
+    from matplotlib.path import Path as MplPath
+
+    from .bodies import BodyMesh, section_by_plane
+
     pos = np.asarray(position, dtype=np.float64)
     if pos.ndim != 2 or pos.shape[1] != 3 or pos.shape[0] == 0:
         raise ValueError(f"position must have shape (N, 3) with N > 0, got {pos.shape}")
@@ -125,15 +139,33 @@ def plot_snapshot(position, species, radius, drum_radius, path, title=""):
         raise ValueError("species must be 0 (blue) or 1 (red)")
     r = _vector("radius", radius, n)
     R = _positive("drum_radius", drum_radius)
+    if meshes is None:  # exact spheres: a one-vertex stand-in mesh marks them
+        meshes = [BodyMesh(np.zeros((1, 3)), np.zeros((1, 3), np.int64), True, 0.0)]
+    quaternion = np.tile([1.0, 0.0, 0.0, 0.0], (n, 1)) if quaternion is None else quaternion
+    template = np.zeros(n, np.int64) if template is None else template
+    section = section_by_plane(pos, quaternion, template, r, meshes, plane_z)
 
     fig = _new_figure((5.5, 5.5))
     ax = fig.add_subplot()
-    order = np.argsort(pos[:, 2], kind="stable")
-    circles = [Circle((pos[k, 0], pos[k, 1]), r[k]) for k in order]
-    colours = np.where(sp[order, None] == 1, np.array(RED), np.array(BLUE))
-    ax.add_collection(
-        PatchCollection(circles, facecolors=colours, edgecolors="none", match_original=False)
-    )
+    palette = np.array([BLUE, RED])
+    circles = section.circles
+    if len(circles):
+        body = circles[:, 0].astype(np.int64)
+        ax.add_collection(PatchCollection([Circle((x, y), rc) for x, y, rc in circles[:, 1:]],
+                                          facecolors=palette[sp[body]], edgecolors="none", match_original=False))
+    if section.loops:
+        # One compound path per body: its loops are drawn together, so a hole stays open.
+        by_body = {}
+        for k, loop in section.loops:
+            by_body.setdefault(k, []).append(loop)
+        paths = []
+        for loops in by_body.values():
+            vertices = np.concatenate([np.vstack([loop, loop[:1]]) for loop in loops])
+            codes = np.concatenate([[MplPath.MOVETO] + [MplPath.LINETO] * (len(loop) - 1) + [MplPath.CLOSEPOLY]
+                                    for loop in loops])
+            paths.append(MplPath(vertices, codes))
+        colours = palette[sp[np.fromiter(by_body, dtype=np.int64)]]
+        ax.add_collection(PathCollection(paths, facecolors=colours, edgecolors="none"))
     _drum_outline(ax, R)
     if title:
         ax.set_title(title)
@@ -168,7 +200,7 @@ def plot_velocity_field(field: VelocityField, drum_radius, path, title=""):
     fig = _new_figure((6.2, 5.2))
     ax = fig.add_subplot()
     # pcolormesh wants (ny, nx): rows follow y.
-    mesh = ax.pcolormesh(xe, ye, np.ma.masked_invalid(speed.T), cmap="jet", shading="flat")
+    mesh = ax.pcolormesh(xe, ye, np.ma.masked_invalid(speed.T), cmap=SPEED_COLORMAP, shading="flat")
     fig.colorbar(mesh, ax=ax, label="mean speed (m/s)")
     _drum_outline(ax, R)
     # Square bins overlapping the wall would show speeds outside the drum.
@@ -178,7 +210,7 @@ def plot_velocity_field(field: VelocityField, drum_radius, path, title=""):
     return _save(fig, path)
 
 
-def plot_lacey(time, M, path, M_r=None, t0=0.0, label=None):
+def plot_lacey(time, M, path, M_r=None, t0=0.0, label=None, M0=0.0, residual=None):
     """Lacey index against time (Fig. 11 style), with the Eq. (15) fit when M_r is given.
 
     Parameters
@@ -186,9 +218,11 @@ def plot_lacey(time, M, path, M_r=None, t0=0.0, label=None):
     time : (F,) float, s.
     M : (F,) float.
     path : str or Path of the PNG.
-    M_r : float, 1/s, optional. Draws M = erf(M_r (t − t0)) for t ≥ t0.
+    M_r : float, 1/s, optional. Draws M = M0 + (1 − M0) erf(M_r (t − t0)) for t ≥ t0.
     t0 : float, s.
     label : str, optional legend label of the points.
+    M0 : float, the fitted model's unmixed index (0: the paper's Eq. 15).
+    residual : float, optional RMS of M − model, shown in the legend.
 
     Returns
     -------
@@ -200,9 +234,14 @@ def plot_lacey(time, M, path, M_r=None, t0=0.0, label=None):
     ax = fig.add_subplot()
     ax.plot(t, m, "o", markersize=3.5, label=label or "M(t)")
     if M_r is not None:
-        rate = float(M_r)
+        rate, m0 = float(M_r), float(M0)
         tt = np.linspace(max(float(t0), float(np.nanmin(t))), float(np.nanmax(t)), 400)
-        ax.plot(tt, erf(rate * (tt - t0)), "-", label=f"erf fit, $M_r$ = {rate:.3g} 1/s")
+        text = f"$M_r$ = {rate:.3g} 1/s" + ("" if residual is None else f", RMS {float(residual):.2g}")
+        if m0 == 0.0:
+            text = f"erf fit, {text}"
+        else:
+            text = f"$M_0$ + (1 − $M_0$) erf fit, $M_0$ = {m0:.2f}, {text}"
+        ax.plot(tt, m0 + (1.0 - m0) * erf(rate * (tt - t0)), "-", label=text)
     ax.set_xlabel("time (s)")
     ax.set_ylabel("Lacey index M")
     ax.set_ylim(min(-0.05, float(np.nanmin(m)) - 0.05), max(1.1, float(np.nanmax(m)) + 0.05))

@@ -93,56 +93,7 @@ class ParaviewWriter:
 
     def polydata(self, state_or_position, quaternion=None, velocity=None, template=None, species=None):
         """The pyvista PolyData of one frame (see :meth:`append` for the arguments)."""
-        import pyvista as pv
-
-        if quaternion is None:  # a State
-            state = state_or_position
-            position, quaternion, velocity = state.position, state.quaternion, state.velocity
-        else:
-            position = state_or_position
-        position = np.asarray(position, dtype=np.float64)
-        quaternion = np.asarray(quaternion, dtype=np.float64)
-        velocity = np.asarray(velocity, dtype=np.float64)
-        template = np.asarray(template, dtype=np.int64)
-        species = np.asarray(species)
-        n = len(position)
-        for key, value, shape in (("position", position, (n, 3)), ("quaternion", quaternion, (n, 4)),
-                                  ("velocity", velocity, (n, 3)), ("template", template, (n,)),
-                                  ("species", species, (n,))):
-            if value.shape != shape:
-                raise ValueError(f"{key} has shape {value.shape}, expected {shape}")
-        if n and (template.min() < 0 or template.max() >= len(self.meshes)):
-            raise ValueError(f"template indices must lie in [0, {len(self.meshes)})")
-        nv = np.array([len(v) for v, _ in self.meshes], dtype=np.int64)[template]
-        nf = np.array([len(f) for _, f in self.meshes], dtype=np.int64)[template]
-        point_start = np.concatenate([[0], np.cumsum(nv)])
-        cell_start = np.concatenate([[0], np.cumsum(nf)])
-        points = np.empty((point_start[-1], 3), dtype=np.float32)
-        cells = np.empty((cell_start[-1], 4), dtype=np.int64)
-        cells[:, 0] = 3
-        matrices = rotation_matrices(quaternion)
-        if n and np.all(template == template[0]):
-            groups = [(int(template[0]), None)]  # one shape: every particle, blocks in order
-        else:
-            groups = [(k, np.flatnonzero(template == k)) for k in range(len(self.meshes))]
-        for k, members in groups:
-            vertices, faces = self.meshes[k]
-            chosen = slice(None) if members is None else members
-            world = np.matmul(vertices[None, :, :], matrices[chosen].transpose(0, 2, 1)) + position[chosen, None, :]
-            corners = faces[None, :, :] + point_start[:-1][chosen, None, None]
-            if members is None:
-                points[:] = world.reshape(-1, 3)
-                cells[:, 1:] = corners.reshape(-1, 3)
-            elif len(members):
-                rows = (point_start[members, None] + np.arange(len(vertices))).ravel()
-                points[rows] = world.reshape(-1, 3)
-                crow = (cell_start[members, None] + np.arange(len(faces))).ravel()
-                cells[crow, 1:] = corners.reshape(-1, 3)
-        mesh = pv.PolyData(points, cells.ravel())
-        mesh.cell_data["species"] = np.repeat(species.astype(np.int32), nf)
-        mesh.cell_data["speed"] = np.repeat(np.linalg.norm(velocity, axis=1).astype(np.float32), nf)
-        mesh.cell_data["particle"] = np.repeat(np.arange(n, dtype=np.int32), nf)
-        return mesh
+        return frame_polydata(self.meshes, state_or_position, quaternion, velocity, template, species)
 
     def append(self, time, state_or_position, quaternion=None, velocity=None, *, template, species):
         """Write the next frame and list it in the PVD.
@@ -201,6 +152,64 @@ class ParaviewWriter:
     def __exit__(self, *exc):
         self.close()
         return False
+
+
+def frame_polydata(meshes, state_or_position, quaternion=None, velocity=None, template=None, species=None):
+    """The pyvista PolyData of one frame: every particle's body-frame mesh at its pose.
+
+    meshes : per template index, (vertices (V, 3), faces (T, 3)) in the body frame;
+    the other arguments as :meth:`ParaviewWriter.append` takes them.
+    """
+    import pyvista as pv
+
+    if quaternion is None:  # a State
+        state = state_or_position
+        position, quaternion, velocity = state.position, state.quaternion, state.velocity
+    else:
+        position = state_or_position
+    position = np.asarray(position, dtype=np.float64)
+    quaternion = np.asarray(quaternion, dtype=np.float64)
+    velocity = np.asarray(velocity, dtype=np.float64)
+    template = np.asarray(template, dtype=np.int64)
+    species = np.asarray(species)
+    n = len(position)
+    for key, value, shape in (("position", position, (n, 3)), ("quaternion", quaternion, (n, 4)),
+                              ("velocity", velocity, (n, 3)), ("template", template, (n,)),
+                              ("species", species, (n,))):
+        if value.shape != shape:
+            raise ValueError(f"{key} has shape {value.shape}, expected {shape}")
+    if n and (template.min() < 0 or template.max() >= len(meshes)):
+        raise ValueError(f"template indices must lie in [0, {len(meshes)})")
+    nv = np.array([len(v) for v, _ in meshes], dtype=np.int64)[template]
+    nf = np.array([len(f) for _, f in meshes], dtype=np.int64)[template]
+    point_start = np.concatenate([[0], np.cumsum(nv)])
+    cell_start = np.concatenate([[0], np.cumsum(nf)])
+    points = np.empty((point_start[-1], 3), dtype=np.float32)
+    cells = np.empty((cell_start[-1], 4), dtype=np.int64)
+    cells[:, 0] = 3
+    matrices = rotation_matrices(quaternion)
+    if n and np.all(template == template[0]):
+        groups = [(int(template[0]), None)]  # one shape: every particle, blocks in order
+    else:
+        groups = [(k, np.flatnonzero(template == k)) for k in range(len(meshes))]
+    for k, members in groups:
+        vertices, faces = meshes[k]
+        chosen = slice(None) if members is None else members
+        world = np.matmul(vertices[None, :, :], matrices[chosen].transpose(0, 2, 1)) + position[chosen, None, :]
+        corners = faces[None, :, :] + point_start[:-1][chosen, None, None]
+        if members is None:
+            points[:] = world.reshape(-1, 3)
+            cells[:, 1:] = corners.reshape(-1, 3)
+        elif len(members):
+            rows = (point_start[members, None] + np.arange(len(vertices))).ravel()
+            points[rows] = world.reshape(-1, 3)
+            crow = (cell_start[members, None] + np.arange(len(faces))).ravel()
+            cells[crow, 1:] = corners.reshape(-1, 3)
+    mesh = pv.PolyData(points, cells.ravel())
+    mesh.cell_data["species"] = np.repeat(species.astype(np.int32), nf)
+    mesh.cell_data["speed"] = np.repeat(np.linalg.norm(velocity, axis=1).astype(np.float32), nf)
+    mesh.cell_data["particle"] = np.repeat(np.arange(n, dtype=np.int32), nf)
+    return mesh
 
 
 def rotation_matrices(quaternion):

@@ -136,6 +136,10 @@ def test_analyze_cli_writes_plots_and_reports_errors(synthetic_run, tmp_path, ca
     pngs = {p.name for p in (run / "analysis").glob("*.png")}
     assert {"lacey.png", "kinetic_energy.png", "coordination.png", "force_pdf.png", "velocity_field.png"} <= pngs
     assert sum(name.startswith("snapshot_") for name in pngs) == 3
+    # The 3-D snapshot of the last frame is there, or a note says in one line why not.
+    notes = json.loads((run / "analysis" / "metrics.json").read_text())["notes"]
+    skipped = [note for note in notes if note.startswith("3-D snapshot skipped: ")]
+    assert ("snapshot3d_t000.500s.png" in pngs) != bool(skipped)
     assert not list((run / "analysis").glob(".*"))  # no temporary files left behind
     assert cli.main(["analyze", str(tmp_path)]) == 2
     err = capsys.readouterr().err.strip().splitlines()
@@ -210,3 +214,52 @@ def test_repose_in_a_small_drum_uses_narrow_columns(tmp_path):
     with pytest.raises(ValueError):  # the measure's defaults cannot fit this bed
         measures.repose_angle(base, np.full(n, radius), drum_r)
     assert analyze_run(tmp_path, window=(0.0, 0.2))["repose_angle_deg"] == pytest.approx(35.0, abs=1.5)
+
+
+def _rms_misfit(metrics, m0):
+    time, lacey = np.array(metrics["lacey"]["time"]), np.array(metrics["lacey"]["M"])
+    model = m0 + (1.0 - m0) * np.asarray([math.erf(metrics["mixing_rate"] * t) for t in time])
+    return float(np.sqrt(np.mean((lacey - model) ** 2)))
+
+
+def test_metrics_say_which_fit_and_how_good(synthetic_run, capsys):
+    run, _ = synthetic_run
+    paper = analyze_run(run)
+    assert paper["mixing_model"] == "erf(M_r t)" and paper["mixing_m0"] == 0.0
+    assert paper["mixing_rate_stderr"] > 0
+    assert paper["mixing_rate_residual"] == pytest.approx(_rms_misfit(paper, 0.0), rel=1e-9)
+    # --fit-m0: M0 is the first frame's measured index, and the residual is that model's.
+    assert cli.main(["analyze", str(run), "--fit-m0"]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    measured = json.loads((run / "analysis" / "metrics.json").read_text())
+    assert summary["mixing_model"] == measured["mixing_model"] == "M0 + (1 - M0) erf(M_r t)"
+    assert measured["mixing_m0"] == measured["lacey"]["M"][0] != 0.0
+    assert summary["mixing_rate_residual"] == measured["mixing_rate_residual"]
+    assert measured["mixing_rate_residual"] == pytest.approx(_rms_misfit(measured, measured["mixing_m0"]), rel=1e-9)
+    assert measured["mixing_rate"] != paper["mixing_rate"]
+
+
+def test_a_study_passes_fit_m0_to_analyze_and_reports_the_residual(synthetic_run, tmp_path):
+    import shutil
+
+    from lsdem.study import CaseSpec, StudyError, load_study, run_case
+
+    (tmp_path / "base.toml").write_text((synthetic_run[0] / "case.toml").read_text())
+    (tmp_path / "study.toml").write_text('case = "base.toml"\n[sweep]\n"drum.rpm" = [30.0]\n'
+                                         "[analysis]\nplots = false\nfit_m0 = true\n")
+    assert load_study(tmp_path / "study.toml").fit_m0 is True
+    (tmp_path / "bad.toml").write_text('case = "base.toml"\n[sweep]\n"drum.rpm" = [30.0]\n[analysis]\nfit_m0 = 1\n')
+    with pytest.raises(StudyError, match="fit_m0 = 1 must be true or false"):
+        load_study(tmp_path / "bad.toml")
+    # A finished run without its analysis: run_case only analyses it.
+    run = tmp_path / "run"
+    shutil.copytree(synthetic_run[0], run, ignore=shutil.ignore_patterns("analysis"))
+    (run / "provenance.json").write_text(json.dumps({"status": "completed"}))
+    spec = CaseSpec("one", {}, (), str(run / "case.toml"), str(run), str(tmp_path / "one.log"), 1, None, False,
+                    fit_m0=True)
+    row = run_case(spec)
+    assert row["status"] == "completed", row.get("error")
+    metrics = json.loads((run / "analysis" / "metrics.json").read_text())
+    assert metrics["mixing_model"] == "M0 + (1 - M0) erf(M_r t)"
+    assert row["mixing_m0"] == metrics["mixing_m0"] == metrics["lacey"]["M"][0]
+    assert row["mixing_rate_residual"] == metrics["mixing_rate_residual"] > 0
