@@ -489,7 +489,7 @@ class StudyProgress:
         return done, len(states) - done - failed - waiting, failed, waiting
 
     def line(self):
-        """The aggregate line: counts, each running case's simulated time against its target, the ETA."""
+        """The aggregate line: counts, the ETA, each running case's simulated time against its target."""
         done, running, failed, waiting = self.counts()
         parts = []
         for watch in self.watches.values():
@@ -499,10 +499,10 @@ class StudyProgress:
                 parts.append(f"{watch.spec.case_id} {watch.time:.3f}/{watch.target:.3f} s")
             else:
                 parts.append(f"{watch.spec.case_id} {watch.state}")
-        text = f"study {self.name}: {done} done, {running} running, {failed} failed, {waiting} waiting"
-        if parts:
-            text += "; " + ", ".join(parts)
-        return text + f"; ETA {seconds_text(self.eta())}"
+        # the ETA before the cases: a terminal's line is cut at its width
+        text = (f"study {self.name}: {done} done, {running} running, {failed} failed, {waiting} waiting; "
+                f"ETA {seconds_text(self.eta())}")
+        return "; ".join([text, ", ".join(parts)]) if parts else text
 
 
 def _collect(pending, wait_some, report, tick, poll):
