@@ -14,7 +14,8 @@ import tempfile
 from pathlib import Path
 
 import numpy as np
-from scipy.special import erf
+
+from .analysis.measures import mixing_curve
 
 MEASURE_LABELS = {
     "mixing_rate": ("mixing_rate", "mixing rate $M_r$ (1/s)"),
@@ -72,7 +73,7 @@ def study_figures(out, table, sweep_keys):
     rpms = sorted(set(done["rpm"]))
     colours = plt.rcParams["axes.prop_cycle"].by_key()["color"]
 
-    # Fig. 11: M(t) per rpm, one panel per shape, with the fitted erf
+    # Fig. 11: M(t) per rpm, one panel per shape, with the fitted Eq. (15) (M0 = 0, or the measured M0)
     fig, axes = plt.subplots(1, len(shapes), figsize=(4.2 * len(shapes), 3.4), squeeze=False, sharey=True)
     for ax, shape in zip(axes[0], shapes):
         for k, (_, row) in enumerate(done[done["shape"] == shape].sort_values("rpm").iterrows()):
@@ -82,10 +83,10 @@ def study_figures(out, table, sweep_keys):
             t, m = np.array(metrics["lacey"]["time"]), np.array(metrics["lacey"]["M"], dtype=float)
             colour = colours[k % len(colours)]
             ax.plot(t, m, "o", ms=2.5, color=colour, label=f"{row['rpm']:g} rpm")
-            rate = metrics.get("mixing_rate")
+            rate, m0 = metrics.get("mixing_rate"), metrics.get("mixing_m0") or 0.0
             if rate:
                 ts = np.linspace(0, t.max(), 200)
-                ax.plot(ts, erf(rate * ts), "-", color=colour, lw=1)
+                ax.plot(ts, mixing_curve(ts, rate, m0), "-", color=colour, lw=1)
         ax.set_title(shape)
         ax.set_xlabel("rotation time (s)")
         ax.set_ylim(-0.1, 1.1)

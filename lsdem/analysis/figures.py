@@ -22,9 +22,8 @@ from matplotlib.collections import PatchCollection
 from matplotlib.figure import Figure
 from matplotlib.patches import Circle
 from matplotlib.ticker import MaxNLocator
-from scipy.special import erf
 
-from .measures import VelocityField
+from .measures import VelocityField, mixing_curve
 
 __all__ = [
     "plot_snapshot",
@@ -241,7 +240,7 @@ def plot_lacey(time, M, path, M_r=None, t0=0.0, label=None, M0=0.0, residual=Non
             text = f"erf fit, {text}"
         else:
             text = f"$M_0$ + (1 − $M_0$) erf fit, $M_0$ = {m0:.2f}, {text}"
-        ax.plot(tt, m0 + (1.0 - m0) * erf(rate * (tt - t0)), "-", label=text)
+        ax.plot(tt, mixing_curve(tt, rate, m0, t0), "-", label=text)
     ax.set_xlabel("time (s)")
     ax.set_ylabel("Lacey index M")
     ax.set_ylim(min(-0.05, float(np.nanmin(m)) - 0.05), max(1.1, float(np.nanmax(m)) + 0.05))

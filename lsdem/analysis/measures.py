@@ -9,7 +9,7 @@ quaternions (w, x, y, z) body -> world.  Degrees appear only in
 Contents
 --------
 lacey_index, lacey_series      Lacey mixing index, Eqs. (13)-(14)
-fit_mixing_rate                mixing rate M_r of Eq. (15), its error and residual
+fit_mixing_rate, mixing_curve  mixing rate M_r of Eq. (15), its error and residual; the model
 repose_angle, repose_series    dynamic angle of repose from the free surface
 coordination_number            particle-particle and particle-wall contacts per particle
 kinetic_energies, window_mean  translational/rotational energy, time-window averages
@@ -32,6 +32,7 @@ __all__ = [
     "MixingFit",
     "MIXING_MODELS",
     "fit_mixing_rate",
+    "mixing_curve",
     "ReposeResult",
     "repose_angle",
     "repose_series",
@@ -237,8 +238,9 @@ def lacey_series(positions, species, volume, cube_size, by="volume", origin=None
 # --------------------------------------------------------------------------- mixing rate
 
 
-def _erf_model(t, rate, t0, m0=0.0):
-    return m0 + (1.0 - m0) * erf(rate * (t - t0))
+def mixing_curve(time, rate, M0=0.0, t0=0.0):
+    """Eq. (15) with M_f = 1: M0 + (1 − M0) erf(M_r (t − t0)); time (F,) s, rate 1/s. Returns (F,)."""
+    return M0 + (1.0 - M0) * erf(rate * (np.asarray(time, dtype=np.float64) - t0))
 
 
 MIXING_MODELS = {False: "erf(M_r t)", True: "M0 + (1 - M0) erf(M_r t)"}
@@ -322,7 +324,7 @@ def fit_mixing_rate(time, M, t0=0.0, fit_m0=False):
     guess = erfinv(0.5) / t_half
     try:
         popt, pcov = curve_fit(
-            lambda tt, rate: _erf_model(tt, rate, t0, m0),
+            lambda tt, rate: mixing_curve(tt, rate, m0, t0),
             t,
             m,
             p0=[guess],
@@ -331,7 +333,7 @@ def fit_mixing_rate(time, M, t0=0.0, fit_m0=False):
     except RuntimeError as exc:
         raise ValueError(f"the erf fit of Eq. (15) did not converge: {exc}") from exc
     rate = float(popt[0])
-    misfit = m - _erf_model(t, rate, t0, m0)
+    misfit = m - mixing_curve(t, rate, m0, t0)
     variance = float(np.sum(misfit ** 2)) / max(t.size - 1, 1)
     error2 = float(pcov[0, 0])
     if fit_m0:
