@@ -319,13 +319,18 @@ def test_level_set_sphere_contact_duration_on_a_plane_wall(templates, ode, nodes
 # rolling friction
 # ---------------------------------------------------------------------------------------------
 
+def static_overlap(template):
+    """The Hertz overlap (m) of the body resting on the plane under its weight: m g = 4/3 E* sqrt(R) d^1.5."""
+    return (RHO * template.volume * 9.81 / (4.0 / 3.0 * E_STAR * np.sqrt(R))) ** (2.0 / 3.0)
+
+
 def roll(template, rolling_friction, seconds=0.1, dt=2e-6, speed=0.1):
     """Roll without slipping along +x on the plane y = 0 under gravity; returns (times, v_x, omega_z)."""
     m = RHO * template.volume
     inertia = RHO * template.principal_moments
-    sag = (m * 9.81 / (4.0 / 3.0 * E_STAR * np.sqrt(R))) ** (2.0 / 3.0)  # static Hertz overlap
-    state = State(np.array([[0.0, R - sag, 0.0]]), np.array([[speed, 0.0, 0.0]]), IDENTITY[None].copy(),
-                  np.array([[0.0, 0.0, -inertia[2] * speed / R]]), np.zeros((1, 3)), np.zeros((1, 3)))
+    state = State(np.array([[0.0, R - static_overlap(template), 0.0]]), np.array([[speed, 0.0, 0.0]]),
+                  IDENTITY[None].copy(), np.array([[0.0, 0.0, -inertia[2] * speed / R]]), np.zeros((1, 3)),
+                  np.zeros((1, 3)))
     sim = Simulation([template], _particles(template, 1), state,
                      MaterialLaw(E, NU, 0.3, rolling_friction, 0.3, 0.3),
                      walls=Walls().with_plane((0, 0, 0), (0, 1, 0), -10), gravity=(0, -9.81, 0), dt=dt)
@@ -339,40 +344,80 @@ def roll(template, rolling_friction, seconds=0.1, dt=2e-6, speed=0.1):
     return np.array(times), np.array(vx), np.array(wz)
 
 
-def rolling_prediction(template, rolling_friction):
-    """Deceleration by the rolling-friction torque M_r = mu_r R |F_n| = mu_r R m g (laws.py,
-    forces.py: R_i is the particle's radius at a wall) against the spin.
+def deceleration(t, vx):
+    """The slope of v_x(t) after the first 10 ms (the start settles the contact) and its standard
+    error from the fit (m/s^2)."""
+    settled = t > 0.01
+    (slope, _), cov = np.polyfit(t[settled], vx[settled], 1, cov=True)
+    return slope, float(np.sqrt(cov[0, 0]))
 
-    Rolling without slipping along +x (omega_z = -v / R), F_t the friction force along x:
-    m dv/dt = F_t and I domega_z/dt = R F_t + M_r (contact at -R y; M_r opposes omega_z < 0); with
-    dv/dt = -R domega_z/dt this gives dv/dt = -M_r R / (I + m R^2) = -mu_r g m R^2 / (I + m R^2).
+
+def rolling_prediction(template, rolling_friction):
+    """Deceleration (m/s^2) by the rolling-friction torque M_r = mu_r R |F_n| (Table 1; laws.py and
+    forces.py: R the particle's radius at a wall), |F_n| = m g on average (no vertical motion).
+
+    Rolling without slipping along +x (omega_z = -v / r), F_t the friction force along x, both
+    friction and the contact's no-slip point at the apex, the middle of the overlap: r = R - d / 2
+    below the centre, d the static Hertz overlap. m dv/dt = F_t and I domega_z/dt = r F_t + M_r
+    (M_r opposes omega_z < 0); with dv/dt = -r domega_z/dt this gives
+    dv/dt = -M_r r / (I + m r^2) = -mu_r g m R r / (I + m r^2), i.e. -mu_r g / 1.4 for a solid
+    sphere up to the lever r / R (1 - 4.6e-4 here, which moves dv/dt by +2e-4).
     """
     m = RHO * template.volume
     inertia = RHO * template.principal_moments[2]
-    return -rolling_friction * 9.81 * m * R ** 2 / (inertia + m * R ** 2)
+    lever = R - 0.5 * static_overlap(template)
+    return -rolling_friction * 9.81 * m * R * lever / (inertia + m * lever ** 2)
 
 
 @pytest.mark.parametrize("rolling_friction", [0.002, 0.01])
 def test_exact_sphere_decelerates_by_rolling_friction(templates, rolling_friction):
+    """The exact sphere has no discretisation, and the kick-drift-kick step integrates a constant
+    deceleration exactly: only rounding is left (measured 2e-10). The bound, 1e-5, is 20 x below
+    the apex lever's share (2e-4), so a contact taken at R instead of R - d / 2 fails it."""
     template = templates["exact"]
     t, vx, wz = roll(template, rolling_friction)
-    settled = t > 0.01
-    a = np.polyfit(t[settled], vx[settled], 1)[0]
+    a, _ = deceleration(t, vx)
     want = rolling_prediction(template, rolling_friction)
-    print(f"\nexact sphere mu_r = {rolling_friction}: a = {a:.5f} m/s^2, predicted {want:.5f} "
-          f"({a / want - 1:+.2%}); final slip v + omega R = {vx[-1] + wz[-1] * R:.1e} m/s")
-    assert a == pytest.approx(want, rel=2e-2)
+    print(f"\nexact sphere mu_r = {rolling_friction}: a = {a:.7f} m/s^2, predicted {want:.7f} "
+          f"({a / want - 1:+.1e}); final slip v + omega R = {vx[-1] + wz[-1] * R:.1e} m/s")
+    assert a == pytest.approx(want, rel=1e-5)
     assert np.all(np.abs(vx + wz * R) < 1e-3)  # rolls, does not slide
     assert want == pytest.approx(-rolling_friction * 9.81 / 1.4, rel=1e-3)  # solid sphere: I = 2/5 m R^2
 
 
-def test_level_set_sphere_rolls_like_the_exact_sphere(templates):
-    """A 1000-node level-set sphere should decelerate at the rolling-friction rate too (within
-    a factor 1.5 at the paper's mu_r = 0.002), as the exact sphere does."""
-    template = templates[1000]
-    t, vx, _ = roll(template, 0.002, seconds=0.04)
-    settled = t > 0.01
-    a = np.polyfit(t[settled], vx[settled], 1)[0]
-    want = rolling_prediction(template, 0.002)
-    print(f"\nlevel-set sphere mu_r = 0.002: a = {a:.4f} m/s^2, predicted {want:.4f} ({a / want:.1f} x)")
-    assert a == pytest.approx(want, rel=0.5)
+# A node polytope of spacing h rolling on a plane lifts its centre by ~h^2 / (8 R) per node and
+# can lose that much energy each time: a rolling resistance of up to h / (8 R) (0.014 at 1000
+# nodes on R = 2 mm, 7 x the paper's mu_r = 0.002). The fitted law follows the surfaces and
+# spreads the force as -grad of a potential (lsdem/kernels/narrowphase.py), so the nodes should
+# leave a level-set sphere rolling like the exact one. The bound is the 1 % to which the project
+# holds level-set spheres against the exact law (restitution and contact time of the impacts
+# above), of the rolling-friction deceleration at mu_r = 0.002, plus three standard errors of
+# the fit. Measured (2026-12, v = 0.1 m/s): with mu_r = 0 the nodes alone give -0.47 % / +0.19 %
+# / -0.02 % of it at 500 / 1000 / 2000 nodes; with mu_r = 0.002 the deceleration is within
+# +0.30 % / -0.23 % / +0.02 % of the prediction, with mu_r = 0.01 within -0.07 % / -0.08 % / -0.002 %.
+LEVEL_SET_ROLLING_TOLERANCE = 0.01
+
+
+@pytest.mark.parametrize("nodes", NODES)
+def test_level_set_sphere_rolls_freely_without_rolling_friction(templates, nodes):
+    template = templates[nodes]
+    t, vx, _ = roll(template, 0.0)
+    a, error = deceleration(t, vx)
+    scale = abs(rolling_prediction(template, 0.002))
+    print(f"\nlevel-set sphere, {nodes} nodes, mu_r = 0: a = {a:+.2e} m/s^2 ({a / scale:+.2%} of the "
+          f"deceleration at mu_r = 0.002), fit error {error:.1e}")
+    assert abs(a) <= LEVEL_SET_ROLLING_TOLERANCE * scale + 3 * error
+
+
+@pytest.mark.parametrize("rolling_friction", [0.002, 0.01])
+@pytest.mark.parametrize("nodes", NODES)
+def test_level_set_sphere_decelerates_by_rolling_friction(templates, nodes, rolling_friction):
+    template = templates[nodes]
+    t, vx, wz = roll(template, rolling_friction)
+    a, error = deceleration(t, vx)
+    want = rolling_prediction(template, rolling_friction)
+    scale = abs(rolling_prediction(template, 0.002))
+    print(f"\nlevel-set sphere, {nodes} nodes, mu_r = {rolling_friction}: a = {a:.6f} m/s^2, predicted "
+          f"{want:.6f} ({a / want - 1:+.3%}), fit error {error:.1e}")
+    assert abs(a - want) <= LEVEL_SET_ROLLING_TOLERANCE * scale + 3 * error
+    assert np.all(np.abs(vx + wz * R) < 1e-3)  # rolls, does not slide
