@@ -25,6 +25,11 @@ any run can be expected to lie from it by chance. Each row then shows that scatt
 the other run's difference is within it. The verdicts do not change: a difference inside the
 scatter says the case cannot resolve the tolerance (measured: 200 ellipsoids, Lacey curves
 0.059 RMS from their twin; 1500 spheres, 0.041), not that the runs agree.
+
+:func:`judge_systematic` gives a verdict that chance does not flip: from the differences
+between runs of the two models and between twins of one model, the part of the difference
+the beds' own scatter does not explain, against the same tolerances (the reference tests'
+verdict on the chaotic drum measures).
 """
 
 import json
@@ -174,6 +179,52 @@ def add_scatter(rows, twin_rows):
         r["scatter"] = None if own is None else abs(own)
         r["within_scatter"] = None if own is None or r[basis] is None else abs(r[basis]) <= abs(own)
     return rows
+
+
+def systematic_difference(cross, within):
+    """The part of a measure's difference between two models that the runs' scatter does not
+    explain: sqrt(max(0, mean(cross^2) - mean(within^2))).
+
+    cross : the measure's differences between runs of the two models (each in the row's
+    ``judged`` column); within : its differences between twins, perturbed runs of one case.
+    A drum bed is chaotic: a run is its model's behaviour plus noise of variance s^2, so
+    E[cross^2] = D^2 + 2 s^2 and E[within^2] = 2 s^2 when the beds of both models scatter alike
+    (measured for the ellipsoid drum: twins 0.059 RMS apart in lsdem, 0.051 in LIGGGHTS), and
+    the estimate of D does not swing with the noise as a single difference does.
+    """
+    cross = np.abs(np.asarray(list(cross), dtype=float))
+    within = np.abs(np.asarray(list(within), dtype=float))
+    if not len(cross) or not len(within):
+        raise ReferenceError("a systematic difference needs at least one cross and one twin difference")
+    return float(np.sqrt(max(0.0, np.mean(cross ** 2) - np.mean(within ** 2))))
+
+
+def judge_systematic(cross_rows, within_rows):
+    """Per measure with a tolerance, its :func:`systematic_difference` against the tolerance.
+
+    cross_rows : rows of :func:`compare_metrics` between runs of the two models (one list per
+    pair); within_rows : the same between twins of one model. Returns {measure: {"cross",
+    "within" (the judged differences), "systematic", "tolerance", "passed"}}; "systematic" and
+    "passed" are None where some run gave no value for the measure (not judged, which is not a pass).
+    """
+    cross_rows, within_rows = list(cross_rows), list(within_rows)
+    if not cross_rows or not within_rows:
+        raise ReferenceError("judge_systematic needs at least one cross and one twin comparison")
+    out = {}
+    for row in cross_rows[0]:
+        if row["tolerance"] is None:
+            continue
+        measure, basis = row["measure"], row["judged"]
+
+        def values(tables):
+            found = [next((r for r in rows if r["measure"] == measure), {}).get(basis) for rows in tables]
+            return None if any(v is None for v in found) else found
+
+        cross, within = values(cross_rows), values(within_rows)
+        systematic = None if cross is None or within is None else systematic_difference(cross, within)
+        out[measure] = {"cross": cross, "within": within, "systematic": systematic, "tolerance": row["tolerance"],
+                        "passed": None if systematic is None else systematic <= row["tolerance"]}
+    return out
 
 
 def compare_runs(runs, out, labels=None, plots=True, twin=None):

@@ -1,12 +1,14 @@
 """reference.compare on hand-made metrics.json files: differences, verdicts, report, plots."""
 
 import json
+import math
 
 import numpy as np
 import pytest
 
 from reference import cli
 from reference.compare import compare_metrics, compare_runs, lacey_rms
+from reference.errors import ReferenceError
 
 
 def metrics(repose=30.0, lacey_shift=0.0, cn=4.0, ke=(1e-3, 2e-4), rate=0.5):
@@ -123,3 +125,44 @@ def test_compare_cli_twin_adds_the_scatter_columns(tmp_path, capsys):
     assert record["twin"]["run"] == str(twin)
     lacey = next(r for r in record["comparisons"]["liggghts"] if r["measure"] == "Lacey curve (RMS)")
     assert lacey["passed"] is False and lacey["scatter"] == pytest.approx(0.08) and lacey["within_scatter"] is True
+
+
+def test_systematic_difference_by_hand():
+    from reference.compare import systematic_difference
+
+    # mean(cross^2) = (0.0025 + 0.0049) / 2 = 0.0037, mean(within^2) = 0.0025: sqrt(0.0012)
+    assert systematic_difference([0.05, -0.07], [0.05]) == pytest.approx(math.sqrt(0.0012), rel=1e-12)
+    assert systematic_difference([0.04], [0.05, 0.06]) == 0.0  # all of it is scatter
+    with pytest.raises(ReferenceError):
+        systematic_difference([0.05], [])
+
+
+def test_judge_systematic_sees_through_the_scatter_and_not_past_an_offset():
+    from reference.compare import judge_systematic
+
+    ours = [metrics(lacey_shift=0.0, repose=30.0), metrics(lacey_shift=0.04, repose=31.0)]  # twins
+    within = [compare_metrics(ours[0], ours[1])]
+    near = metrics(lacey_shift=0.06, repose=32.5)  # one pair 0.06 RMS and 2.5 deg apart: out of tolerance
+    assert verdicts(compare_metrics(ours[0], near))["Lacey curve (RMS)"] is False
+    verdict = judge_systematic([compare_metrics(a, near) for a in ours], within)
+    # Lacey: cross 0.06, 0.02 -> sqrt(0.002 - 0.0016) = 0.02; repose: 2.5, 1.5 -> sqrt(4.25 - 1) = 1.80 deg
+    assert verdict["Lacey curve (RMS)"]["systematic"] == pytest.approx(0.02, rel=1e-9)
+    assert verdict["angle of repose"]["systematic"] == pytest.approx(math.sqrt(3.25), rel=1e-9)
+    assert verdict["Lacey curve (RMS)"]["passed"] is True and verdict["angle of repose"]["passed"] is True
+    assert verdict["coordination number"]["systematic"] == 0.0  # the same in every run
+    assert "mixing rate M_r" not in verdict  # no tolerance, no verdict
+    far = metrics(lacey_shift=0.12, repose=34.0)  # cross 0.12, 0.08 -> 0.094; 4, 3 -> 3.2 deg
+    verdict = judge_systematic([compare_metrics(a, far) for a in ours], within)
+    assert verdict["Lacey curve (RMS)"]["systematic"] == pytest.approx(math.sqrt(0.0088), rel=1e-9)
+    assert verdict["Lacey curve (RMS)"]["passed"] is False and verdict["angle of repose"]["passed"] is False
+
+
+def test_judge_systematic_leaves_a_measure_no_run_gave_unjudged():
+    from reference.compare import judge_systematic
+
+    ours = [metrics(), metrics(repose=30.5)]
+    other = metrics()
+    del other["repose_angle_deg"]
+    verdict = judge_systematic([compare_metrics(a, other) for a in ours], [compare_metrics(*ours)])
+    assert verdict["angle of repose"]["systematic"] is None and verdict["angle of repose"]["passed"] is None
+    assert verdict["Lacey curve (RMS)"]["passed"] is True
