@@ -25,8 +25,8 @@ import numpy as np
 
 __all__ = ["OPENGL_HINT", "RENDER_TIMEOUT", "snapshot_3d"]
 
-OPENGL_HINT = ("it needs a headless OpenGL: apt-get install libegl1 libegl-mesa0 libgl1-mesa-dri "
-               "(or libosmesa6)")
+OPENGL_HINT = "apt-get install libegl1 libegl-mesa0 libgl1-mesa-dri, or libosmesa6"
+"""How to give VTK a headless OpenGL on Debian/Ubuntu (EGL with Mesa's software driver, or OSMesa)."""
 RENDER_TIMEOUT = 300.0
 """s a render may take (10,000 bodies of 320 triangles render in well under a minute in software)."""
 
@@ -91,7 +91,7 @@ def _reason(done):
             name = signal.Signals(-done.returncode).name
         except ValueError:
             name = f"signal {-done.returncode}"
-        return f"the renderer died ({name}): no headless OpenGL here; {OPENGL_HINT}"
+        return f"the renderer died ({name}): no headless OpenGL here ({OPENGL_HINT})"
     return f"the renderer exited {done.returncode}" + (f" ({said[-1][:200]})" if said else "")
 
 
