@@ -8,6 +8,13 @@ shape), everything else as JSON: exact for Python and numpy ints and floats,
 while tuples and nested arrays come back as lists. A sha256 over all of it is stored and
 checked on load.
 
+The file starts with a 512-byte HDF5 user block (which HDF5 readers skip)
+holding a sha256 of every byte after it. It is checked before the HDF5 library
+parses anything: a flipped byte in the superblock or an object header can
+crash the library (a segmentation fault, seen with h5py 3), not just make it
+raise. Files without the block (written before it existed) are parsed as they
+are, with only the inner sha256 to check them.
+
 Files are written under a temporary name in the same folder, fsynced and
 renamed, so a checkpoint either exists whole or not at all; the oldest beyond
 ``keep`` are then deleted, and so are checkpoints of later steps than the one
@@ -32,6 +39,9 @@ VERSION = 1
 FOLDER = "checkpoints"
 NAME = "step_{:010d}.h5"
 _PATTERN = re.compile(r"^step_(\d{10,})\.h5$")
+USER_BLOCK = 512  # bytes before the HDF5 superblock (HDF5's smallest user block)
+_FILE_DIGEST = b"lsdem-checkpoint file sha256 "  # then 64 hex digits and a newline; zeros to USER_BLOCK
+_HDF5_SIGNATURE = b"\x89HDF\r\n\x1a\n"
 # Every field of the dataclasses is stored, so a field added to them later is checkpointed too.
 STATE_FIELDS = tuple(f.name for f in fields(State))
 HISTORY_FIELDS = tuple(f.name for f in fields(ContactHistory) if f.name != "count")
@@ -43,7 +53,7 @@ class CheckpointError(ValueError):
 
     def __init__(self, path, message):
         self.path = str(path)
-        super().__init__(f"{self.path}: {message}")
+        super().__init__(f"{self.path}: {' '.join(str(message).split())}")  # one line (HDF5 errors span several)
 
 
 def _json_default(value):
@@ -67,6 +77,47 @@ def _digest(arrays, clock_text, extra_text):
     digest.update(b"clock\0" + clock_text.encode())
     digest.update(b"extra\0" + extra_text.encode())
     return digest.hexdigest()
+
+
+def _file_sha256(handle):
+    """sha256 (hex) of the bytes of an open binary file after its user block."""
+    digest = hashlib.sha256()
+    handle.seek(USER_BLOCK)
+    for chunk in iter(lambda: handle.read(1 << 20), b""):
+        digest.update(chunk)
+    return digest.hexdigest()
+
+
+def _file_header(hexdigest):
+    text = _FILE_DIGEST + hexdigest.encode("ascii") + b"\n"
+    return text + bytes(USER_BLOCK - len(text))
+
+
+def verify_file(path):
+    """Check a checkpoint's bytes against the sha256 of its user block before HDF5 reads them.
+
+    Raises CheckpointError naming the file when the block or any byte after it is damaged.
+    Returns False for a file without the block (one written before it existed, parsed unchecked).
+    """
+    path = Path(path)
+    try:
+        with open(path, "rb") as handle:
+            head = handle.read(USER_BLOCK)
+            if head.startswith(_HDF5_SIGNATURE):
+                return False
+            if len(head) < USER_BLOCK:
+                raise CheckpointError(path, f"truncated: {len(head)} bytes, not even the {USER_BLOCK}-byte header")
+            if not head.startswith(_FILE_DIGEST):
+                raise CheckpointError(path, "not a checkpoint, or its header is damaged (no file sha256 where "
+                                            "it belongs)")
+            stored = head[len(_FILE_DIGEST):len(_FILE_DIGEST) + 64]
+            if not re.fullmatch(rb"[0-9a-f]{64}", stored) or head != _file_header(stored.decode("ascii")):
+                raise CheckpointError(path, "its header is damaged (the file sha256 block is not well formed)")
+            if _file_sha256(handle) != stored.decode("ascii"):
+                raise CheckpointError(path, "sha256 mismatch over the file: the checkpoint is corrupted")
+    except OSError as error:
+        raise CheckpointError(path, f"cannot read it ({error.strerror or error})") from None
+    return True
 
 
 def checkpoint_dir(run_dir):
@@ -128,7 +179,7 @@ def save_checkpoint(run_dir, clock, state, history, extra=None, keep=3):
     os.close(fd)
     try:
         faults.point("checkpoint.write", tmp)
-        with h5py.File(tmp, "w") as h5:
+        with h5py.File(tmp, "w", userblock_size=USER_BLOCK) as h5:
             h5.attrs["format"] = FORMAT
             h5.attrs["version"] = VERSION
             h5.attrs["clock"] = clock_text
@@ -138,7 +189,11 @@ def save_checkpoint(run_dir, clock, state, history, extra=None, keep=3):
             h5.attrs["sha256"] = _digest(arrays, clock_text, extra_text)
             for key, value in arrays.items():
                 h5.create_dataset(key, data=value)
-        with open(tmp, "rb") as handle:
+        with open(tmp, "r+b") as handle:
+            header = _file_header(_file_sha256(handle))
+            handle.seek(0)
+            handle.write(header)
+            handle.flush()
             os.fsync(handle.fileno())
         os.chmod(tmp, 0o644)
         faults.point("checkpoint.tmp", tmp)
@@ -185,6 +240,7 @@ def load_checkpoint(path):
     path = Path(path)
     if not path.exists():
         raise FileNotFoundError(f"{path}: no such checkpoint")
+    verify_file(path)
     try:
         h5 = h5py.File(path, "r")
     except OSError as error:
@@ -250,11 +306,19 @@ def latest_checkpoint(run_dir):
     return None
 
 
-def load_latest(run_dir):
-    """(path, clock, state, history, extra) of the newest good checkpoint, or None (reads it once)."""
+def load_latest(run_dir, on_skip=None):
+    """(path, clock, state, history, extra) of the newest good checkpoint, or None (reads it once).
+
+    on_skip : called with the CheckpointError of each newer file passed over as unreadable or
+        corrupt, before the good one is returned (a caller reports them; nothing is changed on disk).
+    """
     for _, path in reversed(list_checkpoints(run_dir)):
         try:
             return (path, *load_checkpoint(path))
-        except (CheckpointError, OSError):
-            continue
+        except OSError as error:
+            error = CheckpointError(path, f"cannot read it ({error.strerror or error})")
+        except CheckpointError as error_:
+            error = error_
+        if on_skip is not None:
+            on_skip(error)
     return None
