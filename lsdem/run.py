@@ -487,12 +487,16 @@ class Run:
     def _resume(self):
         run, run_dir, case, quiet = self, self.dir, self.case, self.quiet
         run._prepare()
-        _remove_temporaries(run_dir)
-        found = checkpoints.load_latest(run_dir)
+        # every check that can refuse comes before the first change to the folder (temporaries
+        # removed, the trajectory and thermo.csv cut back to the checkpoint's step)
+        skipped = []
+        found = checkpoints.load_latest(run_dir, on_skip=skipped.append)
         if found is None:
-            if checkpoints.list_checkpoints(run_dir):
-                raise RunError(f"{run_dir}: none of its checkpoints is readable (all fail their sha256 or HDF5 "
-                               "check); the run cannot continue exactly")
+            if skipped:
+                older = f" (and the {len(skipped) - 1} older one(s) fail too)" if len(skipped) > 1 else ""
+                raise RunError(f"{skipped[0]}{older}: no good checkpoint to resume from, so the run cannot "
+                               "continue exactly; nothing in the run folder was changed")
+            _remove_temporaries(run_dir)
             run._say(f"{run_dir} has no checkpoint yet: starting it again from step 0")
             run._initialize()
             run._create(restart=True)
@@ -502,6 +506,10 @@ class Run:
         if list(extra.get("template_hashes", [])) != hashes:
             raise RunError(f"{path}: the templates rebuilt from case.toml differ from the run's (different "
                            "shape files or shtools version); cannot continue exactly")
+        for error in skipped:  # said even when quiet: work after that checkpoint is lost
+            print(f"lsdem: warning: {error}; skipped: resuming from the previous good checkpoint, {path.name}",
+                  file=sys.stderr, flush=True)
+        _remove_temporaries(run_dir)
         run.clock = clock
         run.rng = np.random.default_rng(case.seed_sequence())
         run.rng.bit_generator.state = clock.rng_state
