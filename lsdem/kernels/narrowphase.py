@@ -678,6 +678,10 @@ def cache_is_stale(pose, cache_pose, bound, margin):
 
 CACHE_NODES = 128
 """Room for candidate nodes in a pair's cache; a pair with more tests every facing bin each step."""
+CACHE_INDEX_LIMIT = 32767
+"""The largest node index (from its template's first node) a cache's int16 holds: a pair whose
+candidates reach past it (templates of more nodes) tests every facing bin each step, as with
+more than CACHE_NODES."""
 
 
 @kernel
@@ -687,7 +691,7 @@ def select_nodes(transform, rn, e0, e1, e2, bin_lo, bin_hi, bin_axis, bin_angle,
     """The node holder's nodes (indices from its first node, into ``candidates``) that may be
     inside the grid holder at this relative pose or at any pose that moves no node by more
     than ``margin`` (m) in the grid holder's frame, in the order the full test visits them.
-    Returns their count, or -1 when more than len(candidates).
+    Returns their count, or -1 when more than len(candidates) or one past CACHE_INDEX_LIMIT.
 
     With L the grid's Lipschitz bound (``lsdem.templates.lipschitz_bound``; 1 for an exact
     sphere), a point at which phi > L margin keeps phi > 0 within the margin. Whole bins
@@ -718,7 +722,7 @@ def select_nodes(transform, rn, e0, e1, e2, bin_lo, bin_hi, bin_axis, bin_angle,
                               grid_is_sphere, sphere_radius, lipschitz, grid_values, grid_offset, nx, ny, nz, origin,
                               spacing, hi0, hi1, hi2, bound_g):
                 continue
-            if count == candidates.shape[0]:
+            if count == candidates.shape[0] or k - first > CACHE_INDEX_LIMIT:
                 return -1
             candidates[count] = k - first
             count += 1

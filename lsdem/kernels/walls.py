@@ -117,7 +117,7 @@ def select_wall_nodes(wall, x, rotation, nodes, bin_lo, bin_hi, bin_nodes, bin_c
     that may come within ``band`` of the wall at this pose or at any pose that moves no node
     by more than ``margin`` (m). A wall's phi is a distance (1-Lipschitz), so a point with
     phi > margin + band stays out; whole bins go first, by their centre (phi > radius + margin + band).
-    Returns the count, or -1 when more than len(candidates)."""
+    Returns the count, or -1 when more than len(candidates) or one past narrowphase.CACHE_INDEX_LIMIT."""
     r00, r01, r02, r10, r11, r12, r20, r21, r22 = rotation
     slack = 1.0 + 1e-9  # round-off: the cull must never drop a node the full test would keep
     first = bin_nodes[bin_lo]
@@ -134,7 +134,7 @@ def select_wall_nodes(wall, x, rotation, nodes, bin_lo, bin_hi, bin_nodes, bin_c
                                     x[1] + r10 * v0 + r11 * v1 + r12 * v2, x[2] + r20 * v0 + r21 * v1 + r22 * v2)
             if phi > margin * slack + band:
                 continue
-            if count == candidates.shape[0]:
+            if count == candidates.shape[0] or k - first > narrowphase.CACHE_INDEX_LIMIT:
                 return -1
             candidates[count] = k - first
             count += 1

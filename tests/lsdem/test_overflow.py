@@ -5,6 +5,10 @@ level-set ellipsoids (600 nodes; a contact has ~15-30 nodes within the band) ove
 call is undone, the scratch grown and the call run again, so the state, the contact slots and
 the forces are bit for bit those of the default 512 rows, which never overflow here. A run
 through ``lsdem.run`` says so on stderr and in provenance.json, and writes the same frames.
+
+A node cache (kernels.narrowphase.select_nodes, walls.select_wall_nodes) holds int16 node
+indices: a body of more than 32768 nodes (the case key allows 81920) keeps no cache whose
+candidates reach past index 32767, so its contacts are those of testing every node.
 """
 
 import json
@@ -171,3 +175,108 @@ def test_a_run_reports_the_grown_scratch_and_writes_the_frames_of_ample_scratch(
     assert "frames/position" in frames and "contacts/normal_force" in frames
     for key in frames:
         np.testing.assert_array_equal(a[key], b[key], err_msg=key)
+
+
+MANY_NODES = 34000  # past the 32767 node indices a node cache's int16 holds (33000 .. 33999 are targets)
+
+
+@pytest.fixture(scope="module")
+def many_nodes():
+    """An ellipsoid of MANY_NODES nodes and a Simulation of two of them over a floor (building
+    its TemplateTable takes most of this test's time)."""
+    template = T.build_template(S.Ellipsoid(0.8 * R, R, 1.25 * R), node_count=MANY_NODES, cells_per_diameter=10)
+    n = 2
+    mass, inertia = RHO * template.volume, RHO * template.principal_moments
+    particles = Particles(np.zeros(n, np.int64), np.zeros(n, np.int64), np.full(n, mass), np.tile(inertia, (n, 1)),
+                          np.full(n, template.equivalent_radius), np.full(n, template.bounding_radius))
+    state = State(np.array([[0.0, 0.0, 0.0], [0.0, 0.0, 4 * R]]), np.zeros((n, 3)), np.tile([1.0, 0, 0, 0], (n, 1)),
+                  np.zeros((n, 3)), np.zeros((n, 3)), np.zeros((n, 3)))
+    floor = Walls().with_plane((0.0, -2 * R, 0.0), (0.0, 1.0, 0.0), -10)
+    sim = Simulation([template], particles, state, MaterialLaw(1e7, 0.3, 0.3, 0.002, 0.3, 0.3), walls=floor,
+                     dt=1e-6, skin=2 * R)
+    return template, sim
+
+
+def _uncached(sim, x, q, wall=None):
+    """(overlaps, node indices in the band) of body 0 against body 1 (at x[1], q[1]) or against
+    ``wall`` by the kernels that test every node (no cache)."""
+    from lsdem.kernels import narrowphase, walls as wall_kernels
+
+    tab, capacity, patches = sim.table, sim.node_limit, narrowphase.MAX_PATCHES
+    scratch = (np.full(capacity, -1, np.int64), np.zeros(capacity), np.zeros((capacity, 6)), np.zeros((capacity, 3)),
+               np.zeros(capacity, np.int64), np.zeros(capacity, np.int64), np.zeros(capacity, np.int64),
+               np.zeros(patches, np.int64), np.zeros(narrowphase.FIT_WORK + capacity), np.zeros(patches),
+               np.zeros((patches, 3)), np.zeros((patches, 3)), np.zeros((patches, 3)), np.zeros((patches, 3)))
+    e_star = sim.material.effective_modulus
+    if wall is None:
+        count, _ = narrowphase.levelset_pair(
+            tab.nodes, tab.node_normals, tab.node_offset[0], tab.node_offset[1], tab.link[0], x[0], q[0], e_star,
+            0.5 * tab.radius[0], False, tab.radius[0], tab.grid_values, tab.grid_offset[0],
+            *(int(d) for d in tab.grid_dims[0]), tab.grid_origin[0], tab.grid_spacing[0], tab.bounding_radius[0],
+            x[1], q[1], *scratch)
+    else:
+        count, _ = wall_kernels.wall_contacts(wall, False, tab.radius[0], tab.bounding_radius[0], x[0], q[0], tab.nodes,
+                                              tab.node_normals, tab.node_offset[0], tab.node_offset[1], tab.link[0],
+                                              e_star, *scratch)
+    return np.sort(scratch[9][:count]), scratch[0][scratch[0] >= 0] - tab.node_offset[0]
+
+
+@pytest.mark.parametrize("partner", ["body", "floor"])
+def test_node_caches_of_templates_past_int16_drop_no_contact(many_nodes, partner):
+    """A node cache holds int16 node indices. Body 0 turned so that one of its nodes past index
+    32767 faces the partner (the other body, or the floor), approached to 0.8 cache margins
+    (the cache is chosen there) and then through contact within the margin (the cache stands):
+    every contact equals that of the kernels that test every node, at every distance."""
+    from lsdem.kernels import step as step_kernels
+
+    template, sim = many_nodes
+    margin = step_kernels.CACHE_MARGIN * template.equivalent_radius
+    floor = sim.walls.rows[0]
+    compared = beyond = 0
+    for k, target in enumerate(range(33000, MANY_NODES, 200)):
+        q = Rotation.random(2, random_state=k).as_quat(scalar_first=True)
+        node = sim.table.nodes[sim.table.node_offset[0] + target]  # grouped by direction bin
+        if partner == "body":
+            direction = Rotation.from_quat(q[0], scalar_first=True).apply(node)
+            direction /= np.linalg.norm(direction)
+        else:  # turn body 0 so that the node points down
+            down = Rotation.align_vectors([[0.0, -1.0, 0.0]], [node])[0]
+            q[0] = down.as_quat(scalar_first=True)
+            direction = np.array([0.0, -1.0, 0.0])
+
+        def place(distance):
+            """Body 0 ``distance`` from body 1 (both well above the floor at y = -2 R), or above the
+            floor (body 1 beside it, bounding spheres apart)."""
+            if partner == "body":
+                return np.array([[0.0, 4 * R, 0.0], [0.0, 4 * R, 0.0] + distance * direction])
+            return np.array([[0.0, -2 * R + distance, 0.0], [0.0, 0.0, 4 * R]])
+
+        near, far = 0.5 * R, 3 * R  # bisect for the distance where a node first enters the band
+        while far - near > 1e-3 * margin:
+            middle = 0.5 * (near + far)
+            if len(_uncached(sim, place(middle), q, None if partner == "body" else floor)[1]):
+                near = middle
+            else:
+                far = middle
+        touch = far
+        # a new pose: no contact history, and caches chosen afresh at the first distance
+        sim.state.quaternion[:] = q
+        sim.state.position[:] = place(touch + 0.8 * margin)
+        sim._build_pairs()
+        sim.pair_count[:] = 0
+        sim.wall_count[:] = 0
+        sim.wall_cache = step_kernels.empty_wall_cache(2, 1)
+        assert len(sim.pairs) == 1
+        past = False
+        for distance in np.linspace(touch + 0.8 * margin, touch - 0.15 * margin, 6):
+            sim.state.position[:] = place(distance)
+            sim.evaluate_forces()
+            want, band = _uncached(sim, sim.state.position, q, None if partner == "body" else floor)
+            got = sim.contacts()
+            got = np.sort(got["overlap"][(got["j"] >= 0) == (partner == "body")])
+            np.testing.assert_array_equal(got, want, err_msg=f"node {target}, {(distance - touch) / margin:+.2f} margins")
+            compared += len(want)
+            past = past or bool(np.any(band > 32767))
+        beyond += past
+    print(f"\n{partner}: {compared} contacts compared; nodes past index 32767 in the band for {beyond} of the 5 targets")
+    assert compared >= 5 and beyond >= 2
