@@ -113,8 +113,10 @@ def test_scratch_grows_no_further_than_the_largest_body(ellipsoid):
     assert small.node_limit == len(ellipsoid.nodes)
     assert small.scratch_growths and small.contact_capacity <= small.node_limit
     ample = bed(ellipsoid, 2.0, 0, capacity=small.node_limit)
+    copies = []
+    ample._changed_in_place = lambda: copies.append(1) or Simulation._changed_in_place(ample)
     ample.advance(100)
-    assert ample.scratch_growths == []
+    assert ample.scratch_growths == [] and copies == []
     assert_same_bits(ample, small)
 
 
