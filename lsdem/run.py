@@ -17,7 +17,11 @@ so a resumed run continues bit for bit; frames and thermo rows written after
 the checkpoint are cut away on resume, never duplicated. A run killed before
 its first checkpoint, or whose trajectory a crash damaged, is started again
 from step 0 by ``Run.resume`` (its case.toml holds the seed, so a
-deterministic run writes the same frames again).
+deterministic run writes the same frames again). A newest checkpoint that
+fails its sha256 is named on stderr and passed over for the one before it;
+with none good the resume refuses, before anything in the folder is changed.
+While a run writes its folder it holds RUN/run.lock (lsdem.lock): a second
+`lsdem run` on the folder refuses.
 
 Before anything is written, ``Run.start`` checks that the output folder can
 be written (a real probe file: root ignores permission bits), that its disk
@@ -54,6 +58,7 @@ import numpy as np
 
 from . import drum as drums, fill, provenance
 from .case import Case, case_to_toml, load_case
+from .lock import RunLock
 from .progress import LiveLine
 from .simulation import MaterialLaw, Simulation, Walls
 from .state import Clock, ContactHistory, Particles, State
@@ -315,6 +320,7 @@ class Run:
         self.last_checkpoint = None  # step of the newest checkpoint this run folder holds
         self._signals = None  # installed by start/resume, restored when execute ends
         self._energy = None  # (step, mechanical energy) at the last health check
+        self._lock = RunLock(self.dir)  # held from the folder's creation or resume until close
         # provenance.json's record of the contact scratch (Simulation.scratch_growths): its rows at
         # the end, and each growth with the steps that were run again
         self.contact_scratch = {"rows": None, "growths": []}
@@ -383,6 +389,7 @@ class Run:
         except BaseException as error:
             self._signals.__exit__()
             self._signals = None
+            self._lock.release()
             if isinstance(error, MemoryError):
                 raise RunError(f"{self.dir}: not enough memory to set up the run ({error or 'MemoryError'}); "
                                "check the particle count and [levelset] sizes") from None
@@ -411,6 +418,9 @@ class Run:
             trajectory was damaged); its outputs are replaced, its case.toml kept.
         """
         self.dir.mkdir(parents=True, exist_ok=True)
+        if not restart:
+            self._take_lock()
+            check_new_run_folder(self.dir)  # again: another run may have taken the folder since the first check
         from shtools.io import atomic_write_text
         from shtools.template import save
 
@@ -481,8 +491,16 @@ class Run:
         case = load_case(run_dir / "case.toml")
         run = cls(case, run_dir, threads, quiet, command_line)
         with run._guard():
+            run._take_lock()
             run._resume()
         return run
+
+    def _take_lock(self):
+        """RunError, before the folder is read or changed, when another `lsdem run` is writing it."""
+        if not self._lock.acquire():
+            holder = self._lock.holder() or "a process"
+            raise RunError(f"{self.dir} is being written by another lsdem run ({holder} holds {self._lock.path}); "
+                           "let it end, or stop it, before running this folder again")
 
     def _resume(self):
         run, run_dir, case, quiet = self, self.dir, self.case, self.quiet
@@ -880,12 +898,14 @@ class Run:
             provenance.write(self.dir, self.provenance)
         except (OSError, ValueError, TypeError, AttributeError):
             pass
+        self._lock.release()
 
     def close(self, status="completed"):
         for writer in (self.trajectory, self.thermo):
             writer.close()
         provenance.finish(self.provenance, status)
         provenance.write(self.dir, self.provenance)
+        self._lock.release()
 
 
 # ----------------------------------------------------------------------------- folders
