@@ -248,23 +248,85 @@ def _status(run_dir):
         return None
 
 
+LOCK_WAIT = 120.0
+"""Seconds a case waits for its run folder's lock (RUN/run.lock) before it fails: where a lost worker's
+`lsdem run` cannot be made to die with it (no PR_SET_PDEATHSIG), that run may go on writing the folder."""
+_PR_SET_PDEATHSIG = 1  # linux/prctl.h
+
+
+def _die_with_worker():
+    """A ``preexec_fn`` for the case's subprocesses, or None where the platform has none.
+
+    On Linux the child asks for SIGKILL when the thread that started it ends
+    (prctl PR_SET_PDEATHSIG): that thread waits in ``subprocess.run`` until
+    the child exits, so it ends early only when the worker process dies (a
+    SIGKILLed Dask worker, an out-of-memory kill). Without this the child
+    would go on writing the run folder while the rescheduled case resumes it.
+    prctl is looked up here, before the fork: the child only calls it.
+    """
+    if not sys.platform.startswith("linux"):
+        return None
+    import ctypes
+    import signal
+
+    try:
+        prctl = ctypes.CDLL(None, use_errno=True).prctl
+    except (OSError, AttributeError):
+        return None
+    prctl.argtypes = (ctypes.c_int, ctypes.c_ulong, ctypes.c_ulong, ctypes.c_ulong, ctypes.c_ulong)
+    prctl.restype = ctypes.c_int
+    worker, kill = os.getpid(), int(signal.SIGKILL)
+
+    def setup():
+        prctl(_PR_SET_PDEATHSIG, kill, 0, 0, 0)
+        if os.getppid() != worker:  # the worker died before the request was in place
+            os._exit(1)
+
+    return setup
+
+
+def _wait_for_folder(run_dir, handle):
+    """Wait up to LOCK_WAIT s until no `lsdem run` holds the run folder; its holder ("" when free)."""
+    from .lock import RunLock
+
+    if not run_dir.is_dir():
+        return ""
+    lock = RunLock(run_dir)
+    if not lock.acquire():
+        handle.write(f"waiting for {lock.holder() or 'another process'}, which holds {lock.path}\n")
+        handle.flush()
+        if not lock.acquire(wait=LOCK_WAIT):
+            return lock.holder() or "another process"
+    lock.release()
+    return ""
+
+
 def run_case(spec: CaseSpec):
     """Run (or resume, or skip) one case and analyse it; returns its result row.
 
     Runs in a worker process (local pool or Dask worker); every step is a
-    subprocess so that a crash stays inside the case.
+    subprocess so that a crash stays inside the case, and dies with the worker
+    (see _die_with_worker). A case rescheduled after its worker was lost first
+    waits for the run folder's lock, then resumes the run from its last
+    checkpoint (or starts it again, before the first one): the resumed run is
+    bit-identical to an uninterrupted one, so the case's row is too.
     """
     start = time.time()
     run_dir, log = Path(spec.run_dir), Path(spec.log_file)
     log.parent.mkdir(parents=True, exist_ok=True)
     row = {"case": spec.case_id, **spec.values, **spec.descriptors}
     metrics_file = run_dir / "analysis" / "metrics.json"
-    status = _status(run_dir)
     try:
         with open(log, "a") as handle:
             handle.write(f"\n=== {time.strftime('%Y-%m-%d %H:%M:%S')} case {spec.case_id}\n")
             handle.flush()
+            holder = _wait_for_folder(run_dir, handle)
+            if holder:
+                return {**row, "status": "failed", "wall_seconds": time.time() - start,
+                        "error": f"{run_dir} is still being written by {holder} after {LOCK_WAIT:g} s"}
+            status = _status(run_dir)
             env = dict(os.environ, PYTHONUNBUFFERED="1")
+            preexec = _die_with_worker()
             if status == "completed" and metrics_file.exists():
                 row["status"] = "done"
             else:
@@ -277,7 +339,8 @@ def run_case(spec: CaseSpec):
                         command = _lsdem("run", spec.case_file, "--out", str(run_dir), "--threads", str(spec.threads))
                     handle.write("$ " + " ".join(command) + "\n")
                     handle.flush()
-                    code = subprocess.run(command, stdout=handle, stderr=subprocess.STDOUT, env=env).returncode
+                    code = subprocess.run(command, stdout=handle, stderr=subprocess.STDOUT, env=env,
+                                          preexec_fn=preexec).returncode
                     if code != 0:
                         return {**row, "status": "failed", "error": f"lsdem run exited {code}: {_last_line(log)}",
                                 "wall_seconds": time.time() - start}
@@ -290,7 +353,8 @@ def run_case(spec: CaseSpec):
                     command.append("--fit-m0")
                 handle.write("$ " + " ".join(command) + "\n")
                 handle.flush()
-                code = subprocess.run(command, stdout=handle, stderr=subprocess.STDOUT, env=env).returncode
+                code = subprocess.run(command, stdout=handle, stderr=subprocess.STDOUT, env=env,
+                                      preexec_fn=preexec).returncode
                 if code != 0:
                     return {**row, "status": "failed", "error": f"lsdem analyze exited {code}: {_last_line(log)}",
                             "wall_seconds": time.time() - start}
