@@ -20,7 +20,7 @@ from step 0 by ``Run.resume`` (its case.toml holds the seed, so a
 deterministic run writes the same frames again). A newest checkpoint that
 fails its sha256 is named on stderr and passed over for the one before it;
 with none good the resume refuses, before anything in the folder is changed.
-While a run writes its folder it holds RUN/run.lock (lsdem.lock): a second
+While a run writes its folder it holds RUN/run.lock (see lsdem.lock): a second
 `lsdem run` on the folder refuses.
 
 Before anything is written, ``Run.start`` checks that the output folder can
