@@ -1,11 +1,12 @@
 """RUN/run.lock: at most one `lsdem run` writes a run folder at a time.
 
-A run holds an exclusive ``flock`` on ``RUN/run.lock`` from the moment it
-creates or resumes the folder until it closes; the operating system drops the
-lock when the process dies, a SIGKILL included, so a lock is never left
-stale. The file holds the holder's "pid host" (for the message of the one
-refused), and it stays in the folder (deleting a lock file races with the
-next process that opens it).
+A run holds an exclusive ``flock`` on the empty file ``RUN/run.lock`` from
+the moment it creates or resumes the folder until it closes; the operating
+system drops the lock when the process dies, a SIGKILL included, so a lock is
+never left stale. Taking the lock writes nothing (a run that then refuses to
+resume leaves the folder as it was), and the file stays in the folder
+(deleting a lock file races with the next process that opens it). The holder
+is found, where Linux lists it, in /proc/locks.
 
 Where ``fcntl`` is missing (Windows) the lock is a no-op. On a network file
 system flock works where the server supports it (NFSv4; Linux maps it to a
@@ -13,7 +14,6 @@ POSIX lock).
 """
 
 import os
-import socket
 import time
 from pathlib import Path
 
@@ -32,21 +32,17 @@ class RunLock:
         self.path = Path(run_dir) / NAME
         self._handle = None
 
-    @property
-    def held(self):
-        return self._handle is not None
-
     def acquire(self, wait=0.0, poll=0.1):
         """Take the lock, waiting up to ``wait`` s for its holder to end; True when taken.
 
-        The folder must exist; the lock file is created if it is missing.
+        The folder must exist; the (empty) lock file is created if it is missing.
         """
         if self._handle is not None:
             return True
         if fcntl is None:
             self._handle = False  # held, in the only sense available
             return True
-        handle = open(self.path, "a+")  # never truncated before the lock is held
+        handle = open(self.path, "a")
         deadline = time.monotonic() + wait
         while True:
             try:
@@ -60,20 +56,22 @@ class RunLock:
             except OSError:
                 handle.close()
                 raise
-        handle.seek(0)
-        handle.truncate()
-        handle.write(f"{os.getpid()} {socket.gethostname()}\n")
-        handle.flush()
         self._handle = handle
         return True
 
     def holder(self):
-        """"pid N on HOST" of the process the lock file names (best effort; "" when unknown)."""
+        """"pid N" of the process holding the lock where /proc/locks says (Linux, this machine), else ""."""
         try:
-            fields = self.path.read_text().split()
-        except OSError:
-            return ""
-        return f"pid {fields[0]} on {fields[1]}" if len(fields) == 2 else ""
+            info = os.stat(self.path)
+            device = f"{os.major(info.st_dev):02x}:{os.minor(info.st_dev):02x}:{info.st_ino}"
+            with open("/proc/locks") as table:
+                for line in table:  # "1: FLOCK  ADVISORY  WRITE 1670 fe:00:2155098 0 EOF"
+                    fields = line.split()
+                    if len(fields) >= 6 and fields[1] == "FLOCK" and fields[5] == device:
+                        return f"pid {fields[4]}"
+        except (OSError, ValueError):
+            pass
+        return ""
 
     def release(self):
         handle, self._handle = self._handle, None

@@ -190,7 +190,7 @@ def test_a_worker_killed_in_a_case_leaves_the_results_of_an_undisturbed_study(tm
         try:
             assert alive(child), "the variant meant to keep the lost worker's lsdem run alive did not"
             log = lost / "logs" / f"{VICTIM}.log"
-            wait_until(lambda: f"waiting for pid {child} " in log.read_text(), 120,
+            wait_until(lambda: f"waiting for pid {child}, " in log.read_text(), 120,
                        "the rescheduled case to wait for the orphan's lock", log)
         except BaseException:
             os.kill(child, signal.SIGKILL)  # no orphan outlives a failed test
