@@ -131,3 +131,19 @@ def test_every_flipped_byte_of_a_checkpoint_is_caught_before_hdf5_parses_it(tmp_
         assert message.startswith(f"{copy}: ") and "\n" not in message, message
         reasons.add(message[len(f"{copy}: "):])
     print(f"\n{len(offsets)} flips of {len(original)} bytes, all rejected:", *sorted(reasons), sep="\n  ")
+
+
+def test_a_checkpoint_without_the_user_block_still_loads_and_its_data_is_still_checked(tmp_path, killed_runs):
+    """Checkpoints written before the file sha256 existed have no user block: they load as they are
+    (the same arrays), and a flipped data byte is still caught, by the sha256 over the arrays."""
+    source = list_checkpoints(killed_runs / "after a checkpoint")[-1][1]
+    legacy = tmp_path / source.name
+    legacy.write_bytes(source.read_bytes()[USER_BLOCK:])  # HDF5 addresses count from the superblock
+    assert legacy.read_bytes().startswith(HDF5_SIGNATURE)
+    new, old = load_checkpoint(source), load_checkpoint(legacy)
+    assert new[0] == old[0] and sorted(new[3]) == sorted(old[3])
+    for name in ("position", "velocity", "quaternion", "angular_momentum"):
+        assert (getattr(new[1], name) == getattr(old[1], name)).all(), name
+    flip_byte(legacy, "dataset")
+    with pytest.raises(CheckpointError, match="sha256 mismatch: the checkpoint is corrupted"):
+        load_checkpoint(legacy)
