@@ -133,8 +133,7 @@ def initial_conditions(case, templates, group_template, rng, progress=False):
 
     progress : show the shape-checked fill's progress on stderr (it can take minutes for a large bed).
     """
-    density = case.material.density
-    template_ids, positions, velocities, spins, orientations = [], [], [], [], []
+    positions, velocities, spins, orientations = [], [], [], []
     fill_groups = []
     for number, group in enumerate(case.particles):
         t = group_template[number]
@@ -144,10 +143,8 @@ def initial_conditions(case, templates, group_template, rng, progress=False):
             velocities.append(arrays["velocities"])
             spins.append(arrays["angular_velocities"])
             orientations.append(arrays["orientations"])
-            template_ids.append(np.full(group.count, t))
         else:
             fill_groups.append((number, group, t))
-            template_ids.append(np.full(group.count, t))
             positions.append(None)
             velocities.append(np.zeros((group.count, 3)))
             spins.append(np.zeros((group.count, 3)))
@@ -175,22 +172,33 @@ def initial_conditions(case, templates, group_template, rng, progress=False):
             positions[number] = sites[owner == k]
             orientations[number] = (fill.random_orientations(group.count, rng) if turns is None
                                     else turns[owner == k])
-    template = np.concatenate(template_ids).astype(np.int64)
     position = np.ascontiguousarray(np.concatenate(positions), dtype=float)
     quaternion = np.ascontiguousarray(np.concatenate(orientations), dtype=float)
-    mass = np.array([density * templates[t].volume for t in template])
-    inertia = np.array([density * body_moments(templates[t]) for t in template])
-    radius = np.array([templates[t].equivalent_radius for t in template])
-    bound = np.array([templates[t].bounding_radius for t in template])
-    species = (position[:, 0] >= 0).astype(np.int64)
-    particles = Particles(template, species, mass, inertia, radius, bound)
+    particles = particle_table(case, templates, group_template, species=(position[:, 0] >= 0).astype(np.int64))
     # angular momentum in the body frame from the world angular velocity
     from .state import rotate_inverse
 
     omega_body = rotate_inverse(quaternion, np.concatenate(spins))
     state = State(position, np.ascontiguousarray(np.concatenate(velocities), dtype=float), quaternion,
-                  np.ascontiguousarray(omega_body * inertia), np.zeros_like(position), np.zeros_like(position))
+                  np.ascontiguousarray(omega_body * particles.inertia), np.zeros_like(position),
+                  np.zeros_like(position))
     return particles, state
+
+
+def particle_table(case, templates, group_template, species):
+    """Particles (template, species, mass, inertia, radii) of the case's groups, in their order; no
+    positions, so a resumed run builds it without filling the bed again. species (n,) int."""
+    density = case.material.density
+    template = np.concatenate([np.full(group.count, group_template[number], dtype=np.int64)
+                               for number, group in enumerate(case.particles)])
+    mass = np.array([density * templates[t].volume for t in template])
+    inertia = np.array([density * body_moments(templates[t]) for t in template])
+    radius = np.array([templates[t].equivalent_radius for t in template])
+    bound = np.array([templates[t].bounding_radius for t in template])
+    species = np.asarray(species, dtype=np.int64)
+    if species.shape != template.shape:
+        raise RunError(f"{_source(case)}particles: {len(species)} species for {len(template)} particles")
+    return Particles(template, species, mass, inertia, radius, bound)
 
 
 def walls_of(case):
@@ -531,9 +539,7 @@ class Run:
         run.clock = clock
         run.rng = np.random.default_rng(case.seed_sequence())
         run.rng.bit_generator.state = clock.rng_state
-        particles, _ = initial_conditions(case, run.templates, run.group_template, np.random.default_rng(0),
-                                          progress=not quiet)
-        particles.species = np.asarray(extra["species"], dtype=np.int64)
+        particles = particle_table(case, run.templates, run.group_template, species=extra["species"])
         run.particles, run.state = particles, state
         start = int(extra.get("rotation_start", -1))
         run.rotation_start = None if start < 0 else start

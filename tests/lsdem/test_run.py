@@ -11,7 +11,7 @@ import h5py
 import numpy as np
 import pytest
 
-from lsdem.case import loads_case
+from lsdem.case import load_case, loads_case
 from lsdem.cli import main as lsdem_main
 from lsdem.run import Run
 from lsdem.write.trajectory import read_trajectory
@@ -169,3 +169,26 @@ def test_a_turning_drum_forms_an_inclined_bed(tmp_path):
     top = final[final[:, 1] > np.percentile(final[:, 1], 60)]
     slope = np.polyfit(top[:, 0], top[:, 1], 1)[0]
     assert np.degrees(np.arctan(abs(slope))) > 10.0
+
+
+def test_a_resume_rebuilds_the_particles_without_filling_the_bed_again(tmp_path, monkeypatch):
+    """A resumed run takes positions from its checkpoint; the shape-checked fill (minutes for a large
+    concave bed) must not run again, and the particle table must be the one the run started with."""
+    from lsdem import fill
+
+    shape = Path(__file__).resolve().parents[2] / "cases" / "shapes" / "sphericity" / "S0.80_N10.anm"
+    case_path = tmp_path / "concave.toml"
+    case_path.write_text(TINY.replace('shape = "sphere"\ncount = 60', f'shape = "{shape}"\ncount = 8')
+                         .format(settle=0.01, duration=0.01, checkpoint=0.01)
+                         + "[levelset]\nnodes = 200\ncells_per_diameter = 12\n")
+    started = Run.start(load_case(case_path), tmp_path / "run", quiet=True)
+    assert started.execute() == "completed"
+
+    def refill(*args, **kwargs):
+        raise AssertionError("the resume filled the bed again")
+
+    monkeypatch.setattr(fill, "shape_fill", refill)
+    resumed = Run.resume(tmp_path / "run", quiet=True)
+    for name in ("template", "species", "mass", "inertia", "radius", "bounding_radius"):
+        assert np.array_equal(getattr(resumed.particles, name), getattr(started.particles, name)), name
+    assert resumed.execute() == "completed"
