@@ -48,7 +48,7 @@ def _path_with(tmp_path, names):
     for name in names:
         (bin_dir / name).write_text("#!/bin/sh\nexit 0\n")
         (bin_dir / name).chmod(0o755)
-    for tool in ("id", "dpkg"):
+    for tool in ("id", "dpkg-query"):
         found = shutil.which(tool)
         if found:
             (bin_dir / tool).symlink_to(found)
