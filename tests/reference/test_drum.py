@@ -6,10 +6,10 @@ Tolerances (never widened to pass): angle of repose within 2 deg, Lacey curves w
 RMS, coordination number and mean kinetic energy within 10 %. A drum bed is chaotic: lsdem
 against itself at a time step 1 % shorter (its twin) gives Lacey curves 0.041 RMS apart, so a
 single pair of runs passes or fails the 0.05 by chance. Each comparison therefore runs two
-twins of lsdem too (time steps 1 % and 2 % shorter: three runs of ~2 min) and judges the part
-of each difference beyond their scatter (reference.compare.judge_systematic: sqrt(mean cross^2
-- mean twin^2) over the three lsdem runs against the engine's); a measure that could not be
-computed fails.
+twins of lsdem too (time steps 1 % and 2 % shorter; ~5 min a run on one thread while the engine
+runs on the other core) and judges the part of each difference beyond their scatter
+(reference.compare.judge_systematic: sqrt(mean cross^2 - mean twin^2) over the three lsdem
+runs against the engine's); a measure that could not be computed fails.
 
 Known model differences the engines bring (reference/mapping.py): linear tangential springs
 (Table 1 softens), LIGGGHTS' cdt rolling torque uses the elastic normal force, YADE counts a
