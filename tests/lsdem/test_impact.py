@@ -12,10 +12,10 @@ pair (R* = R/2, m* = m/2) and t_c = 5.3544e-4 s for a wall (R* = R, m* = m).
 
 The level-set path uses the fitted law (lsdem.kernels.narrowphase): a patch's overlap is the
 apex of a weighted quadratic fit of its nodes' depths (plus the grid's trilinear bias), the
-force minus the gradient of the Hertz potential of that overlap. The issue asks for level-set
-spheres within 1 % of the ODE in restitution and duration and for 500 and 2000 nodes to agree
-within 2 %; where the solver does not get there the test is a strict xfail whose reason gives
-the measured figures and the cause, so it flags the day it is fixed (none is left).
+force minus the gradient of the Hertz potential of that overlap. Level-set spheres are held
+within 1 % of the ODE in restitution and duration, 500 and 2000 nodes within 2 % of each other,
+and rolling within 1 % of the exact sphere's rolling-friction deceleration (the bound is
+explained above the rolling tests).
 
 The bodies are one or two particles: numba runs them on one thread (parallel regions
 cost more than they save here; with OpenMP's passive waiting a step of a single
