@@ -38,27 +38,10 @@ import pandas as pd
 import pytest
 
 import faultkit
+from tinycases import STUDY_DRUM
 
 
-CASE = """seed = 3
-[run]
-deterministic = true
-[drum]
-radius = 0.015
-length = 0.012
-rpm = 60.0
-[[particles]]
-shape = "sphere"
-count = 40
-equivalent_diameter = 0.004
-[time]
-dt = 3e-5
-settle = 0.1
-duration = 0.3
-[output]
-frame_interval = 0.02
-checkpoint_interval = 0.1
-"""
+CASE = STUDY_DRUM
 STUDY = """name = "lost"
 case = "base.toml"
 threads = 1

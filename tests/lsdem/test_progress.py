@@ -12,27 +12,9 @@ from lsdem import fill
 from lsdem.progress import LiveLine, seconds_text
 from lsdem.study import CaseSpec, StudyProgress, run_study
 from reference.engines import EngineProgress
+from tinycases import STUDY_DRUM
 
-# the tiny drum of tests/lsdem/test_study.py
-BASE = """seed = 3
-[run]
-deterministic = true
-[drum]
-radius = 0.015
-length = 0.012
-rpm = 60.0
-[[particles]]
-shape = "sphere"
-count = 40
-equivalent_diameter = 0.004
-[time]
-dt = 3e-5
-settle = 0.1
-duration = 0.3
-[output]
-frame_interval = 0.02
-checkpoint_interval = 0.1
-"""
+BASE = STUDY_DRUM
 
 
 class Clock:
@@ -150,7 +132,7 @@ def test_the_aggregate_line_reads_counts_times_targets_and_an_eta_from_the_run_f
 def test_a_real_study_prints_each_case_start_and_end_and_the_runs_progress(tmp_path):
     (tmp_path / "base.toml").write_text(BASE)
     (tmp_path / "study.toml").write_text('name = "tiny"\ncase = "base.toml"\nthreads = 1\n[set]\n'
-                                         '"time.duration" = 0.1\n[sweep]\n"drum.rpm" = [30.0, 60.0]\n'
+                                         '"time.duration" = 5.0\n[sweep]\n"drum.rpm" = [30.0, 60.0]\n'
                                          "[analysis]\nplots = false\n")
     lines = []
     rows, failed = run_study(tmp_path / "study.toml", out=tmp_path / "out", workers=2, progress_interval=0.0,
@@ -162,7 +144,7 @@ def test_a_real_study_prints_each_case_start_and_end_and_the_runs_progress(tmp_p
         assert len(started) == 1 and len(ended) == 1 and started[0] < ended[0], lines
     aggregate = [line for line in lines if line.startswith("study tiny: ") and " running, " in line]
     # the runs' own progress lines, read from their logs: simulated time against settle + duration
-    running = [line for line in aggregate if re.search(r"rpm=(30|60) 0\.\d{3}/0\.200 s", line)]
+    running = [line for line in aggregate if re.search(r"rpm=(30|60) \d\.\d{3}/5\.100 s", line)]
     assert running, aggregate
     assert any(re.search(r"; ETA \d+ s; ", line) for line in running), running
     assert lines[-1].startswith("study tiny: 2 of 2 cases done")

@@ -9,26 +9,9 @@ import pytest
 
 from lsdem import cli
 from lsdem.study import StudyError, expand, load_study
+from tinycases import STUDY_DRUM
 
-BASE = """seed = 3
-[run]
-deterministic = true
-[drum]
-radius = 0.015
-length = 0.012
-rpm = 60.0
-[[particles]]
-shape = "sphere"
-count = 40
-equivalent_diameter = 0.004
-[time]
-dt = 3e-5
-settle = 0.1
-duration = 0.3
-[output]
-frame_interval = 0.02
-checkpoint_interval = 0.1
-"""
+BASE = STUDY_DRUM
 
 
 def _study(folder, sweep, extra=""):
