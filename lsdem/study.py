@@ -382,9 +382,8 @@ def run_case(spec: CaseSpec):
 
 # A progress line in a case's log, as ``lsdem run`` prints it when its stderr is not a terminal
 # (lsdem.run.Run._progress): simulated time, step, the run's total steps (in settle_mode = "energy"
-# the total drops to the rotation start plus the duration once the drum turns), the phase and the
-# run's own recent rate in steps a second.
-_RUN_PROGRESS = re.compile(r"^t =\s*([-+0-9.eE]+) s\s+step (\d+)/(\d+)\s+\S+\s+([0-9.eE+-]+|nan) steps/s")
+# the total drops to the rotation start plus the duration once the drum turns), the phase.
+_RUN_PROGRESS = re.compile(r"^t =\s*([-+0-9.eE]+) s\s+step (\d+)/(\d+)\s")
 _CASE_HEADER = re.compile(r"^=== .* case (\S+)$")
 PLAIN_INTERVAL = 30.0  # s between two aggregate lines when stdout is not a terminal
 
@@ -414,7 +413,6 @@ class _Watch:
     time: float | None = None  # the latest simulated time read (s)
     first: tuple | None = None  # (wall, simulated time) of the first progress line read
     latest: tuple | None = None  # (wall, simulated time) of the latest one
-    reported: float | None = None  # the run's own latest rate (simulated s per wall s), from its line
     starts: int = 0  # case headers seen (a Dask worker lost mid-case runs it again)
 
 
@@ -471,7 +469,7 @@ class StudyProgress:
         if header and header.group(1) == watch.spec.case_id:
             watch.starts += 1
             watch.state = "setting up"
-            watch.first = watch.latest = watch.reported = None
+            watch.first = watch.latest = None
             if watch.started_at is None:
                 watch.started_at = now
             started.append(watch.spec.case_id)
@@ -485,11 +483,6 @@ class StudyProgress:
             if watch.dt:
                 watch.target = total * watch.dt
             watch.state, watch.time = "running", simulated
-            steps_per_second = float(match.group(4))
-            # before thermo.csv has a row past step 0, the line's own (rounded) time over its step
-            dt = watch.dt or (float(match.group(1)) / step if step else None)
-            if dt and math.isfinite(steps_per_second) and steps_per_second > 0:
-                watch.reported = steps_per_second * dt
             watch.latest = (now, simulated)
             if watch.first is None:
                 watch.first = watch.latest
@@ -516,10 +509,9 @@ class StudyProgress:
             watch.started_at = watch.finished_at
 
     def _rate(self, watch):
-        """Simulated seconds per wall second of a running case: from the progress lines read so far
-        (output and checkpoints included), or, before two of them, the rate its latest line reports."""
+        """Simulated seconds per wall second of a running case, from its progress lines read so far."""
         if watch.first is None or watch.latest[0] <= watch.first[0] or watch.latest[1] <= watch.first[1]:
-            return watch.reported
+            return None
         return (watch.latest[1] - watch.first[1]) / (watch.latest[0] - watch.first[0])
 
     def eta(self):
