@@ -35,7 +35,7 @@ def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--cores", type=int, default=1)
-    parser.add_argument("--data", default=str(ROOT.parent / "shared" / "data" / "vcctl"))
+    parser.add_argument("--data", default=str(ROOT / "cases" / "shapes" / "vcctl"))
     args = parser.parse_args()
     os.sched_setaffinity(0, set(range(args.cores)))
 

@@ -1,8 +1,9 @@
 """Shared fixtures for the whole test tree.
 
-The shared data folder lives beside the repository root
-(``<repo>/../shared``). It is required: a test that needs it fails with a
-clear message when it is missing, nothing is skipped.
+Garboczi's VCCTL particle files are read from the copy the project ships
+(``cases/shapes/vcctl/``, MIT), so a fresh clone runs every test; a test that
+needs them fails with a clear message when they are missing, nothing is skipped.
+tests/shtools/test_vcctl_copy.py holds the copy to its checksums.
 """
 
 import sys
@@ -13,8 +14,7 @@ import pytest
 
 TESTS_DIR = Path(__file__).resolve().parent
 REPO_ROOT = TESTS_DIR.parent
-SHARED_DIR = REPO_ROOT.parent / "shared"
-VCCTL_DIR = SHARED_DIR / "data" / "vcctl"
+VCCTL_DIR = REPO_ROOT / "cases" / "shapes" / "vcctl"
 
 # Make the packages and tests/naive.py importable whatever the import mode
 # or the directory pytest was started from.
@@ -25,22 +25,12 @@ for _path in (str(REPO_ROOT), str(TESTS_DIR)):
 
 def _require_dir(path, what):
     if not path.is_dir():
-        pytest.fail(
-            f"{what} not found at {path} (expected the 'shared' folder beside the repository root "
-            f"{REPO_ROOT}); these tests need it and are not skipped",
-            pytrace=False,
-        )
+        pytest.fail(f"{what} not found at {path}; these tests need it and are not skipped", pytrace=False)
     return path
 
 
 @pytest.fixture(scope="session")
-def shared_dir():
-    """The shared folder beside the repository root."""
-    return _require_dir(SHARED_DIR, "shared folder")
-
-
-@pytest.fixture(scope="session")
-def vcctl_dir(shared_dir):
+def vcctl_dir():
     """Garboczi's VCCTL aggregate shapes (A_nm files and the geometry table)."""
     return _require_dir(VCCTL_DIR, "VCCTL data folder")
 
