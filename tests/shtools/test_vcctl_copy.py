@@ -1,9 +1,12 @@
 """The shipped copy of Garboczi's VCCTL files (cases/shapes/vcctl/) is the published data, unchanged."""
 
 import hashlib
+from pathlib import Path
 
-from conftest import REPO_ROOT, VCCTL_DIR
-
+# not imported from conftest: with several conftest.py files in the tree, the name "conftest"
+# resolves to whichever was loaded first (tests/reference/conftest.py in a full run)
+REPO_ROOT = Path(__file__).resolve().parents[2]
+VCCTL_DIR = REPO_ROOT / "cases" / "shapes" / "vcctl"
 SUMS = VCCTL_DIR / "SHA256SUMS"
 UPSTREAM = REPO_ROOT.parent / "shared" / "data" / "vcctl"  # the project's shared data, where present
 
