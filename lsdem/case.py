@@ -93,6 +93,8 @@ try:
 except ImportError:  # Python < 3.11
     import tomli as tomllib
 
+from .physics import effective_modulus, froude_number, shear_modulus
+
 __all__ = [
     "CaseError",
     "Case",
@@ -160,8 +162,8 @@ class Drum:
         return self.rpm * 2.0 * math.pi / 60.0
 
     def froude(self, g: float = 9.81) -> float:
-        """The Froude number omega^2 R / g."""
-        return self.omega**2 * self.radius / g
+        """The Froude number omega^2 R / g (physics.froude_number), g in m/s^2."""
+        return froude_number(self.omega, self.radius, g)
 
     @property
     def volume(self) -> float:
@@ -183,13 +185,13 @@ class Material:
 
     @property
     def effective_modulus(self) -> float:
-        """E* = E / (2 (1 - nu^2)) for two bodies of this material."""
-        return self.youngs_modulus / (2.0 * (1.0 - self.poisson_ratio**2))
+        """E* = E / (2 (1 - nu^2)) (Pa) for two bodies of this material (physics.effective_modulus)."""
+        return effective_modulus(self.youngs_modulus, self.poisson_ratio)
 
     @property
     def shear_modulus(self) -> float:
-        """G = E / (2 (1 + nu))."""
-        return self.youngs_modulus / (2.0 * (1.0 + self.poisson_ratio))
+        """G = E / (2 (1 + nu)) (Pa) (physics.shear_modulus)."""
+        return shear_modulus(self.youngs_modulus, self.poisson_ratio)
 
 
 @dataclass(frozen=True)

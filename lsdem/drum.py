@@ -1,6 +1,17 @@
-"""Drum and time-step figures printed at the start of a run (SI units; rpm at the edge)."""
+"""Drum and time-step figures printed at the start of a run (SI units; rpm at the edge).
+
+The formulas themselves (E*, the Rayleigh and Hertz times, the Froude number) are
+lsdem.physics'; ``froude_number`` and ``rayleigh_time`` are its, named here as well because
+the run set-up reads them from this module.
+"""
 
 import numpy as np
+
+from .physics import effective_modulus, froude_number, hertz_contact_time, rayleigh_time, sphere_mass
+
+__all__ = ["RAYLEIGH_FRACTION", "HERTZ_FRACTION", "omega_from_rpm", "froude_number", "rayleigh_time",
+           "hertz_collision_time", "expected_impact_speed", "fall_speed_bound", "hertz_wall_overlap_ratio",
+           "auto_time_step"]
 
 RAYLEIGH_FRACTION = 0.1
 HERTZ_FRACTION = 1.0 / 20.0
@@ -11,26 +22,15 @@ def omega_from_rpm(rpm):
     return 2.0 * np.pi * rpm / 60.0
 
 
-def froude_number(omega, radius, gravity=9.81):
-    """Fr = omega^2 R / g: the ratio of centrifugal to gravitational acceleration at the wall."""
-    return omega ** 2 * radius / gravity
-
-
-def rayleigh_time(radius, density, youngs_modulus, poisson_ratio):
-    """Rayleigh-wave time (s) of a sphere of ``radius``: pi R sqrt(rho/G) / (0.1631 nu + 0.8766)."""
-    shear = youngs_modulus / (2.0 * (1.0 + poisson_ratio))
-    return np.pi * radius * np.sqrt(density / shear) / (0.1631 * poisson_ratio + 0.8766)
-
-
 def hertz_collision_time(radius, density, youngs_modulus, poisson_ratio, speed):
     """Duration (s) of an undamped Hertz impact of two equal spheres at relative ``speed``.
 
-    t_c = 2.868 (m*^2 / (R* E*^2 v))^(1/5) with m* = m/2, R* = R/2,
-    E* = E / (2 (1 - nu^2)) (Table 1's effective modulus).
+    t_c = 2.868 (m*^2 / (R* E*^2 v))^(1/5) (physics.hertz_contact_time) with m* = m/2, R* = R/2,
+    E* = E / (2 (1 - nu^2)) (Table 1's effective modulus); speeds below 1e-6 m/s count as 1e-6.
     """
-    mass = density * 4.0 / 3.0 * np.pi * radius ** 3
-    e_star = youngs_modulus / (2.0 * (1.0 - poisson_ratio ** 2))
-    return 2.868 * ((0.5 * mass) ** 2 / (0.5 * radius * e_star ** 2 * max(speed, 1e-6))) ** 0.2
+    mass = sphere_mass(radius, density)
+    e_star = effective_modulus(youngs_modulus, poisson_ratio)
+    return hertz_contact_time(0.5 * mass, 0.5 * radius, e_star, max(speed, 1e-6))
 
 
 def expected_impact_speed(drum_radius, omega, gravity=9.81):
@@ -52,7 +52,7 @@ def hertz_wall_overlap_ratio(density, youngs_modulus, poisson_ratio, speed):
     as the walls use (Table 1's effective modulus with the wall of the particles' material).
     A wall impact overlaps deeper than a pair's at the same speed (m* = m, R* = R).
     """
-    e_star = youngs_modulus / (2.0 * (1.0 - poisson_ratio ** 2))
+    e_star = effective_modulus(youngs_modulus, poisson_ratio)
     return float((5.0 * np.pi * density * speed ** 2 / (4.0 * e_star)) ** 0.4)
 
 

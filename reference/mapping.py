@@ -61,6 +61,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from lsdem.physics import effective_modulus, shear_modulus
+
 from .errors import ReferenceError
 
 SQRT_5_6 = math.sqrt(5.0 / 6.0)
@@ -153,9 +155,9 @@ def yade_wall_material(youngs_modulus, poisson_ratio, radius_factor):
     from scipy.optimize import fsolve
 
     e, nu = float(youngs_modulus), float(poisson_ratio)
-    g = e / (2.0 * (1.0 + nu))
+    g = shear_modulus(e, nu)
     s = math.sqrt(1.0 / radius_factor)
-    want_n = e / (2.0 * (1.0 - nu * nu)) * s
+    want_n = effective_modulus(e, nu) * s
     want_s = 4.0 * g / (2.0 - nu) * s
 
     def residual(x):
