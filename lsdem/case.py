@@ -956,7 +956,10 @@ def _toml_key(key):
     return key if re.fullmatch(r"[A-Za-z0-9_-]+", key) else _toml_string(key)
 
 
-def _toml_value(value, indent=""):
+def toml_value(value, indent=""):
+    """``value`` (bool, integer, finite real, string, or a list of them) as TOML text: reals by
+    repr, so they read back to the same bits; a list of lists one row a line under ``indent``.
+    Also what the study writes its ``--set`` overrides with."""
     if isinstance(value, bool):
         return "true" if value else "false"
     if isinstance(value, numbers.Integral):
@@ -971,15 +974,15 @@ def _toml_value(value, indent=""):
     if isinstance(value, (list, tuple)):
         if value and all(isinstance(v, (list, tuple)) for v in value):
             inner = indent + "  "
-            rows = "".join(f"{inner}{_toml_value(v, inner)},\n" for v in value)
+            rows = "".join(f"{inner}{toml_value(v, inner)},\n" for v in value)
             return "[\n" + rows + indent + "]"
-        return "[" + ", ".join(_toml_value(v, indent) for v in value) + "]"
+        return "[" + ", ".join(toml_value(v, indent) for v in value) + "]"
     raise TypeError(f"cannot write {type(value).__name__} to TOML")
 
 
 def _dump_table(lines, table):
     for key, value in table.items():
-        lines.append(f"{_toml_key(key)} = {_toml_value(value)}")
+        lines.append(f"{_toml_key(key)} = {toml_value(value)}")
 
 
 def case_to_toml(case: Case) -> str:
@@ -989,7 +992,7 @@ def case_to_toml(case: Case) -> str:
     lines = ["# lsdem resolved case: every default and the seed filled in"]
     if case.source and case.source not in ("<dict>", "<string>"):
         lines.append(f"# read from {case.source}".replace("\n", " "))
-    lines.append(f"seed = {_toml_value(data.pop('seed'))}")
+    lines.append(f"seed = {toml_value(data.pop('seed'))}")
     arrays = {key: data.pop(key) for key in _ARRAYS if key in data}
     for key, table in data.items():
         lines += ["", f"[{key}]"]

@@ -160,9 +160,9 @@ def load_study(path):
 
 
 def _override_text(key, value):
-    from .case import _toml_value
+    from .case import toml_value
 
-    return f"{key}={_toml_value(value)}"
+    return f"{key}={toml_value(value)}"
 
 
 def _short(key, value):

@@ -82,8 +82,10 @@ def principal_frame(inertia):
     return moments, axes
 
 
-def _inertia_from_moments(volume, first, second):
-    """Inertia about the centroid from volume, first moments (3,) and second moments (3, 3)."""
+def inertia_from_moments(volume, first, second):
+    """(centroid (3,), inertia (3, 3) about it) from the volume V, the first moments (3,) and the
+    second moments (3, 3) of a body about the origin (per unit density: m^3, m^4, m^5; the
+    inertia in m^5). Shared by the surface quadrature here and shtools.multisphere's grid sums."""
     centroid = first / volume
     second_c = second - volume * np.outer(centroid, centroid)
     inertia = np.trace(second_c) * np.eye(3) - second_c
@@ -103,7 +105,7 @@ def quadrature_properties(shape, n_theta=None):
     area = np.sum(w * r * np.sqrt(r**2 + r_t**2 + (r_p / st) ** 2))
     first = np.einsum("ij,ij,ijk->k", w, r**4, u) / 4.0
     second = np.einsum("ij,ij,ijk,ijl->kl", w, r**5, u, u) / 5.0
-    centroid, inertia = _inertia_from_moments(volume, first, second)
+    centroid, inertia = inertia_from_moments(volume, first, second)
     moments, axes = principal_frame(inertia)
     points = r[..., None] * u
     bound = bounding_radius(shape, centroid, points)

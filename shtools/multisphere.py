@@ -276,7 +276,7 @@ def _vertex_areas(vertices, faces):
 
 def _star_body(shape, centroid, rotation, volume, moments, vertices, faces, name, source):
     """Body of a star shape whose body frame is x_shape = rotation @ x_body + centroid."""
-    from .template import _outward_normals
+    from .template import outward_normals
 
     radius_range = shape.check_star_shaped()
 
@@ -287,7 +287,7 @@ def _star_body(shape, centroid, rotation, volume, moments, vertices, faces, name
 
     vertices = np.asarray(vertices, dtype=float)
     faces = np.asarray(faces, dtype=np.int64)
-    normals = _outward_normals(shape, vertices, centroid, rotation)
+    normals = outward_normals(shape, vertices, centroid, rotation)
     return Body(name=name, volume=float(volume), principal_moments=np.asarray(moments, float),
                 vertices=vertices, faces=faces, normals=normals, areas=_vertex_areas(vertices, faces),
                 inside=inside, source=source)
@@ -395,7 +395,7 @@ def union_properties(centers, radii, resolution=MIN_INTEGRATION_RESOLUTION):
     upper = (centers + radii[:, None]).max(axis=0)
     origin, spacing, counts = _grid_around(lower, upper, int(resolution))
     volume, first, second = kernels.union_moments_grid(centers, radii, origin, spacing, counts)
-    centroid, inertia = massprops._inertia_from_moments(volume, first, second)
+    centroid, inertia = massprops.inertia_from_moments(volume, first, second)
     return {"volume": float(volume), "centroid": centroid, "inertia": inertia, "spacing": spacing}
 
 

@@ -167,8 +167,10 @@ def _radial_projector(shape, centroid, rotation):
     return project
 
 
-def _outward_normals(shape, body_points, centroid, rotation):
-    """Unit outward normals of the exact surface at body-frame surface points."""
+def outward_normals(shape, body_points, centroid, rotation):
+    """Unit outward normals (K, 3) of the exact surface of ``shape`` at body-frame surface points
+    (K, 3) m, the body frame being x_shape = rotation @ x_body + centroid (m). Used for the
+    template nodes and for shtools.multisphere's star bodies."""
     q = _to_shape_frame(body_points, centroid, rotation)
     theta, phi = harmonics.angles(q)
     r, r_t, r_p = shape.radius(theta, phi, derivatives=True)
@@ -219,7 +221,7 @@ def build_template(shape, name=None, source=None, diameter=None, mesh_level=mesh
     project = _radial_projector(shape, centroid, rotation)
     node_xyz, node_areas = surface.surface_nodes(fine_body, np.asarray(fine.faces), node_count, project,
                                                  total_area=props.surface_area)
-    normals = _outward_normals(shape, node_xyz, centroid, rotation)
+    normals = outward_normals(shape, node_xyz, centroid, rotation)
     return ParticleTemplate(
         name=name or getattr(shape, "name", "particle"),
         source=source or shape.describe(),

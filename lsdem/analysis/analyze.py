@@ -106,9 +106,9 @@ def analyze_run(run_dir, window=None, plots=False, cube_factor=3.0, by="volume",
     complete = int(head["frames_complete"])
     if complete < 2:
         raise AnalysisError(f"{path}: {complete} complete frame(s); the analysis needs at least two")
-    from ..write.trajectory import _open_read  # the same locking-free reader read_trajectory uses
+    from ..write.trajectory import open_read  # the same locking-free reader read_trajectory uses
 
-    with _open_read(path) as h5:
+    with open_read(path) as h5:
         times = h5["frames/time"][:complete]
     start = head["attrs"].get("rotation_start_time")
     notes = []

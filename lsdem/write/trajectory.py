@@ -411,7 +411,11 @@ def _check_file(path):
         raise FileNotFoundError(f"{path}: no such trajectory file")
 
 
-def _open_read(path):
+def open_read(path):
+    """The trajectory at ``path`` as an open read-only h5py.File, without HDF5's file lock (a
+    live run holds the write lock; its counted frames are still safe to read). Raises
+    FileNotFoundError when there is no file and a transient TrajectoryError when HDF5 cannot
+    open it. The reader of read_trajectory, and of the analysis's own look at the times."""
     import h5py
 
     _check_file(path)
@@ -480,7 +484,7 @@ def read_trajectory(path, frames=None, contacts=True):
 
 
 def _read(path, frames, contacts):
-    with _open_read(path) as h5:
+    with open_read(path) as h5:
         _check_layout(path, h5)
         complete = int(h5["frames"].attrs["complete"])
         lengths = {k: h5["frames"][k].shape[0] for k in FRAME_FIELDS}
