@@ -142,10 +142,10 @@ def _default(value):
 
 def write(run_dir, record):
     """Write ``record`` to RUN/provenance.json atomically; returns the path."""
-    from shtools.io import atomic_write_text
+    from shtools import atomic
 
     path = Path(run_dir) / FILE_NAME
-    atomic_write_text(path, json.dumps(record, indent=2, default=_default) + "\n")
+    atomic.write_json(path, record, indent=2, default=_default)
     return path
 
 

@@ -621,7 +621,7 @@ def run_study(study_file, out=None, workers=None, scheduler=None, dry_run=False,
     is a terminal, else passed to ``echo`` at most every ``progress_interval`` s.
     """
     import pandas as pd
-    from shtools.io import atomic_write_text
+    from shtools import atomic
 
     study = load_study(study_file)
     out = Path(out) if out else study.source.parent / "out" / study.name
@@ -647,9 +647,9 @@ def run_study(study_file, out=None, workers=None, scheduler=None, dry_run=False,
     specs = expand(study, out)
     for folder in ("cases", "runs", "logs", "figures"):
         (out / folder).mkdir(parents=True, exist_ok=True)
-    atomic_write_text(out / "study.toml", study.source.read_text())
+    atomic.write_text(out / "study.toml", study.source.read_text())
     for spec, text in specs:
-        atomic_write_text(spec.case_file, text)
+        atomic.write_text(spec.case_file, text)
     specs = [spec for spec, _ in specs]
     echo(f"study {study.name}: {len(specs)} cases -> {out}")
     rows, failed = [], []
@@ -698,7 +698,7 @@ def run_study(study_file, out=None, workers=None, scheduler=None, dry_run=False,
     order = {spec.case_id: k for k, spec in enumerate(specs)}
     rows.sort(key=lambda r: order[r["case"]])
     table = pd.DataFrame(rows)
-    atomic_write_text(out / "results.csv", table.to_csv(index=False, float_format="%.6g"))
+    atomic.write_text(out / "results.csv", table.to_csv(index=False, float_format="%.6g"))
     from .study_figures import study_figures
 
     written = study_figures(out, table, list(study.sweep))

@@ -37,6 +37,7 @@ import math
 from pathlib import Path
 
 import numpy as np
+from shtools import atomic
 
 from .errors import ReferenceError
 from .geometry import atomic_write
@@ -344,10 +345,9 @@ def _plots(out, labels, metrics):
         ax.set_ylabel(ylabel)
         ax.legend()
         fig.tight_layout()
-        tmp = out / f".{name}.tmp.png"
-        fig.savefig(tmp, dpi=110)
+        with atomic.replacing(out / name, out / f".{name}.tmp.png") as tmp:
+            fig.savefig(tmp, dpi=110)
         plt.close(fig)
-        tmp.replace(out / name)
 
     def lacey(ax, label, m):
         if m.get("lacey"):

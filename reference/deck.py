@@ -24,6 +24,7 @@ import math
 from pathlib import Path
 
 import numpy as np
+from shtools import atomic
 
 from .errors import ReferenceError
 from .geometry import atomic_write
@@ -72,9 +73,8 @@ def write_particles(path, packing, records):
         names.append([name, content_hash, file])
     arrays["template_names"] = np.array(json.dumps(names))
     path = Path(path)
-    tmp = path.with_name(f".{path.name}.tmp.npz")
-    np.savez(tmp, **arrays)
-    tmp.replace(path)
+    with atomic.replacing(path, path.with_name(f".{path.name}.tmp.npz")) as tmp:
+        np.savez(tmp, **arrays)
 
 
 def read_particles(deck_dir):

@@ -14,11 +14,10 @@ segment count keeps that below 1 % of the smallest particle radius.
 """
 
 import math
-import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
+from shtools import atomic
 
 
 def segments_for(radius, particle_radius, tolerance=0.01, least=48, most=720):
@@ -198,15 +197,6 @@ def write_stl(path, vertices, faces, name="drum"):
 
 
 def atomic_write(path, text):
-    """Write ``text`` through a temporary file in the same folder, then rename."""
-    path = Path(path)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w") as handle:
-            handle.write(text)
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    """Write a deck file's ``text`` atomically (shtools.atomic.write_text) as the decks are
+    written: mode 0644 and no fsync (a deck lost to a power cut is written again)."""
+    atomic.write_text(path, text, fsync=False, mode=0o644)

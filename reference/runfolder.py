@@ -8,13 +8,12 @@ name and renamed when complete, so a failed parse never leaves a half file that
 looks like a run.
 """
 
-import json
-import os
 import shutil
 import subprocess
 from pathlib import Path
 
 import numpy as np
+from shtools import atomic
 
 from .errors import ReferenceError
 
@@ -66,49 +65,43 @@ def write_run(run_dir, deck_dir, record, arrays, records, species, rotation_star
             "model": record["model"], "dt": record["dt"], "engine_wall_seconds": engine_wall_seconds(deck_dir),
             "parsed_from": {k: v for k, v in record["files"].items()}}
     prov = provenance.collect(command_line, threads=record.get("threads", 1), extra={"reference": info})
-    tmp = run_dir / ".trajectory.h5.partial"
     thermo_path = run_dir / "thermo.csv"
     if thermo_path.exists():
         thermo_path.unlink()
-    writer = TrajectoryWriter(tmp, particles, records, engine=engine)
-    thermo = ThermoWriter(thermo_path)
     count = 0
     mass = np.asarray(arrays["mass"], float)
     inertia = np.asarray(arrays["inertia"], float)
-    try:
-        with provenance.phase(prov, "parse"):
-            for frame in frames:
-                writer.append_frame(frame.time, frame.position, frame.quaternion, frame.velocity,
-                                    frame.angular_velocity, frame.drum_angle, frame.contacts)
-                count += 1
-                translational = 0.5 * float(np.sum(mass * np.sum(frame.velocity ** 2, axis=1)))
-                # spheres: isotropic inertia; clumps: body-frame moments (the parsers give world omega)
-                from lsdem.state import rotate_inverse
+    with atomic.replacing(run_dir / "trajectory.h5", run_dir / ".trajectory.h5.partial") as tmp:
+        writer = TrajectoryWriter(tmp, particles, records, engine=engine)
+        thermo = ThermoWriter(thermo_path)
+        try:
+            with provenance.phase(prov, "parse"):
+                for frame in frames:
+                    writer.append_frame(frame.time, frame.position, frame.quaternion, frame.velocity,
+                                        frame.angular_velocity, frame.drum_angle, frame.contacts)
+                    count += 1
+                    translational = 0.5 * float(np.sum(mass * np.sum(frame.velocity ** 2, axis=1)))
+                    # spheres: isotropic inertia; clumps: body-frame moments (the parsers give world omega)
+                    from lsdem.state import rotate_inverse
 
-                body = rotate_inverse(frame.quaternion, frame.angular_velocity)
-                rotational = 0.5 * float(np.sum(inertia * body ** 2))
-                c = frame.contacts
-                wall = np.zeros(0, bool) if c is None else np.asarray(c["j"]) < 0
-                ratio = float("nan")
-                thermo.write(step=frame.step, time=frame.time, kinetic_translational=translational,
-                             kinetic_rotational=rotational, contacts=int(np.count_nonzero(~wall)),
-                             wall_contacts=int(np.count_nonzero(wall)), max_overlap_ratio=ratio,
-                             steps_per_second=float("nan"))
-        if count == 0:
-            raise ReferenceError(f"{deck_dir}: the dumps hold no frames")
-        if rotation_start_time is not None:
-            writer.set_species(species, rotation_start_time=rotation_start_time)
-    except BaseException:
-        writer.close()
-        thermo.close()
-        if tmp.exists():
-            tmp.unlink()
-        raise
-    writer.close()
-    thermo.close()
-    os.replace(tmp, run_dir / "trajectory.h5")
-    shutil.copyfile(deck_dir / record["case"], run_dir / ".case.toml.tmp")
-    os.replace(run_dir / ".case.toml.tmp", run_dir / "case.toml")
+                    body = rotate_inverse(frame.quaternion, frame.angular_velocity)
+                    rotational = 0.5 * float(np.sum(inertia * body ** 2))
+                    c = frame.contacts
+                    wall = np.zeros(0, bool) if c is None else np.asarray(c["j"]) < 0
+                    ratio = float("nan")
+                    thermo.write(step=frame.step, time=frame.time, kinetic_translational=translational,
+                                 kinetic_rotational=rotational, contacts=int(np.count_nonzero(~wall)),
+                                 wall_contacts=int(np.count_nonzero(wall)), max_overlap_ratio=ratio,
+                                 steps_per_second=float("nan"))
+            if count == 0:
+                raise ReferenceError(f"{deck_dir}: the dumps hold no frames")
+            if rotation_start_time is not None:
+                writer.set_species(species, rotation_start_time=rotation_start_time)
+        finally:
+            writer.close()
+            thermo.close()
+    with atomic.replacing(run_dir / "case.toml", run_dir / ".case.toml.tmp") as tmp:
+        shutil.copyfile(deck_dir / record["case"], tmp)
     provenance.finish(prov, "completed")
     provenance.write(run_dir, prov)
     return count

@@ -213,9 +213,9 @@ def cmd_convert(args):
                                (levelset_image(template.grid), f"{template.name}_levelset.vti")):
                 current[0] = out / name
                 data.save(staging / name)
-        from .io import atomic_write_text
+        from .atomic import write_json
 
-        atomic_write_text(named("json"), json.dumps(template.summary(), indent=2) + "\n")
+        write_json(named("json"), template.summary(), indent=2)
         written = []
         for path in sorted(staging.iterdir()):
             current[0] = out / path.name
@@ -280,7 +280,7 @@ def cmd_render(args):
 
 def cmd_clump(args):
     from . import multisphere
-    from .io import atomic_write_text
+    from .atomic import write_json
 
     out = Path(args.out)
     if out.exists() and not out.is_dir():
@@ -293,7 +293,7 @@ def cmd_clump(args):
     out.mkdir(parents=True, exist_ok=True)
     paths = {suffix: out / f"{stem}_clump.{suffix}" for suffix in ("xyzr", "json", "png")}
     multisphere.write_clump(paths["xyzr"], clump)
-    atomic_write_text(paths["json"], json.dumps(clump.report, indent=2) + "\n")
+    write_json(paths["json"], clump.report, indent=2)
     if not args.no_picture:
         multisphere.render_clump(body, clump, paths["png"])
     else:

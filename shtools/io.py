@@ -16,12 +16,12 @@ Analytic specs (TOML or JSON)::
 import json
 import math
 import re
-import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
 
+from .atomic import read_or_raise
+from .atomic import write_text as atomic_write_text  # the name lsdem's run set-up and bench/ import
 from .errors import ShapeError, ShapeFileError
 from .shape import Ellipsoid, SHShape, sphere
 
@@ -37,25 +37,6 @@ REALITY_RTOL = 1e-7
 MAX_DEGREE = 200
 
 
-def atomic_write_text(path, text):
-    """Write ``text`` to ``path`` through a temporary file in the same folder."""
-    path = Path(path)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    umask = os.umask(0)
-    os.umask(umask)
-    os.fchmod(fd, 0o666 & ~umask)  # mkstemp makes 0600; give the file the usual permissions
-    try:
-        with os.fdopen(fd, "w") as handle:
-            handle.write(text)
-            handle.flush()
-            os.fsync(handle.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-
-
 def read_anm(path, unit=1.0, name=None):
     """Read a Garboczi A_nm file into an ``SHShape``.
 
@@ -65,12 +46,7 @@ def read_anm(path, unit=1.0, name=None):
     path = Path(path)
     if not (unit > 0 and math.isfinite(unit)):
         raise ShapeFileError(path, f"unit must be a positive number of metres per file unit, got {unit}")
-    try:
-        text = path.read_text()
-    except UnicodeDecodeError:
-        raise ShapeFileError(path, "not a text file") from None
-    except OSError as error:
-        raise ShapeFileError(path, f"cannot read: {error.strerror or error}") from None
+    text = read_or_raise(path, lambda message: ShapeFileError(path, message), encoding="locale")
     entries = {}
     for number, raw in enumerate(text.splitlines(), start=1):
         line = raw.split("#", 1)[0].strip()
@@ -161,10 +137,7 @@ _KIND_KEYS = {"sphere": ("radius", "diameter"), "ellipsoid": ("semi_axes",)}
 def read_spec(path):
     """Read an analytic shape spec (TOML or JSON) into a Shape."""
     path = Path(path)
-    try:
-        raw = path.read_bytes()
-    except OSError as error:
-        raise ShapeFileError(path, f"cannot read: {error.strerror or error}") from None
+    raw = read_or_raise(path, lambda message: ShapeFileError(path, message))
     try:
         if path.suffix.lower() == ".json":
             spec = json.loads(raw.decode())

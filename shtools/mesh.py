@@ -11,6 +11,7 @@ import numpy as np
 import trimesh
 
 from . import harmonics
+from .atomic import replacing
 
 DEFAULT_LEVEL = 5  # 10242 vertices, 20480 faces
 EXPORT_FORMATS = ("stl", "ply", "obj", "vtp")
@@ -45,13 +46,8 @@ def export(mesh, path):
     suffix = path.suffix.lower().lstrip(".")
     if suffix not in EXPORT_FORMATS:
         raise ValueError(f"unsupported mesh format {suffix!r} (choose from {', '.join(EXPORT_FORMATS)})")
-    tmp = path.with_name(f".{path.stem}.tmp.{suffix}")
-    try:
+    with replacing(path, path.with_name(f".{path.stem}.tmp.{suffix}")) as tmp:
         if suffix == "vtp":
             to_pyvista(mesh).save(tmp, binary=True)
         else:
             mesh.export(tmp, file_type=suffix)
-        tmp.replace(path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()

@@ -55,6 +55,7 @@ import numpy as np
 
 from . import levelset, massprops
 from . import multisphere_kernels as kernels
+from .atomic import read_or_raise, replacing, write_text
 from .errors import ShapeError, ShapeFileError
 from .massprops import MassProperties, principal_frame
 from .shape import Shape
@@ -843,20 +844,13 @@ def format_clump(clump):
 
 def write_clump(path, clump):
     """Write ``clump`` to ``path`` atomically (temporary file in the same folder, then os.replace)."""
-    from .io import atomic_write_text
-
-    atomic_write_text(path, format_clump(clump))
+    write_text(path, format_clump(clump))
 
 
 def read_clump(path):
     """Read a clump file; raises ShapeFileError naming the file and line of the first problem."""
     path = Path(path)
-    try:
-        text = path.read_text()
-    except UnicodeDecodeError:
-        raise ShapeFileError(path, "not a text file") from None
-    except OSError as error:
-        raise ShapeFileError(path, f"cannot read: {error.strerror or error}") from None
+    text = read_or_raise(path, lambda message: ShapeFileError(path, message), encoding="locale")
     header, header_lines, rows = {}, {}, []
     for number, raw in enumerate(text.splitlines(), start=1):
         line = raw.strip()
@@ -954,11 +948,8 @@ def render_clump(body, clump, path):
     fig.suptitle(title)
     fig.tight_layout()
     path = Path(path)
-    tmp = path.with_name(f".{path.stem}.tmp.png")
     try:
-        fig.savefig(tmp, dpi=90)
-        tmp.replace(path)
+        with replacing(path, path.with_name(f".{path.stem}.tmp.png")) as tmp:
+            fig.savefig(tmp, dpi=90)
     finally:
         plt.close(fig)
-        if tmp.exists():
-            tmp.unlink()

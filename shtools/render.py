@@ -4,6 +4,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .atomic import replacing
 from .mesh import to_pyvista
 
 
@@ -54,10 +55,9 @@ def render_template(template, path, window_size=(1500, 520)):
         plotter.subplot(0, column)
         plotter.view_isometric()
     path = Path(path)
-    tmp = path.with_name(f".{path.stem}.tmp.png")
     try:
-        plotter.screenshot(str(tmp))
-        tmp.replace(path)
+        with replacing(path, path.with_name(f".{path.stem}.tmp.png")) as tmp:
+            plotter.screenshot(str(tmp))
     finally:
         plotter.close()
         if tmp.exists():

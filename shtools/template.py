@@ -12,13 +12,13 @@ and round-trip through HDF5 losslessly (``save`` / ``load``).
 
 import hashlib
 import json
-import os
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 
 import numpy as np
 
 from . import harmonics, levelset, massprops, mesh as meshes, nodes as surface
+from .atomic import replacing
 from .errors import ShapeError, ShapeFileError
 from .shape import Ellipsoid, SHShape
 
@@ -248,34 +248,28 @@ def save(template, path):
     import h5py
 
     path = Path(path)
-    tmp = path.with_name(f".{path.name}.tmp")
     kind, record = _shape_record(template.shape)
-    try:
-        with h5py.File(tmp, "w") as h5:
-            h5.attrs["format"] = "lsdem-particle-template"
-            h5.attrs["format_version"] = FORMAT_VERSION
-            h5.attrs["name"] = template.name
-            h5.attrs["source"] = template.source
-            h5.attrs["content_hash"] = template.content_hash
-            h5.attrs["build"] = json.dumps(template.build)
-            group = h5.create_group("shape")
-            group.attrs["kind"] = kind
-            group.attrs["name"] = template.shape.name
-            for key, value in record.items():
-                group.create_dataset(key, data=value)
-            for key in ("centroid", "rotation", "principal_moments", "vertices", "faces", "nodes",
-                        "node_areas", "node_normals"):
-                h5.create_dataset(key, data=getattr(template, key))
-            for key in ("volume", "surface_area", "bounding_radius"):
-                h5.attrs[key] = getattr(template, key)
-            grid = h5.create_group("grid")
-            grid.create_dataset("values", data=template.grid.values, compression="gzip", shuffle=True)
-            grid.create_dataset("origin", data=template.grid.origin)
-            grid.attrs["spacing"] = template.grid.spacing
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
+    with replacing(path, path.with_name(f".{path.name}.tmp")) as tmp, h5py.File(tmp, "w") as h5:
+        h5.attrs["format"] = "lsdem-particle-template"
+        h5.attrs["format_version"] = FORMAT_VERSION
+        h5.attrs["name"] = template.name
+        h5.attrs["source"] = template.source
+        h5.attrs["content_hash"] = template.content_hash
+        h5.attrs["build"] = json.dumps(template.build)
+        group = h5.create_group("shape")
+        group.attrs["kind"] = kind
+        group.attrs["name"] = template.shape.name
+        for key, value in record.items():
+            group.create_dataset(key, data=value)
+        for key in ("centroid", "rotation", "principal_moments", "vertices", "faces", "nodes",
+                    "node_areas", "node_normals"):
+            h5.create_dataset(key, data=getattr(template, key))
+        for key in ("volume", "surface_area", "bounding_radius"):
+            h5.attrs[key] = getattr(template, key)
+        grid = h5.create_group("grid")
+        grid.create_dataset("values", data=template.grid.values, compression="gzip", shuffle=True)
+        grid.create_dataset("origin", data=template.grid.origin)
+        grid.attrs["spacing"] = template.grid.spacing
 
 
 def _one_line(error):

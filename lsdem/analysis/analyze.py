@@ -41,7 +41,6 @@ metrics.json keys (a contract, shared with ``reference compare``): ``lacey``
 coordination numbers.
 """
 
-import json
 import math
 from pathlib import Path
 
@@ -244,9 +243,9 @@ def analyze_run(run_dir, window=None, plots=False, cube_factor=3.0, by="volume",
 
 
 def _write_json(path, data):
-    from shtools.io import atomic_write_text
+    from shtools import atomic
 
-    atomic_write_text(path, json.dumps(data, indent=1, allow_nan=False, default=_json_default) + "\n")
+    atomic.write_json(path, data, indent=1, allow_nan=False, default=_json_default)
 
 
 def _json_default(value):
@@ -256,9 +255,9 @@ def _json_default(value):
 
 
 def _write_csv(path, frame):
-    from shtools.io import atomic_write_text
+    from shtools import atomic
 
-    atomic_write_text(path, frame.to_csv(index=False, float_format="%.10g"))
+    atomic.write_text(path, frame.to_csv(index=False, float_format="%.10g"))
 
 
 def _write_tables(out, metrics, in_window, rotation_time, repose, field):

@@ -12,8 +12,6 @@ Units: lengths m, speeds m/s, time s; the caller chooses axis labels of series.
 
 from __future__ import annotations
 
-import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -22,6 +20,7 @@ from matplotlib.collections import PatchCollection
 from matplotlib.figure import Figure
 from matplotlib.patches import Circle
 from matplotlib.ticker import MaxNLocator
+from shtools import atomic
 
 from .measures import VelocityField, mixing_curve
 
@@ -52,17 +51,8 @@ def _save(fig, path):
     """Write ``fig`` to ``path`` (PNG) atomically; return the path."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=".png.tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as handle:
-            fig.savefig(handle, format="png", dpi=_DPI)
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except FileNotFoundError:
-            pass
-        raise
+    with atomic.replacing(path, prefix=f".{path.stem}.", suffix=".png.tmp") as tmp:
+        fig.savefig(tmp, format="png", dpi=_DPI)
     return path
 
 

@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from shtools.io import atomic_write_text
+from shtools import atomic
 
 from . import faults
 
@@ -106,16 +106,10 @@ class ParaviewWriter:
         frame = self.next_frame
         name = FRAME_NAME.format(frame)
         path = self.frame_dir / name
-        tmp = self.frame_dir / f".{Path(name).stem}.tmp.vtp"
-        try:
+        with atomic.replacing(path, self.frame_dir / f".{Path(name).stem}.tmp.vtp") as tmp:
             _write_vtp(mesh, tmp, self.compression_level)
-            with open(tmp, "rb+") as handle:  # on disk before the PVD (fsynced) lists it
-                os.fsync(handle.fileno())
+            atomic.fsync_file(tmp)  # on disk before the PVD (fsynced) lists it
             faults.point("paraview.frame", tmp)
-            os.replace(tmp, path)
-        finally:
-            if tmp.exists():
-                tmp.unlink()
         faults.point("paraview.pvd", self.pvd_path)
         self.entries.append((frame, float(time), f"{FRAME_DIR}/{name}"))
         self.next_frame = frame + 1
@@ -141,7 +135,7 @@ class ParaviewWriter:
                 item.unlink()
 
     def _write_pvd(self):
-        atomic_write_text(self.pvd_path, format_pvd(self.entries))
+        atomic.write_text(self.pvd_path, format_pvd(self.entries))
 
     def close(self):
         pass

@@ -14,7 +14,7 @@ import math
 import os
 from pathlib import Path
 
-from shtools.io import atomic_write_text
+from shtools import atomic
 
 from . import faults
 
@@ -49,9 +49,9 @@ class ThermoWriter:
         if lines is not None and lines and lines[0] != self.header:
             raise ValueError(f"{self.path}: existing header {lines[0]!r} differs from {self.header!r}")
         if lines is None or not lines:
-            atomic_write_text(self.path, self.header + "\n")
+            atomic.write_text(self.path, self.header + "\n")
         elif not self._complete:
-            atomic_write_text(self.path, "".join(line + "\n" for line in lines))
+            atomic.write_text(self.path, "".join(line + "\n" for line in lines))
         self._open()
 
     def _read_lines(self):
@@ -100,7 +100,7 @@ class ThermoWriter:
                 continue
             if step <= after_step:
                 kept.append(line)
-        atomic_write_text(self.path, "".join(line + "\n" for line in kept))
+        atomic.write_text(self.path, "".join(line + "\n" for line in kept))
         self._open()
 
     def sync(self):

@@ -45,11 +45,11 @@ chunk of the frames it keeps is in the file.
 """
 
 import os
-import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
+from shtools import atomic
 
 from . import faults
 
@@ -175,11 +175,7 @@ class TrajectoryWriter:
                              f"got {arrays['template'].min()}..{arrays['template'].max()}")
 
         # built under a temporary name and renamed: a reader never finds a half-made file
-        fd, tmp = tempfile.mkstemp(dir=self.path.parent, prefix=f".{self.path.name}.", suffix=".tmp")
-        os.close(fd)
-        self._h5 = h5py.File(tmp, "w")
-        try:
-            h5 = self._h5
+        with atomic.replacing(self.path, mode=0o644) as tmp, h5py.File(tmp, "w") as h5:
             h5.attrs["format"] = FORMAT
             h5.attrs["version"] = VERSION
             h5.attrs["engine"] = str(engine)
@@ -214,15 +210,7 @@ class TrajectoryWriter:
                 contacts.create_dataset(key, shape=(0,), maxshape=(None,), dtype=dtype, chunks=(_CONTACT_CHUNK,))
             contacts.create_dataset("normal", shape=(0, 3), maxshape=(None, 3), dtype=np.float64,
                                     chunks=(_CONTACT_CHUNK, 3))
-            h5.close()
-            os.chmod(tmp, 0o644)
-            os.replace(tmp, self.path)
-            self._h5 = h5py.File(self.path, "r+")
-        except BaseException:
-            self._h5.close()
-            if os.path.exists(tmp):
-                os.unlink(tmp)
-            raise
+        self._h5 = h5py.File(self.path, "r+")
         self.count = n
         self.frames = 0
 

@@ -62,6 +62,7 @@ lsdem's template.
 from pathlib import Path
 
 import numpy as np
+from shtools import atomic
 
 from .. import geometry, mapping as maps
 from ..deck import axis_plane, schedule, write_deck_json, write_particles
@@ -290,9 +291,8 @@ def _write_templates(path, packing, kinds, drum=None):
                           "nodes": len(template.nodes), "volume": float(template.volume),
                           "principal_moments": np.asarray(template.principal_moments, float).tolist()})
     path = Path(path)
-    tmp = path.with_name(f".{path.name}.tmp.npz")
-    np.savez(tmp, **arrays)
-    tmp.replace(path)
+    with atomic.replacing(path, path.with_name(f".{path.name}.tmp.npz")) as tmp:
+        np.savez(tmp, **arrays)
     return described
 
 
