@@ -112,3 +112,14 @@ def rotate_inverse(quaternion, vectors):
     """World-frame vectors to the body frame: the rotation by the conjugate quaternion."""
     conjugate = np.concatenate([quaternion[..., :1], -quaternion[..., 1:]], axis=-1)
     return rotate(conjugate, vectors)
+
+
+def rotation_matrices(quaternion):
+    """(..., 3, 3) body -> world rotation matrices of unit quaternions (..., 4) (w, x, y, z): the
+    matrix form of :func:`rotate`, for applying one rotation to many points (meshes)."""
+    w, x, y, z = np.moveaxis(np.asarray(quaternion, dtype=np.float64), -1, 0)
+    return np.stack([
+        np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
+        np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
+        np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1),
+    ], -2)

@@ -235,14 +235,12 @@ def clump_record(fits):
 
 
 def quaternion_to_matrix(q):
-    """(N, 3, 3) rotation matrices of unit quaternions (N, 4) w x y z (body -> world)."""
+    """(N, 3, 3) rotation matrices (body -> world) of quaternions (N, 4) w x y z, normalised
+    first (lsdem.state.rotation_matrices)."""
+    from lsdem.state import rotation_matrices
+
     q = np.asarray(q, float)
-    q = q / np.linalg.norm(q, axis=-1, keepdims=True)
-    w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
-    return np.stack([
-        np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
-        np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
-        np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1)], -2)
+    return rotation_matrices(q / np.linalg.norm(q, axis=-1, keepdims=True))
 
 
 def matrix_to_quaternion(m):

@@ -203,7 +203,7 @@ def section_by_plane(position, quaternion, template, radius, meshes, plane_z=0.0
     int index into ``meshes`` (list of BodyMesh); radius (N,) m, the exact
     spheres' radii; plane_z m.  Returns a :class:`Section`.
     """
-    from ..write.paraview import rotation_matrices
+    from ..state import rotation_matrices
 
     pos = np.asarray(position, dtype=np.float64)
     n = len(pos)

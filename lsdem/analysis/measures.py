@@ -25,6 +25,8 @@ import numpy as np
 from scipy.optimize import curve_fit
 from scipy.special import erf, erfinv
 
+from ..state import rotate_inverse
+
 __all__ = [
     "LaceyResult",
     "lacey_index",
@@ -635,14 +637,6 @@ def coordination_number(frame_offset, i, j, n_particles):
 # --------------------------------------------------------------------------- energies
 
 
-def _rotate_to_body(quaternion, vectors):
-    """Rᵀ v for unit body->world quaternions (..., 4) (w, x, y, z) and vectors (..., 3)."""
-    w = quaternion[..., :1]
-    u = -quaternion[..., 1:]  # the conjugate rotates world -> body
-    t = 2.0 * np.cross(u, vectors)
-    return vectors + w * t + np.cross(u, t)
-
-
 def kinetic_energies(mass, velocity, angular_velocity, quaternion, inertia=None, radius=None):
     """Total translational and rotational kinetic energy of every frame.
 
@@ -710,7 +704,7 @@ def kinetic_energies(mass, velocity, angular_velocity, quaternion, inertia=None,
         raise ValueError("quaternion contains zero-length entries")
     # Stored quaternions drift off unit length slightly; an unnormalised one would
     # scale ω_body by |q|².
-    w_body = _rotate_to_body(q / norm, w)
+    w_body = rotate_inverse(q / norm, w)
     rotational = 0.5 * np.einsum("nk,fnk->f", inert, w_body**2)
     return translational, rotational
 

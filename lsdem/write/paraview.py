@@ -22,6 +22,7 @@ import numpy as np
 
 from shtools import atomic
 
+from ..state import rotation_matrices
 from . import faults
 
 FRAME_DIR = "paraview"
@@ -204,16 +205,6 @@ def frame_polydata(meshes, state_or_position, quaternion=None, velocity=None, te
     mesh.cell_data["speed"] = np.repeat(np.linalg.norm(velocity, axis=1).astype(np.float32), nf)
     mesh.cell_data["particle"] = np.repeat(np.arange(n, dtype=np.int32), nf)
     return mesh
-
-
-def rotation_matrices(quaternion):
-    """(N, 3, 3) body -> world rotation matrices of unit quaternions (w, x, y, z)."""
-    w, x, y, z = np.moveaxis(np.asarray(quaternion, dtype=np.float64), -1, 0)
-    return np.stack([
-        np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
-        np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
-        np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1),
-    ], -2)
 
 
 def _write_vtp(mesh, path, level):
