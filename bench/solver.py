@@ -86,7 +86,7 @@ def stage_shares(sim, steps, rebuild_rate, repeats=200):
     finally:
         sim.walls = walls
     x, p = sim.state.position, sim.particles
-    lanes = len(sim._scratch[0])
+    lanes = sim._lanes()
     broad = per_call(lambda: cells.pair_incidence(cells.build_pairs(x, p.bounding_radius + 0.5 * sim.skin, lanes),
                                                   len(x)))
     s = sim.state

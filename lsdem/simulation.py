@@ -1,18 +1,21 @@
 """Simulation: particles, walls and contacts advanced by the numba time loop.
 
-The Python side validates, owns the arrays and I/O; ``kernels.step.advance``
-does many steps per call. A run is a list of scheduled operations (frames,
-thermo rows, checkpoints) around ``advance`` calls of as many steps as fit
-before the next scheduled one (see ``lsdem.run``).
+The Python side validates, owns the arrays and I/O; ``Simulation.advance`` is the entry point
+of the numba time loop (the private ``kernels.step._advance``), which does many steps per call
+on the named bundles of ``kernels.bundles`` that it builds from the simulation's arrays. A run
+is a list of scheduled operations (frames, thermo rows, checkpoints) around ``advance`` calls of
+as many steps as fit before the next scheduled one (see ``lsdem.run``).
 """
 
+import operator
 from dataclasses import dataclass, field
 
 import numba
 import numpy as np
 
+from .contacts import ContactStore
 from .kernels import cells, narrowphase, step
-from .kernels.forces import GEOMETRY
+from .kernels.bundles import Bodies, ParticleTable, Scratch, Templates, World
 from .state import DRUM_CYLINDER, Particles, State
 from .templates import TemplateTable
 
@@ -84,30 +87,29 @@ to more rows than the wider ones, and the kernels read the capacity from the fir
 
 
 def _scratch(threads, capacity):
-    """Contact scratch of ``capacity`` rows per thread (raised to SCRATCH_MIN_ROWS) in the order
-    ``kernels.step.evaluate_forces`` unpacks it."""
+    """bundles.Scratch of ``capacity`` rows per thread (raised to SCRATCH_MIN_ROWS)."""
     capacity = max(int(capacity), SCRATCH_MIN_ROWS)
     patches = narrowphase.MAX_PATCHES
-    return (
-        _per_thread(threads, (capacity,), np.int64),
-        _per_thread(threads, (capacity,)),
-        _per_thread(threads, (capacity, 6)),  # partner's grad(phi), minus the node's normal
-        _per_thread(threads, (capacity, 3)),
-        _per_thread(threads, (capacity,), np.int64),
-        _per_thread(threads, (capacity,), np.int64),
-        _per_thread(threads, (capacity,), np.int64),
-        _per_thread(threads, (patches,), np.int64),
-        _per_thread(threads, (narrowphase.FIT_WORK + capacity,)),  # the fit's work space, then d delta / d d_a
-        _per_thread(threads, (patches,)),
-        _per_thread(threads, (patches, 3)),
-        _per_thread(threads, (patches, 3)),
-        _per_thread(threads, (patches, 3)),
-        _per_thread(threads, (patches, 3)),
-        _per_thread(threads, (patches, 3)),
-        _per_thread(threads, (patches, 3)),
-        _per_thread(threads, (patches,), np.bool_),
-        _per_thread(threads, (3, 3)),
-        _per_thread(threads, (3,)),
+    return Scratch(
+        hit_index=_per_thread(threads, (capacity,), np.int64),
+        hit_depth=_per_thread(threads, (capacity,)),
+        hit_gradient=_per_thread(threads, (capacity, 6)),  # partner's grad(phi), minus the node's normal
+        hit_point=_per_thread(threads, (capacity, 3)),
+        parent=_per_thread(threads, (capacity,), np.int64),
+        label=_per_thread(threads, (capacity,), np.int64),
+        patch=_per_thread(threads, (capacity,), np.int64),
+        deepest=_per_thread(threads, (patches,), np.int64),
+        fit=_per_thread(threads, (narrowphase.FIT_WORK + capacity,)),  # the fit's work space, then d delta / d d_a
+        contact_delta=_per_thread(threads, (patches,)),
+        contact_normal=_per_thread(threads, (patches, 3)),
+        contact_point=_per_thread(threads, (patches, 3)),
+        contact_force=_per_thread(threads, (patches, 3)),
+        contact_torque=_per_thread(threads, (patches, 3)),
+        old_anchor=_per_thread(threads, (patches, 3)),
+        old_spring=_per_thread(threads, (patches, 3)),
+        used=_per_thread(threads, (patches,), np.bool_),
+        accumulate=_per_thread(threads, (3, 3)),
+        wall_axis=_per_thread(threads, (3,)),
     )
 
 
@@ -151,11 +153,13 @@ class Simulation:
         node_counts = np.diff(self.table.node_offset)[~self.table.is_sphere]
         self.node_limit = int(node_counts.max()) if len(node_counts) else 0
         self.scratch_growths = []
-        w = len(self.walls.rows)
-        self.wall_count = np.zeros((n, w), dtype=np.int64)
-        self.wall_geometry = np.zeros((n, w, narrowphase.MAX_PATCHES, GEOMETRY))
-        self.wall_spring = np.zeros((n, w, narrowphase.MAX_PATCHES, 3))
-        self.wall_cache = step.empty_wall_cache(n, w)
+        self._shapes = Templates(
+            is_sphere=self.table.is_sphere, radius=self.table.radius, grid_offset=self.table.grid_offset,
+            grid_dims=self.table.grid_dims, grid_origin=self.table.grid_origin, grid_spacing=self.table.grid_spacing,
+            grid_values=self.table.grid_values, node_offset=self.table.node_offset, nodes=self.table.nodes,
+            node_normals=self.table.node_normals, link=self.table.link, bins=self.table.bins,
+            bin_axis=self.table.bin_axis, bin_angle=self.table.bin_angle, bin_nodes=self.table.bin_nodes,
+            bin_centre=self.table.bin_centre, bin_radius=self.table.bin_radius, lipschitz=self.table.lipschitz)
         self.rebuilds = 0
         self.overflow = 0
         self._build_pairs()
@@ -164,33 +168,54 @@ class Simulation:
 
     # -- pair list -------------------------------------------------------------------------
     def _build_pairs(self):
+        """A new Verlet list at the current positions, with a fresh (empty) contact store."""
         x = self.state.position
-        self.pairs = cells.build_pairs(x, self.particles.bounding_radius + 0.5 * self.skin, len(self._scratch[0]))
-        old = getattr(self, "pair_count", None)
-        if old is None:
-            self.pair_count = np.zeros(len(self.pairs), dtype=np.int64)
-            self.pair_geometry = np.zeros((len(self.pairs), narrowphase.MAX_PATCHES, GEOMETRY))
-            self.pair_spring = np.zeros((len(self.pairs), narrowphase.MAX_PATCHES, 3))
-        self.incidence = cells.pair_incidence(self.pairs, self.particles.count)
-        self.bin_cache = step.empty_bin_cache(self._bin_cache_rows())
-        self.pair_force = np.zeros((len(self.pairs), 3))
-        self.pair_torque = np.zeros((len(self.pairs), 2, 3))
-        self.reference = x.copy()
+        pairs = cells.build_pairs(x, self.particles.bounding_radius + 0.5 * self.skin, self._lanes())
+        self.contact_store = ContactStore.empty(pairs, x, len(self.walls.rows), self._node_caches())
 
-    def _bin_cache_rows(self):
-        """Rows of node cache the pair list needs: none when every template is an exact sphere."""
-        return 0 if bool(np.all(self.table.is_sphere)) else len(self.pairs)
+    def _node_caches(self):
+        """Whether the pair list keeps node caches: not when every template is an exact sphere."""
+        return not bool(np.all(self.table.is_sphere))
 
-    def _common(self):
-        p, s = self.particles, self.state
-        return (s.position, s.velocity, s.quaternion, s.angular_momentum, s.force, s.torque, self.omega,
-                p.template, p.mass, p.inertia, p.radius, p.bounding_radius,
-                *self.table.kernel_arguments(), self.material.vector(), self.walls.rows)
+    def _lanes(self):
+        """Blocks of the force pass: one per scratch block (thread)."""
+        return self._scratch.hit_index.shape[0]
 
     @property
     def contact_capacity(self):
         """Rows of contact scratch each thread has now."""
-        return self._scratch[0].shape[1]
+        return self._scratch.hit_index.shape[1]
+
+    # -- kernel bundles ----------------------------------------------------------------------
+    def _bundles(self):
+        """(world, bodies, particles, templates) of kernels.bundles for one kernel call, after
+        checking what the kernels take on trust: shapes, dtypes and C order of the arrays."""
+        s, p = self.state, self.particles
+        n = p.count
+        for name, array, shape, dtype in (
+                ("state.position", s.position, (n, 3), np.float64), ("state.velocity", s.velocity, (n, 3), np.float64),
+                ("state.quaternion", s.quaternion, (n, 4), np.float64),
+                ("state.angular_momentum", s.angular_momentum, (n, 3), np.float64),
+                ("state.force", s.force, (n, 3), np.float64), ("state.torque", s.torque, (n, 3), np.float64),
+                ("particles.template", p.template, (n,), np.integer), ("particles.mass", p.mass, (n,), np.float64),
+                ("particles.inertia", p.inertia, (n, 3), np.float64), ("particles.radius", p.radius, (n,), np.float64),
+                ("particles.bounding_radius", p.bounding_radius, (n,), np.float64),
+                ("walls.rows", self.walls.rows, (len(self.walls.rows), 8), np.float64)):
+            if not isinstance(array, np.ndarray) or array.shape != shape or not np.issubdtype(array.dtype, dtype) \
+                    or not array.flags.c_contiguous:
+                got = (f"{array.dtype} {array.shape}{'' if array.flags.c_contiguous else ' not C-contiguous'}"
+                       if isinstance(array, np.ndarray) else type(array).__name__)
+                raise ValueError(f"{name} must be a C-contiguous {dtype.__name__} array of shape {shape}, not {got}")
+        if self.walls.rows.shape[0] != self.contact_store.wall_count.shape[1]:
+            raise ValueError(f"{len(self.walls.rows)} walls, but the contact store holds slots for "
+                             f"{self.contact_store.wall_count.shape[1]}")
+        if n and (p.template.min() < 0 or p.template.max() >= len(self.templates)):
+            raise ValueError(f"particles.template must index the {len(self.templates)} templates")
+        world = World(self.dt, np.ascontiguousarray(self.gravity, dtype=np.float64), self.omega_drum,
+                      self.material.vector(), self.walls.rows)
+        bodies = Bodies(s.position, s.velocity, s.quaternion, s.angular_momentum, s.force, s.torque, self.omega)
+        particles = ParticleTable(p.template, p.mass, p.inertia, p.radius, p.bounding_radius)
+        return world, bodies, particles, self._shapes
 
     def _changed_in_place(self):
         """The arrays a kernel call may write into: state, omega, contact slots, results and node
@@ -198,9 +223,7 @@ class Simulation:
         what the call returns is assigned only once the call has dropped nothing."""
         s = self.state
         return [s.position, s.velocity, s.quaternion, s.angular_momentum, s.force, s.torque, self.omega,
-                self.pair_count, self.pair_geometry, self.pair_spring, self.pair_force, self.pair_torque,
-                self.reference, self.wall_count, self.wall_geometry, self.wall_spring, *self.bin_cache,
-                *self.wall_cache]
+                *self.contact_store.written_by_kernels()]
 
     def _without_overflow(self, call):
         """``call()``, a kernel call returning (result, penetrating nodes that did not fit the
@@ -232,57 +255,57 @@ class Simulation:
     def evaluate_forces(self):
         """Forces and torques at the current state (used before the first step)."""
         s, p = self.state, self.particles
+        world, bodies, particles, shapes = self._bundles()
         step.update_angular_velocity(s.quaternion, s.angular_momentum, p.inertia, self.omega)
-        bounds = step.lane_splits(len(self._scratch[0]), s.position, p.template, self.table.is_sphere, p.radius,
-                                  p.bounding_radius, self.table.link, self.walls.rows, self.pairs, self.pair_count,
-                                  self.incidence[0], self.wall_count)
+        store = self.contact_store
+        lanes = step.lane_splits(self._lanes(), world, bodies, particles, shapes, store.pair_bundle(),
+                                 store.wall_bundle())
 
         def call():
-            return None, step.evaluate_forces(
-                self.dt, self.gravity, self.omega_drum, s.position, s.velocity, s.quaternion, self.omega,
-                s.force, s.torque, p.template, p.mass, p.inertia, p.radius, p.bounding_radius,
-                *self.table.kernel_arguments(), self.material.vector(), self.walls.rows,
-                self.pairs, self.pair_count, self.pair_geometry, self.pair_spring, *self.bin_cache, *self.incidence,
-                self.wall_count, self.wall_geometry, self.wall_spring, *self.wall_cache, self._scratch,
-                self.pair_force, self.pair_torque, *bounds, s.angular_momentum, self.reference,
-                np.zeros(len(bounds[0]) - 1), 0.0, False)
+            return None, step._evaluate_forces(world, bodies, particles, shapes, store.pair_bundle(),
+                                               store.wall_bundle(), self._scratch, lanes,
+                                               np.zeros(len(lanes.pairs) - 1), 0.0, False)
 
         self._without_overflow(call)
 
     def advance(self, n_steps):
-        """Run ``n_steps`` time steps inside numba (with more contact scratch if the steps need it:
-        ``_without_overflow``)."""
-        def call():
-            result = step.advance(
-                int(n_steps), self.dt, self.skin, self.gravity, self.omega_drum, self.drum_angle, *self._common(),
-                self.pairs, self.pair_count, self.pair_geometry, self.pair_spring, *self.bin_cache, *self.incidence,
-                self.reference, self.wall_count, self.wall_geometry, self.wall_spring, *self.wall_cache,
-                self._scratch, self.pair_force, self.pair_torque)
-            return result, result[-1]
+        """Run ``n_steps`` (a whole number >= 0) time steps inside numba (with more contact scratch
+        if the steps need it: ``_without_overflow``)."""
+        try:
+            n_steps = operator.index(n_steps)
+        except TypeError:
+            raise TypeError(f"n_steps must be a whole number of steps, not {n_steps!r}") from None
+        if n_steps < 0:
+            raise ValueError(f"n_steps must be >= 0, not {n_steps}")
+        world, bodies, particles, shapes = self._bundles()
+        if not np.isfinite(self.skin) or self.skin <= 0.0:
+            raise ValueError(f"skin must be a positive length (m), not {self.skin}")
+        store = self.contact_store
 
-        (self.drum_angle, self.pairs, self.pair_count, self.pair_geometry, self.pair_spring, pose, bins, count,
-         off, idx, side, self.pair_force, self.pair_torque, rebuilds, _) = self._without_overflow(call)
-        self.bin_cache = (pose, bins, count)
-        self.incidence = (off, idx, side)
+        def call():
+            drum_angle, pair_contacts, rebuilds, overflow = step._advance(
+                n_steps, self.skin, float(self.drum_angle), world, bodies, particles, shapes, store.pair_bundle(),
+                store.wall_bundle(), self._scratch)
+            return (drum_angle, pair_contacts, rebuilds), overflow
+
+        self.drum_angle, pair_contacts, rebuilds = self._without_overflow(call)
+        store.take_pairs(pair_contacts)
         self.rebuilds += rebuilds
 
     # -- exact restart --------------------------------------------------------------------
-    CONTACT_ARRAYS = ("pairs", "pair_count", "pair_geometry", "pair_spring", "pair_force", "pair_torque",
-                      "reference", "wall_count", "wall_geometry", "wall_spring")
-
     def contact_arrays(self):
-        """Everything besides State that the next step depends on (for checkpoints)."""
-        return {name: getattr(self, name) for name in self.CONTACT_ARRAYS}
+        """Everything besides State that the next step depends on (for checkpoints):
+        the contact store's ``SAVED`` arrays."""
+        return self.contact_store.arrays()
 
     def restore_contacts(self, arrays):
-        for name in self.CONTACT_ARRAYS:
-            # a copy: the simulation updates these in place, and a caller may restore the same
-            # arrays into a second simulation (seen in a test: the two shared one contact history)
-            setattr(self, name, np.array(arrays[name], order="C", copy=True))
-        self.incidence = cells.pair_incidence(self.pairs, self.particles.count)
-        # caches: results do not depend on them
-        self.bin_cache = step.empty_bin_cache(self._bin_cache_rows())
-        self.wall_cache = step.empty_wall_cache(self.particles.count, len(self.walls.rows))
+        """Take the contacts of ``arrays`` (a ContactStore, or a mapping of its ``SAVED`` arrays),
+        copied: the simulation updates them in place, and a caller may restore the same arrays
+        into a second simulation (seen in a test: the two shared one contact history). The node
+        caches start empty: results do not depend on them."""
+        if isinstance(arrays, ContactStore):
+            arrays = arrays.arrays()
+        self.contact_store = ContactStore.from_arrays(arrays, self._node_caches())
 
     # -- observables -------------------------------------------------------------------------
     def angular_velocity(self):
@@ -298,26 +321,4 @@ class Simulation:
     def contacts(self):
         """Current contacts as flat arrays: i, j (< 0: a wall), normal_force (N), normal (., 3),
         overlap (m). The normal is the direction of the normal force on i."""
-        rows_i, rows_j, fn, normal, overlap = [], [], [], [], []
-        k, c = np.nonzero(np.arange(self.pair_geometry.shape[1])[None, :] < self.pair_count[:, None])
-        if len(k):
-            geometry = self.pair_geometry[k, c]
-            sign = np.where(geometry[:, 8] == 0.0, 1.0, -1.0)
-            rows_i.append(self.pairs[k, 0])
-            rows_j.append(self.pairs[k, 1])
-            fn.append(geometry[:, 1])
-            normal.append(geometry[:, 2:5] * sign[:, None])
-            overlap.append(geometry[:, 0])
-        p, w, c = np.nonzero(np.arange(self.wall_geometry.shape[2])[None, None, :] < self.wall_count[:, :, None])
-        if len(p):
-            geometry = self.wall_geometry[p, w, c]
-            rows_i.append(p)
-            rows_j.append(np.asarray(self.walls.ids, dtype=np.int64)[w])
-            fn.append(geometry[:, 1])
-            normal.append(geometry[:, 2:5])
-            overlap.append(geometry[:, 0])
-        if not rows_i:
-            return {"i": np.zeros(0, np.int64), "j": np.zeros(0, np.int64), "normal_force": np.zeros(0),
-                    "normal": np.zeros((0, 3)), "overlap": np.zeros(0)}
-        return {"i": np.concatenate(rows_i), "j": np.concatenate(rows_j), "normal_force": np.concatenate(fn),
-                "normal": np.concatenate(normal), "overlap": np.concatenate(overlap)}
+        return self.contact_store.listing(self.walls.ids)

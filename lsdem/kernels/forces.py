@@ -1,20 +1,16 @@
 """From detected contacts to forces: history matching and the Table 1 law.
 
-A contact slot stores (delta, F_n, normal (3), anchor (3), holder) in GEOMETRY
-columns and its tangential spring (3) apart. The anchor is the contact point
-in a frame fixed to one body (the grid holder for particle pairs, the
-particle for walls); a new contact inherits the spring of the old slot of the
-same pair (or particle-wall) whose anchor is nearest, if within the matching
-distance. This keeps separate patches of a concave pair apart from step to
-step without searching the whole contact list.
+The slot layout (GEOMETRY columns: OVERLAP, NORMAL_FORCE, NORMAL, ANCHOR, HOLDER) and the
+matching of a new contact to an old slot by its anchor are the contact store's
+(``kernels.contacts``); ``respond`` applies them and the law to one pair's (or particle and
+wall's) new contacts.
 """
 
 import numpy as np
 
 from . import laws, quaternion
 from ._jit import inline_kernel, kernel
-
-GEOMETRY = 9  # delta, F_n, n0, n1, n2, a0, a1, a2, holder
+from .contacts import ANCHOR, GEOMETRY, NORMAL, NORMAL_FORCE, OVERLAP, SPRING, anchor_gap2  # noqa: F401
 # material parameter vector
 E_STAR, POISSON, FRICTION, ROLLING, DAMP_N, DAMP_T = 0, 1, 2, 3, 4, 5
 
@@ -69,7 +65,8 @@ def respond(count, c_delta, c_normal, c_point, c_force, c_torque,
     for s in range(old_count):
         used[s] = False
         for e in range(3):
-            old_anchor[s, e] = slot_geometry[s, 5 + e]
+            old_anchor[s, e] = slot_geometry[s, ANCHOR + e]
+        for e in range(SPRING):
             old_spring[s, e] = slot_spring[s, e]
     deepest = 0.0
     match2 = match_distance * match_distance
@@ -85,10 +82,7 @@ def respond(count, c_delta, c_normal, c_point, c_force, c_torque,
         for s in range(old_count):
             if used[s]:
                 continue
-            e0 = a0 - old_anchor[s, 0]
-            e1 = a1 - old_anchor[s, 1]
-            e2 = a2 - old_anchor[s, 2]
-            d = e0 * e0 + e1 * e1 + e2 * e2
+            d = anchor_gap2(a0, a1, a2, old_anchor[s, 0], old_anchor[s, 1], old_anchor[s, 2])
             if d < best_d:
                 best_d = d
                 best = s
@@ -150,14 +144,14 @@ def respond(count, c_delta, c_normal, c_point, c_force, c_torque,
                 out[2, 0] += mg * o0
                 out[2, 1] += mg * o1
                 out[2, 2] += mg * o2
-        slot_geometry[c, 0] = delta
-        slot_geometry[c, 1] = fn
-        slot_geometry[c, 2] = n0
-        slot_geometry[c, 3] = n1
-        slot_geometry[c, 4] = n2
-        slot_geometry[c, 5] = a0
-        slot_geometry[c, 6] = a1
-        slot_geometry[c, 7] = a2
+        slot_geometry[c, OVERLAP] = delta
+        slot_geometry[c, NORMAL_FORCE] = fn
+        slot_geometry[c, NORMAL] = n0
+        slot_geometry[c, NORMAL + 1] = n1
+        slot_geometry[c, NORMAL + 2] = n2
+        slot_geometry[c, ANCHOR] = a0
+        slot_geometry[c, ANCHOR + 1] = a1
+        slot_geometry[c, ANCHOR + 2] = a2
         slot_spring[c, 0] = s0
         slot_spring[c, 1] = s1
         slot_spring[c, 2] = s2

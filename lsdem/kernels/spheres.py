@@ -3,10 +3,11 @@
 The analytic contact (the point midway in the overlap, the Hertz force of Table 1 on the line of
 centres or along the wall normal) and forces.respond's law with at most one old and one new slot,
 with the same arithmetic (tests/lsdem/test_spheres.py: the same bits), but read straight from the
-state arrays: no array views and no scratch rows, so these functions are inlined in the parallel
-force pass (step.evaluate_forces) instead of being called: a call would pass ~25 arrays field
-by field and the law would read its contact back from scratch, costing about as much again as the
-contact's own arithmetic (bench/RESULTS.md).
+state arrays: no scratch rows, so these functions are inlined in the force pass's lanes
+(step._pair_lane, step._particle_lane, compiled without NRT: a view there counts no reference)
+instead of being called: a call would pass ~25 arrays field by field and the law would read its
+contact back from scratch, costing about as much again as the contact's own arithmetic
+(bench/RESULTS.md).
 
 A sphere pair or sphere-wall contact has at most one slot; its history is matched by anchor
 like every contact (forces' module docstring), so both paths keep the same physics.
@@ -16,17 +17,16 @@ import numpy as np
 
 from . import laws, quaternion, walls as wallkernels
 from ._jit import inline_kernel
+from .contacts import ANCHOR, HOLDER, NORMAL, NORMAL_FORCE, OVERLAP, anchor_gap2
 from .forces import DAMP_N, DAMP_T, E_STAR, FRICTION, POISSON, ROLLING, cross, harmonic, least_moment
 
 
 @inline_kernel
-def _matches(old_count, a0, a1, a2, o0, o1, o2, match):
-    """The old slot (if any) anchored at (o0, o1, o2) is within ``match`` (m) of the new anchor
-    (a0, a1, a2): forces.respond's matching for one slot."""
-    e0 = a0 - o0
-    e1 = a1 - o1
-    e2 = a2 - o2
-    return old_count > 0 and e0 * e0 + e1 * e1 + e2 * e2 < match * match
+def _matches(old_count, a0, a1, a2, geometry, match):
+    """The old slot (if any) of ``geometry`` (GEOMETRY,) is anchored within ``match`` (m) of the new
+    anchor (a0, a1, a2): forces.respond's matching (contacts.anchor_gap2) for one slot."""
+    return old_count > 0 and anchor_gap2(a0, a1, a2, geometry[ANCHOR], geometry[ANCHOR + 1],
+                                         geometry[ANCHOR + 2]) < match * match
 
 
 @inline_kernel
@@ -56,10 +56,28 @@ def _law(delta, n0, n1, n2, vr0, vr1, vr2, s0, s1, s2, r_star, m_star, material,
 
 
 @inline_kernel
-def sphere_pair(k, pairs, x, v, q, omega, mass, inertia, radius, material, dt, p_count, p_geometry, p_spring,
-                pair_force, pair_torque):
+def _write_slot(slot, delta, fn, n0, n1, n2, a0, a1, a2):
+    """A slot's (GEOMETRY,) overlap, normal force, normal and anchor."""
+    slot[OVERLAP] = delta
+    slot[NORMAL_FORCE] = fn
+    slot[NORMAL] = n0
+    slot[NORMAL + 1] = n1
+    slot[NORMAL + 2] = n2
+    slot[ANCHOR] = a0
+    slot[ANCHOR + 1] = a1
+    slot[ANCHOR + 2] = a2
+
+
+@inline_kernel
+def sphere_pair(k, world, bodies, particles, contacts):
     """Pair k of two exact spheres: contact, law and history; writes pair k's slot, force on its
-    first member i and torques on i and j (step's pair results). Node holder i, grid holder j."""
+    first member i and torques on i and j (step's pair results) into ``contacts``
+    (bundles.PairContacts). Node holder i, grid holder j."""
+    x, v, q, omega = bodies.x, bodies.v, bodies.q, bodies.omega
+    mass, inertia, radius = particles.mass, particles.inertia, particles.radius
+    material, dt = world.material, world.dt
+    pairs, p_count, p_geometry, p_spring = contacts.pairs, contacts.count, contacts.geometry, contacts.spring
+    pair_force, pair_torque = contacts.force, contacts.torque
     i = pairs[k, 0]
     j = pairs[k, 1]
     r_n = radius[i]
@@ -96,8 +114,7 @@ def sphere_pair(k, pairs, x, v, q, omega, mass, inertia, radius, material, dt, p
     rg2 = p2 - x[j, 2]
     a0, a1, a2 = quaternion._rotate(q[j, 0], -q[j, 1], -q[j, 2], -q[j, 3], rg0, rg1, rg2)
     s0 = s1 = s2 = 0.0
-    if _matches(old_count, a0, a1, a2, p_geometry[k, 0, 5], p_geometry[k, 0, 6], p_geometry[k, 0, 7],
-                0.5 * min(r_n, r_g)):
+    if _matches(old_count, a0, a1, a2, p_geometry[k, 0], 0.5 * min(r_n, r_g)):
         s0, s1, s2 = p_spring[k, 0, 0], p_spring[k, 0, 1], p_spring[k, 0, 2]
     u0, u1, u2 = cross(omega[i, 0], omega[i, 1], omega[i, 2], rn0, rn1, rn2)
     g0, g1, g2 = cross(omega[j, 0], omega[j, 1], omega[j, 2], rg0, rg1, rg2)
@@ -137,8 +154,8 @@ def sphere_pair(k, pairs, x, v, q, omega, mass, inertia, radius, material, dt, p
         on_j0 += mg * o0
         on_j1 += mg * o1
         on_j2 += mg * o2
-    for e, value in enumerate((delta, fn, n0, n1, n2, a0, a1, a2, 0.0)):  # 0.0: i holds the nodes
-        p_geometry[k, 0, e] = value
+    _write_slot(p_geometry[k, 0], delta, fn, n0, n1, n2, a0, a1, a2)
+    p_geometry[k, 0, HOLDER] = 0.0  # i holds the nodes
     p_spring[k, 0, 0] = s0
     p_spring[k, 0, 1] = s1
     p_spring[k, 0, 2] = s2
@@ -155,10 +172,13 @@ def sphere_pair(k, pairs, x, v, q, omega, mass, inertia, radius, material, dt, p
 
 
 @inline_kernel
-def sphere_wall(p, w, walls, omega_drum, x, v, q, omega, mass, inertia, radius, material, dt,
-                w_count, w_geometry, w_spring):
-    """Exact sphere p against wall w: contact, law and history (slot of (p, w)). Returns the force
-    and torque on p (6 scalars)."""
+def sphere_wall(p, w, world, bodies, particles, contacts):
+    """Exact sphere p against wall w: contact, law and history (slot (p, w) of ``contacts``,
+    bundles.WallContacts). Returns the force and torque on p (6 scalars)."""
+    x, v, q, omega = bodies.x, bodies.v, bodies.q, bodies.omega
+    mass, inertia, radius = particles.mass, particles.inertia, particles.radius
+    walls, omega_drum, material, dt = world.walls, world.omega_drum, world.material, world.dt
+    w_count, w_geometry, w_spring = contacts.count, contacts.geometry, contacts.spring
     centre, c0, c1, c2 = wallkernels.wall_row_phi(walls[w, 0], walls[w, 1], walls[w, 2], walls[w, 3], walls[w, 4],
                                                   walls[w, 5], walls[w, 6], walls[w, 7], x[p, 0], x[p, 1], x[p, 2])
     r = radius[p]
@@ -179,8 +199,7 @@ def sphere_wall(p, w, walls, omega_drum, x, v, q, omega, mass, inertia, radius, 
     # the anchor in the particle's frame, about its own centre
     a0, a1, a2 = quaternion._rotate(q[p, 0], -q[p, 1], -q[p, 2], -q[p, 3], rn0, rn1, rn2)
     s0 = s1 = s2 = 0.0
-    if _matches(old_count, a0, a1, a2, w_geometry[p, w, 0, 5], w_geometry[p, w, 0, 6], w_geometry[p, w, 0, 7],
-                0.5 * r):
+    if _matches(old_count, a0, a1, a2, w_geometry[p, w, 0], 0.5 * r):
         s0, s1, s2 = w_spring[p, w, 0, 0], w_spring[p, w, 0, 1], w_spring[p, w, 0, 2]
     u0, u1, u2 = cross(omega[p, 0], omega[p, 1], omega[p, 2], rn0, rn1, rn2)
     g0, g1, g2 = cross(0.0, 0.0, wz, p0, p1, p2)
@@ -205,8 +224,7 @@ def sphere_wall(p, w, walls, omega_drum, x, v, q, omega, mass, inertia, radius, 
         torque0 -= mn * o0
         torque1 -= mn * o1
         torque2 -= mn * o2
-    for e, value in enumerate((delta, fn, c0, c1, c2, a0, a1, a2)):
-        w_geometry[p, w, 0, e] = value
+    _write_slot(w_geometry[p, w, 0], delta, fn, c0, c1, c2, a0, a1, a2)
     w_spring[p, w, 0, 0] = s0
     w_spring[p, w, 0, 1] = s1
     w_spring[p, w, 0, 2] = s2

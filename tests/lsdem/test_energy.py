@@ -282,12 +282,13 @@ def _same_bits(x, y):
     s, t = x.state, y.state
     for name in ("position", "velocity", "quaternion", "angular_momentum", "force", "torque"):
         assert np.array_equal(getattr(s, name), getattr(t, name)), name
-    assert np.array_equal(x.pair_spring, y.pair_spring) and np.array_equal(x.wall_spring, y.wall_spring)
+    a, b = x.contact_store, y.contact_store
+    assert np.array_equal(a.pair_spring, b.pair_spring) and np.array_equal(a.wall_spring, b.wall_spring)
 
 
 def test_calls_of_any_length_give_the_same_bits(templates):
     """Within a call, a step's kick and drift run in the particle pass of the step before
-    (step.evaluate_forces' chain); a call starts and ends them on its own. The same 2000 steps
+    (step._evaluate_forces' chain); a call starts and ends them on its own. The same 2000 steps
     in one call and in calls of 1 to 7 steps must give the same bits."""
     law = MaterialLaw(E, NU, 0.3, 0.002, 0.3, 0.3)
     whole = gas(templates, [1, 0] * 8, 0.02, seed=11, material=law, dt=2e-6)
@@ -298,7 +299,7 @@ def test_calls_of_any_length_give_the_same_bits(templates):
         n = min(1 + chunk % 7, 2000 - done)
         pieces.advance(n)
         done, chunk = done + n, chunk + 1
-    assert whole.rebuilds > 0 and len(whole.contacts()["i"]) + int(whole.pair_spring.any()) > 0
+    assert whole.rebuilds > 0 and len(whole.contacts()["i"]) + int(whole.contact_store.pair_spring.any()) > 0
     _same_bits(whole, pieces)
     assert whole.drum_angle == pieces.drum_angle
 
@@ -363,5 +364,6 @@ def test_node_caches_only_where_a_level_set_body_is(templates):
     for sim in (spheres, mixed):
         sim.advance(2000)
         assert sim.rebuilds > 0
-    assert all(len(a) == 0 for a in spheres.bin_cache)
-    assert all(len(a) == len(mixed.pairs) for a in mixed.bin_cache) and len(mixed.pairs) > 0
+    assert all(len(a) == 0 for a in spheres.contact_store.pair_cache)
+    pairs = len(mixed.contact_store.pairs)
+    assert all(len(a) == pairs for a in mixed.contact_store.pair_cache) and pairs > 0

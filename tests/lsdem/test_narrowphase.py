@@ -18,7 +18,9 @@ from scipy.spatial.transform import Rotation
 
 import naive
 from lsdem.kernels import levelset as ls_kernel
-from lsdem.kernels import narrowphase, quaternion, step as step_kernels, walls as wall_kernels
+from lsdem.kernels import contacts as contact_kernels, narrowphase, quaternion
+from lsdem.kernels import step as step_kernels, walls as wall_kernels
+from lsdem.kernels.contacts import ANCHOR
 from lsdem.simulation import MaterialLaw, Simulation
 from lsdem.state import Particles, State
 from lsdem.templates import TemplateTable
@@ -351,8 +353,9 @@ def test_cached_candidates_give_the_same_trajectory_as_no_cache(table):
         sim.restore_contacts(start[1])
         for _ in range(300):
             if empty_each_step:
-                sim.bin_cache = step_kernels.empty_bin_cache(len(sim.pairs))
-                sim.wall_cache = step_kernels.empty_wall_cache(n, len(sim.walls.rows))
+                store = sim.contact_store
+                store.pair_cache = contact_kernels.empty_bin_cache(len(store.pairs))
+                store.wall_cache = contact_kernels.empty_wall_cache(n, len(sim.walls.rows))
             sim.advance(1)
         return sim
 
@@ -736,7 +739,7 @@ def test_two_parallel_peanuts_make_two_contacts_in_simulation(table):
     print(f"\nparallel peanuts: normals {na}, {nb}")
     assert na @ [0, -1, 0] > np.cos(np.radians(3.0)) and nb @ [0, -1, 0] > np.cos(np.radians(3.0))
     assert np.all(c["overlap"][rows] > 1e-5) and np.all(c["normal_force"][rows] > 0)
-    anchors = sim.pair_geometry[0, :2, 5:8]
+    anchors = sim.contact_store.pair_geometry[0, :2, ANCHOR:ANCHOR + 3]
     assert abs(anchors[0, 0] - anchors[1, 0]) > 2e-3  # distinct contact points, one per lobe
     # net force on 0 is along -y (symmetric pair) and equal and opposite on 1
     assert state.force[0, 1] < 0

@@ -264,11 +264,8 @@ def test_node_caches_of_templates_past_int16_drop_no_contact(many_nodes, partner
         # a new pose: no contact history, and caches chosen afresh at the first distance
         sim.state.quaternion[:] = q
         sim.state.position[:] = place(touch + 0.8 * margin)
-        sim._build_pairs()
-        sim.pair_count[:] = 0
-        sim.wall_count[:] = 0
-        sim.wall_cache = step_kernels.empty_wall_cache(2, 1)
-        assert len(sim.pairs) == 1
+        sim._build_pairs()  # a fresh contact store: no slots, empty node caches
+        assert len(sim.contact_store.pairs) == 1
         past = False
         for distance in np.linspace(touch + 0.8 * margin, touch - 0.15 * margin, 6):
             sim.state.position[:] = place(distance)

@@ -9,7 +9,8 @@ without a history to inherit, sticking and sliding, against every kind of wall.
 import numpy as np
 import pytest
 
-from lsdem.kernels import forces, narrowphase, spheres, walls as wallkernels
+from lsdem.kernels import contacts as slots, forces, narrowphase, spheres, walls as wallkernels
+from lsdem.kernels.bundles import Bodies, PairContacts, ParticleTable, WallContacts, World
 from lsdem.simulation import MaterialLaw, Walls
 
 E, NU = 1e7, 0.3
@@ -65,13 +66,25 @@ def _general_pair(b, old_count, old_geometry, old_spring, material):
     return 1, geometry, spring, out[0], out[1], out[2]
 
 
+def _kernel_bundles(b, material, walls=np.zeros((0, 8)), omega_drum=0.0):
+    """(world, bodies, particles) of kernels.bundles for the bodies ``b``."""
+    n = len(b["mass"])
+    world = World(DT, np.zeros(3), omega_drum, material, walls)
+    bodies = Bodies(b["x"], b["v"], b["q"], np.zeros((n, 3)), np.zeros((n, 3)), np.zeros((n, 3)), b["omega"])
+    particles = ParticleTable(np.zeros(n, np.int64), b["mass"], b["inertia"], b["radius"], b["radius"])
+    return world, bodies, particles
+
+
 def _fast_pair(b, old_count, old_geometry, old_spring, material):
     pairs = np.array([[0, 1]], dtype=np.int64)
     count = np.array([old_count], dtype=np.int64)
     geometry, spring = old_geometry[None].copy(), old_spring[None].copy()
     pair_force, pair_torque = np.zeros((1, 3)), np.zeros((1, 2, 3))
-    spheres.sphere_pair(0, pairs, b["x"], b["v"], b["q"], b["omega"], b["mass"], b["inertia"], b["radius"],
-                        material, DT, count, geometry, spring, pair_force, pair_torque)
+    no_cache = (np.zeros((0, slots.POSE)), np.zeros((0, narrowphase.CACHE_NODES), np.int16), np.zeros(0, np.int64))
+    incidence = (np.array([0, 1, 2]), np.array([0, 0]), np.array([0, 1]))
+    contacts = PairContacts(pairs, count, geometry, spring, *no_cache, *incidence, pair_force, pair_torque,
+                            np.zeros((2, 3)))
+    spheres.sphere_pair(0, *_kernel_bundles(b, material), contacts)
     return int(count[0]), geometry[0], spring[0], pair_force[0], pair_torque[0, 0], pair_torque[0, 1]
 
 
@@ -82,7 +95,7 @@ def _history(rng, b, anchor_scale):
     _, geometry, _, _, _, _ = _fast_pair(b, 0, np.zeros((MP, forces.GEOMETRY)), np.zeros((MP, 3)), material)
     geometry = geometry.copy()
     offset = rng.normal(size=3)
-    geometry[0, 5:8] += anchor_scale * b["radius"].min() * offset / np.linalg.norm(offset)
+    geometry[0, slots.ANCHOR:slots.ANCHOR + 3] += anchor_scale * b["radius"].min() * offset / np.linalg.norm(offset)
     spring = np.zeros((MP, 3))
     spring[0] = rng.normal(0.0, 2e-6, 3)
     return geometry, spring
@@ -112,9 +125,9 @@ def test_sphere_pair_is_the_general_law_bit_for_bit(seed, anchor_scale):
         return
     for name, f, g in zip(("slot", "spring", "force", "torque on i", "torque on j"), fast[1:], general[1:]):
         rows = slice(None) if name.startswith(("force", "torque")) else 0
-        assert np.array_equal(f[rows][:8] if name == "slot" else f[rows],
-                              g[rows][:8] if name == "slot" else g[rows]), name
-    assert fast[1][0, 8] == 0.0  # the first member holds the nodes
+        assert np.array_equal(f[rows][:slots.HOLDER] if name == "slot" else f[rows],
+                              g[rows][:slots.HOLDER] if name == "slot" else g[rows]), name
+    assert fast[1][0, slots.HOLDER] == 0.0  # the first member holds the nodes
 
 
 def test_history_is_inherited_only_within_the_matching_distance():
@@ -159,8 +172,10 @@ def _fast_wall(b, rows, w, omega_drum, old_count, old_geometry, old_spring, mate
     geometry = np.zeros((1, len(rows), MP, forces.GEOMETRY))
     spring = np.zeros((1, len(rows), MP, 3))
     geometry[0, w], spring[0, w] = old_geometry, old_spring
-    f = spheres.sphere_wall(0, w, rows, omega_drum, b["x"], b["v"], b["q"], b["omega"], b["mass"], b["inertia"],
-                            b["radius"], material, DT, count, geometry, spring)
+    caches = (np.zeros((1, len(rows), slots.POSE)), np.zeros((1, len(rows), narrowphase.CACHE_NODES), np.int16),
+              np.zeros((1, len(rows)), np.int64))
+    f = spheres.sphere_wall(0, w, *_kernel_bundles(b, material, rows, omega_drum),
+                            WallContacts(count, geometry, spring, *caches))
     return int(count[0, w]), geometry[0, w], spring[0, w], np.array(f[:3]), np.array(f[3:])
 
 
@@ -188,7 +203,7 @@ def test_sphere_wall_is_the_general_law_bit_for_bit(seed, history):
         if history:
             _, geometry, _, _, _ = _fast_wall(b, rows, w, omega_drum, 0, geometry, spring, _material())
             geometry = geometry.copy()
-            geometry[0, 5:8] += 0.1 * r * rng.normal(size=3)
+            geometry[0, slots.ANCHOR:slots.ANCHOR + 3] += 0.1 * r * rng.normal(size=3)
             spring[0] = rng.normal(0.0, 2e-6, 3)
             old_count = 1
         material = _material(rolling=[0.0, 0.002][seed % 2])
@@ -198,6 +213,6 @@ def test_sphere_wall_is_the_general_law_bit_for_bit(seed, history):
         if general[0] == 0:
             assert np.all(fast[3] == 0.0) and np.all(fast[4] == 0.0)
             continue
-        assert np.array_equal(fast[1][0, :8], general[1][0, :8]), w
+        assert np.array_equal(fast[1][0, :slots.HOLDER], general[1][0, :slots.HOLDER]), w
         for f, g in zip(fast[2:], general[2:]):
             assert np.array_equal(f, g), w
