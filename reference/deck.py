@@ -26,6 +26,7 @@ from pathlib import Path
 import numpy as np
 from shtools import atomic
 
+from . import geometry
 from .errors import ReferenceError
 from .geometry import atomic_write
 
@@ -139,6 +140,20 @@ def drum_record(case, segments, polygon_radius):
         return None
     return {"radius": case.drum.radius, "length": case.drum.length, "rpm": case.drum.rpm,
             "omega": case.drum.omega, "segments": segments, "polygon_radius": polygon_radius}
+
+
+def write_drum_mesh(case, path, r_min):
+    """The case's drum as facets (reference.geometry.drum_mesh, segments fine enough for spheres
+    of radius ``r_min`` m) written to the STL ``path``; returns its deck.json record
+    (:func:`drum_record` and the triangle count), or None when the case has no drum."""
+    if case.drum is None:
+        return None
+    segments = geometry.segments_for(case.drum.radius, r_min)
+    vertices, faces = geometry.drum_mesh(case.drum.radius, case.drum.length, segments)
+    geometry.write_stl(path, vertices, faces)
+    drum = drum_record(case, segments, geometry.polygon_radius(case.drum.radius, segments))
+    drum["triangles"] = int(len(faces))
+    return drum
 
 
 def axis_plane(wall, index):

@@ -33,8 +33,8 @@ from pathlib import Path
 import numpy as np
 
 from .. import geometry, mapping as maps
-from ..deck import (CLUMP_DEFAULTS, axis_plane, clump_header, clump_record, drum_record, fit_clumps, particle_extent, schedule,
-                    write_deck_json, write_particles)
+from ..deck import (CLUMP_DEFAULTS, axis_plane, clump_header, clump_record, fit_clumps, particle_extent, schedule,
+                    write_deck_json, write_drum_mesh, write_particles)
 from ..errors import ReferenceError
 
 PARTICLE_COLUMNS = ("id", "x", "y", "z", "vx", "vy", "vz", "omegax", "omegay", "omegaz")
@@ -71,13 +71,7 @@ def write(case, out, model, packing, records, command_line="", spheres=CLUMP_DEF
         r_min = min(float(np.min(f["radii"])) for f in fits)
     low, high = particle_extent(packing, case)
 
-    drum = None
-    if case.drum is not None:
-        segments = geometry.segments_for(case.drum.radius, r_min)
-        vertices, faces = geometry.drum_mesh(case.drum.radius, case.drum.length, segments)
-        geometry.write_stl(out / FILES["mesh"], vertices, faces)
-        drum = drum_record(case, segments, geometry.polygon_radius(case.drum.radius, segments))
-        drum["triangles"] = int(len(faces))
+    drum = write_drum_mesh(case, out / FILES["mesh"], r_min)
 
     files = dict(FILES)
     if fits is None:

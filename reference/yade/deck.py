@@ -28,10 +28,11 @@ from pathlib import Path
 import numpy as np
 
 from .. import geometry, mapping as maps
-from ..deck import (CLUMP_DEFAULTS, axis_plane, clump_header, clump_record, drum_record, fit_clumps, schedule, write_deck_json,
-                    write_particles)
+from ..deck import (CLUMP_DEFAULTS, axis_plane, clump_header, clump_record, fit_clumps, schedule, write_deck_json,
+                    write_drum_mesh, write_particles)
 from ..dumps import YADE_MAGIC
 from ..errors import ReferenceError
+from . import pieces
 
 CLUMP_DISCRETIZATION = 30
 FILES = {"input": "script.py", "data": "particles.txt", "mesh": "drum.stl", "frames": "dumps/frames.txt",
@@ -55,13 +56,7 @@ def write(case, out, model, packing, records, command_line="", spheres=CLUMP_DEF
     fits = fit_clumps(packing, out, spheres, clump_method) if model == "multisphere" else None
     if fits is not None:
         r_min = min(float(np.min(f["radii"])) for f in fits)
-    drum = None
-    if case.drum is not None:
-        segments = geometry.segments_for(case.drum.radius, r_min)
-        vertices, faces = geometry.drum_mesh(case.drum.radius, case.drum.length, segments)
-        geometry.write_stl(out / FILES["mesh"], vertices, faces)
-        drum = drum_record(case, segments, geometry.polygon_radius(case.drum.radius, segments))
-        drum["triangles"] = int(len(faces))
+    drum = write_drum_mesh(case, out / FILES["mesh"], r_min)
     planes = [axis_plane(w, k) for k, w in enumerate(case.walls)]
     _write_particles_txt(out / FILES["data"], packing)
     constants = {
@@ -108,12 +103,8 @@ def write(case, out, model, packing, records, command_line="", spheres=CLUMP_DEF
         lines += [f"# drum: {drum['triangles']} facets, {drum['segments']} segments around, vertex radius "
                   f"{drum['polygon_radius']:.6g} m (area-equal polygon of R = {drum['radius']} m)"]
     lines += ["# Normal law: Hertz with viscous damping, clipped at zero (Law2_ScGeom_MindlinPhys_Mindlin) = lsdem's.",
-              "# Tangential: Mindlin no-slip stiffness, linear up to mu F_n (Table 1 softens on the way).",
-              "", "# ---- the mapped values (reference/mapping.py) ----"]
-    for key, value in constants.items():
-        lines.append(f"{key} = {value!r}")
-    lines += ["", SCRIPT]
-    geometry.atomic_write(out / FILES["input"], "\n".join(lines) + "\n")
+              "# Tangential: Mindlin no-slip stiffness, linear up to mu F_n (Table 1 softens on the way)."]
+    geometry.atomic_write(out / FILES["input"], pieces.script_text(lines, constants, SCRIPT))
     record = {"engine": "yade", "model": model, "case": "case.toml", "case_source": str(case.source),
               "n_particles": packing.count, "dt": dt, **steps, "settle_mode": case.time.settle_mode,
               "settle_energy": case.time.settle_energy, "drum": drum, "planes": planes, "files": FILES,
@@ -133,7 +124,7 @@ def _write_particles_txt(path, packing):
     geometry.atomic_write(path, "\n".join(rows) + "\n")
 
 
-SCRIPT = r'''# ---- the simulation ----
+_SETUP = r'''# ---- the simulation ----
 import math
 import time
 
@@ -217,69 +208,16 @@ drum_ids = []
 if DRUM_STL:
     drum_ids = O.bodies.append(ymport.stl(DRUM_STL, material=facet_mat))
     WALL_ID.update({i: -1 for i in drum_ids})
-for k, (axis, offset, sense) in enumerate(PLANES):
-    WALL_ID[O.bodies.append(utils.wall(offset, axis, sense=sense, material=wall_mat))] = -10 - k
+'''
 
-O.engines = [
-    ForceResetter(),
-    InsertionSortCollider([Bo1_Sphere_Aabb(), Bo1_Facet_Aabb(), Bo1_Wall_Aabb()]),
-    InteractionLoop(
-        [Ig2_Sphere_Sphere_ScGeom(), Ig2_Facet_Sphere_ScGeom(), Ig2_Wall_Sphere_ScGeom()],
-        [Ip2_FrictMat_FrictMat_MindlinPhys(betan=BETAN, betas=BETAS, eta=ETA, krot=KROT)],
-        [Law2_ScGeom_MindlinPhys_Mindlin(includeMoment=ETA > 0)],
-    ),
-    NewtonIntegrator(damping=0.0, gravity=tuple(GRAVITY)),
-]
-TURN = None
-if drum_ids:  # the drum's facets turn about +z (the sign of OMEGA gives the sense), from the start of rotation
-    TURN = RotationEngine(ids=drum_ids, rotationAxis=(0, 0, 1), rotateAroundZero=True, zeroPoint=(0, 0, 0),
-                          angularVelocity=0.0)
-    O.engines = O.engines[:-1] + [TURN] + O.engines[-1:]
-O.dt = DT
-
-
-def quaternion(body):
-    axis, angle = body.state.ori.toAxisAngle()
-    s = math.sin(0.5 * angle)
-    return (math.cos(0.5 * angle), axis[0] * s, axis[1] * s, axis[2] * s)
-
-
-def write_frame(handle, step):
-    rows = []
-    for k in range(N):
-        st = O.bodies[PARTICLE_IDS[k]].state
-        p, v, w = st.pos, st.vel, st.angVel
-        q = quaternion(O.bodies[PARTICLE_IDS[k]])
-        if OFFSET[k] is not None:  # a clump: lsdem's centre and body frame from YADE's clump frame
+_CLUMP_POSE = r'''        if OFFSET[k] is not None:  # a clump: lsdem's centre and body frame from YADE's clump frame
             d = qrot(q, OFFSET[k][0])
             p = (p[0] + d[0], p[1] + d[1], p[2] + d[2])
             v = (v[0] + w[1] * d[2] - w[2] * d[1], v[1] + w[2] * d[0] - w[0] * d[2], v[2] + w[0] * d[1] - w[1] * d[0])
             q = qmul(q, OFFSET[k][1])
-        rows.append("P %d %.12e %.12e %.12e %.15e %.15e %.15e %.15e %.12e %.12e %.12e %.12e %.12e %.12e"
-                    % (k, p[0], p[1], p[2], q[0], q[1], q[2], q[3], v[0], v[1], v[2], w[0], w[1], w[2]))
-    contacts = []
-    for inter in O.interactions:
-        if not inter.isReal:
-            continue
-        a, b = inter.id1, inter.id2
-        force = inter.phys.normalForce  # F_n times the normal from a to b; the force on a is -normalForce
-        n = inter.geom.normal
-        magnitude = force.norm()
-        if a in OWNER and b in OWNER:
-            contacts.append((OWNER[a], OWNER[b], magnitude, -n[0], -n[1], -n[2]))
-        elif a in OWNER:
-            contacts.append((OWNER[a], WALL_ID.get(b, -1), magnitude, -n[0], -n[1], -n[2]))
-        elif b in OWNER:
-            contacts.append((OWNER[b], WALL_ID.get(a, -1), magnitude, n[0], n[1], n[2]))
-    handle.write("FRAME %d %.12e %d %d\n" % (step, step * DT, N, len(contacts)))
-    handle.write("\n".join(rows) + "\n")
-    if contacts:
-        handle.write("\n".join("C %d %d %.10e %.10e %.10e %.10e" % c for c in contacts) + "\n")
-    handle.write("END %d\n" % step)
-    handle.flush()
+'''  # write_frame: lsdem's centre and body frame of a clump from YADE's clump frame
 
-
-def kinetic_energy_spheres():
+_KINETIC_ENERGY = r'''def kinetic_energy():
     total = 0.0
     for k in range(N):
         st = O.bodies[PARTICLE_IDS[k]].state
@@ -287,59 +225,16 @@ def kinetic_energy_spheres():
         total += 0.5 * st.mass * st.vel.squaredNorm() + 0.5 * (st.inertia[0] * w[0] ** 2 + st.inertia[1] * w[1] ** 2
                                                                + st.inertia[2] * w[2] ** 2)
     return total / N
+'''  # per particle, in the body frame (clumps: YADE's principal frame)
 
-
-frames = open(FRAMES, "w")
-frames.write(MAGIC + "\n")
-total = SETTLE_STEPS + ROTATION_STEPS
-RUN = {"rotating": False, "start": None, "end": total, "clock": time.time(), "began": time.time()}
-
-
-def start_rotation(step):
-    with open(START, "w") as start:
-        start.write(MAGIC + "\n")
-        write_frame(start, step)
-    if TURN is not None:
-        TURN.angularVelocity = OMEGA
-    RUN.update(rotating=True, start=step, end=step + ROTATION_STEPS)
-
-
-def hook():
-    """After every step (the last engine): frames, the start of rotation, the end of the run.
-    The state seen here is that after O.iter + 1 steps."""
-    step = O.iter + 1
-    frame = step % FRAME_EVERY == 0
-    if frame:
-        write_frame(frames, step)
-        now = time.time()
-        if now - RUN["clock"] > 2.0:
-            RUN["clock"] = now
-            rate = step / max(now - RUN["began"], 1e-9)
-            print("yade: step %d/%d  t = %.4f s  %s  %.0f steps/s  %.3g particle-steps/s"
-                  % (step, RUN["end"], step * DT, "turning" if RUN["rotating"] else "settling", rate, rate * N),
-                  flush=True)
-    if not RUN["rotating"]:
-        if SETTLE_MODE == "energy":
-            # lsdem: the first frame with kinetic energy per particle below SETTLE_ENERGY, or past SETTLE_STEPS
-            if frame and (step >= SETTLE_STEPS or kinetic_energy_spheres() < SETTLE_ENERGY):
-                start_rotation(step)
-        elif step >= SETTLE_STEPS:
-            start_rotation(step)
-    if step >= RUN["end"] and RUN["rotating"]:
-        O.pause()
-
-
-O.engines = O.engines + [PyRunner(iterPeriod=1, initRun=True, command="hook()")]
-print("yade: %d particles, dt = %.4g s, %d + %d steps" % (N, DT, SETTLE_STEPS, ROTATION_STEPS), flush=True)
-write_frame(frames, 0)
-if SETTLE_STEPS == 0 and SETTLE_MODE == "time":
-    start_rotation(0)
-if not (RUN["rotating"] and ROTATION_STEPS == 0):
-    O.run()
-    O.wait()
-frames.close()
-began = RUN["began"]
-elapsed = time.time() - began
-print("yade: done, %d steps in %.3f s (%.3g particle-steps/s)" % (RUN["end"], elapsed, RUN["end"] * N / max(elapsed, 1e-9)),
-      flush=True)
-'''
+SCRIPT = (_SETUP
+          + pieces.ENGINES.substitute(
+              bounds="Bo1_Sphere_Aabb(), Bo1_Facet_Aabb(), Bo1_Wall_Aabb()", collider_options="",
+              geometries="Ig2_Sphere_Sphere_ScGeom(), Ig2_Facet_Sphere_ScGeom(), Ig2_Wall_Sphere_ScGeom()",
+              turned="drum_ids",
+              turned_note="the drum's facets turn about +z (the sign of OMEGA gives the sense), from the start of rotation")
+          + "\n\n" + pieces.FRAME_WRITER.substitute(body="PARTICLE_IDS[k]", pose=_CLUMP_POSE)
+          + "\n\n" + _KINETIC_ENERGY
+          + "\n\n" + pieces.PROTOCOL.substitute(
+              banner='print("yade: %d particles, dt = %.4g s, %d + %d steps" % (N, DT, SETTLE_STEPS, ROTATION_STEPS), '
+                     'flush=True)'))

@@ -65,6 +65,7 @@ import numpy as np
 from shtools import atomic
 
 from .. import geometry, mapping as maps
+from . import pieces
 from ..deck import axis_plane, schedule, write_deck_json, write_particles
 from ..dumps import YADE_MAGIC
 from ..errors import ReferenceError
@@ -202,12 +203,8 @@ def write(case, out, packing, records, command_line=""):
     lines += mapping.header("#")
     lines += ["# Walls: axis-aligned `Wall` bodies; a level-set body at a Wall has R* = rho/2, rho its centre-to-"
               "contact-node distance (r for a sphere, as a sphere has), hence the Wall material above.",
-              "# Normal law: Hertz with viscous damping, clipped at zero (Law2_ScGeom_MindlinPhys_Mindlin).",
-              "", "# ---- the mapped values (reference/mapping.py) ----"]
-    for key, value in constants.items():
-        lines.append(f"{key} = {value!r}")
-    lines += ["", SCRIPT]
-    geometry.atomic_write(out / FILES["input"], "\n".join(lines) + "\n")
+              "# Normal law: Hertz with viscous damping, clipped at zero (Law2_ScGeom_MindlinPhys_Mindlin)."]
+    geometry.atomic_write(out / FILES["input"], pieces.script_text(lines, constants, SCRIPT))
     record = {"engine": "yade", "model": "levelset", "case": "case.toml", "case_source": str(case.source),
               "n_particles": packing.count, "dt": dt, **steps, "settle_mode": case.time.settle_mode,
               "settle_energy": case.time.settle_energy, "planes": planes, "files": FILES,
@@ -305,7 +302,7 @@ def _write_particles_txt(path, packing):
     geometry.atomic_write(path, "\n".join(rows) + "\n")
 
 
-SCRIPT = r'''# ---- the simulation ----
+_SETUP = r'''# ---- the simulation ----
 import json
 import math
 import time
@@ -417,64 +414,11 @@ def write_shapes():
 
 
 write_shapes()
-for k, (axis, offset, sense) in enumerate(PLANES):
-    WALL_ID[O.bodies.append(utils.wall(offset, axis, sense=sense, material=wall_mat))] = -10 - k
+OWNER = {k: k for k in range(N)}  # YADE body id -> lsdem's particle index (YADE id k is lsdem's particle k)
+OMEGA = DRUM["omega"] if DRUM is not None else 0.0  # rad/s about +z, from the start of rotation
+'''
 
-O.engines = [
-    ForceResetter(),
-    InsertionSortCollider([Bo1_LevelSet_Aabb(), Bo1_Wall_Aabb()], verletDist=0),
-    InteractionLoop(
-        [Ig2_LevelSet_LevelSet_ScGeom(), Ig2_Wall_LevelSet_ScGeom()],
-        [Ip2_FrictMat_FrictMat_MindlinPhys(betan=BETAN, betas=BETAS, eta=ETA, krot=KROT)],
-        [Law2_ScGeom_MindlinPhys_Mindlin(includeMoment=ETA > 0)],
-    ),
-    NewtonIntegrator(damping=0.0, gravity=tuple(GRAVITY)),
-]
-TURN = None
-if TURN_IDS:  # the drum and its end plates turn about +z (the sign of OMEGA gives the sense) from the start of rotation
-    TURN = RotationEngine(ids=TURN_IDS, rotationAxis=(0, 0, 1), rotateAroundZero=True, zeroPoint=(0, 0, 0),
-                          angularVelocity=0.0)
-    O.engines = O.engines[:-1] + [TURN] + O.engines[-1:]
-O.dt = DT
-
-
-def quaternion(body):
-    q = body.state.ori
-    axis, angle = q.toAxisAngle()
-    s = math.sin(0.5 * angle)
-    return (math.cos(0.5 * angle), axis[0] * s, axis[1] * s, axis[2] * s)
-
-
-def write_frame(handle, step):
-    rows = []
-    for k in range(N):
-        st = O.bodies[k].state
-        p, v, w = st.pos, st.vel, st.angVel
-        q = quaternion(O.bodies[k])
-        rows.append("P %d %.12e %.12e %.12e %.15e %.15e %.15e %.15e %.12e %.12e %.12e %.12e %.12e %.12e"
-                    % (k, p[0], p[1], p[2], q[0], q[1], q[2], q[3], v[0], v[1], v[2], w[0], w[1], w[2]))
-    contacts = []
-    for inter in O.interactions:
-        if not inter.isReal:
-            continue
-        a, b = inter.id1, inter.id2
-        magnitude = inter.phys.normalForce.norm()
-        n = inter.geom.normal  # from id1 to id2
-        if a < N and b < N:
-            contacts.append((a, b, magnitude, -n[0], -n[1], -n[2]))
-        elif a < N:
-            contacts.append((a, WALL_ID.get(b, -1), magnitude, -n[0], -n[1], -n[2]))
-        elif b < N:
-            contacts.append((b, WALL_ID.get(a, -1), magnitude, n[0], n[1], n[2]))
-    handle.write("FRAME %d %.12e %d %d\n" % (step, step * DT, N, len(contacts)))
-    handle.write("\n".join(rows) + "\n")
-    if contacts:
-        handle.write("\n".join("C %d %d %.10e %.10e %.10e %.10e" % c for c in contacts) + "\n")
-    handle.write("END %d\n" % step)
-    handle.flush()
-
-
-def kinetic_energy():
+_KINETIC_ENERGY = r'''def kinetic_energy():
     total = 0.0
     for k in range(N):
         st = O.bodies[k].state
@@ -482,53 +426,17 @@ def kinetic_energy():
         total += 0.5 * st.mass * st.vel.squaredNorm() + 0.5 * (st.inertia[0] * w[0] ** 2 + st.inertia[1] * w[1] ** 2
                                                                + st.inertia[2] * w[2] ** 2)
     return total / N
+'''  # per particle
 
+_BANNER = r'''print("yade: %d level-set bodies (%d from lsdem's grids), dt = %.4g s, %d + %d steps"
+      % (N, sum(KINDS[int(t)] == "grid" for t in template_of), DT, SETTLE_STEPS, ROTATION_STEPS), flush=True)'''
 
-frames = open(FRAMES, "w")
-frames.write(MAGIC + "\n")
-RUN = {"settled": False, "end": SETTLE_STEPS + ROTATION_STEPS, "clock": time.time(), "began": time.time()}
-
-
-def end_settling(step):
-    with open(START, "w") as start:
-        start.write(MAGIC + "\n")
-        write_frame(start, step)
-    RUN.update(settled=True, end=step + ROTATION_STEPS)
-    if TURN is not None:
-        TURN.angularVelocity = DRUM["omega"]
-
-
-def hook():
-    """After every step (the last engine); the state seen here is that after O.iter + 1 steps."""
-    step = O.iter + 1
-    frame = step % FRAME_EVERY == 0
-    if frame:
-        write_frame(frames, step)
-        now = time.time()
-        if now - RUN["clock"] > 2.0:
-            RUN["clock"] = now
-            rate = step / max(now - RUN["began"], 1e-9)
-            print("yade: step %d/%d  t = %.4f s  %.0f steps/s" % (step, RUN["end"], step * DT, rate), flush=True)
-    if not RUN["settled"]:
-        if SETTLE_MODE == "energy":
-            if frame and (step >= SETTLE_STEPS or kinetic_energy() < SETTLE_ENERGY):
-                end_settling(step)
-        elif step >= SETTLE_STEPS:
-            end_settling(step)
-    if step >= RUN["end"] and RUN["settled"]:
-        O.pause()
-
-
-O.engines = O.engines + [PyRunner(iterPeriod=1, initRun=True, command="hook()")]
-print("yade: %d level-set bodies (%d from lsdem's grids), dt = %.4g s, %d + %d steps"
-      % (N, sum(KINDS[int(t)] == "grid" for t in template_of), DT, SETTLE_STEPS, ROTATION_STEPS), flush=True)
-write_frame(frames, 0)
-if SETTLE_STEPS == 0 and SETTLE_MODE == "time":
-    end_settling(0)
-if not (RUN["settled"] and ROTATION_STEPS == 0):
-    O.run()
-    O.wait()
-frames.close()
-elapsed = time.time() - RUN["began"]
-print("yade: done, %d steps in %.3f s" % (RUN["end"], elapsed), flush=True)
-'''
+SCRIPT = (_SETUP
+          + pieces.ENGINES.substitute(
+              bounds="Bo1_LevelSet_Aabb(), Bo1_Wall_Aabb()", collider_options=", verletDist=0",
+              geometries="Ig2_LevelSet_LevelSet_ScGeom(), Ig2_Wall_LevelSet_ScGeom()", turned="TURN_IDS",
+              turned_note="the drum and its end plates turn about +z (the sign of OMEGA gives the sense) from the "
+                          "start of rotation")
+          + "\n\n" + pieces.FRAME_WRITER.substitute(body="k", pose="")
+          + "\n\n" + _KINETIC_ENERGY
+          + "\n\n" + pieces.PROTOCOL.substitute(banner=_BANNER))
