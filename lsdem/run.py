@@ -61,7 +61,7 @@ from .case import Case, case_to_toml, load_case
 from .lock import RunLock
 from .progress import LiveLine
 from .simulation import MaterialLaw, Simulation, Walls
-from .state import Clock, ContactHistory, Particles, State
+from .state import Clock, Particles, State
 from .write import checkpoint as checkpoints, faults
 from .write.paraview import ParaviewWriter
 from .write.table import ThermoWriter
@@ -546,7 +546,7 @@ class Run:
         run.sim = Simulation(run.templates, particles, state, material_law(case), run.walls,
                              gravity=case.time.gravity, dt=run.dt, initialize=False,
                              omega_drum=float(extra["omega_drum"]), drum_angle=clock.drum_angle)
-        run.sim.restore_contacts(extra)
+        run.sim.restore_contacts(history)
         run.last_checkpoint = clock.step
         try:
             run._open_writers(resume=True)
@@ -623,11 +623,11 @@ class Run:
         self.thermo.sync()
         self.clock.drum_angle = self.sim.drum_angle
         self.clock.rng_state = self.rng.bit_generator.state
-        extra = dict(self.sim.contact_arrays())
+        extra = {}
         extra.update(species=self.particles.species, omega_drum=self.sim.omega_drum,
                      rotation_start=-1 if self.rotation_start is None else self.rotation_start,
                      template_hashes=[t.content_hash for t in self.templates], dt=self.dt)
-        checkpoints.save_checkpoint(self.dir, self.clock, self.state, ContactHistory.empty(), extra,
+        checkpoints.save_checkpoint(self.dir, self.clock, self.state, self.sim.contact_store, extra,
                                     keep=self.case.output.checkpoints_kept)
         self.last_checkpoint = self.clock.step
 

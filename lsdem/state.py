@@ -1,9 +1,10 @@
-"""Particle state and contact history: plain structure-of-arrays (JAX-MD style).
+"""Particle state: plain structure-of-arrays (JAX-MD style).
 
 Everything is SI and float64. ``State`` holds what the integrator advances;
-``Particles`` what does not change during a run; ``ContactHistory`` the
-tangential springs that persist between steps. A checkpoint is exactly these
-three plus the scalars of ``Clock``, so a resumed run continues bit for bit.
+``Particles`` what does not change during a run; the contacts that persist between
+steps (slots, tangential springs, anchors) are ``lsdem.contacts.ContactStore``'s. A
+checkpoint is exactly the State, the contact store and the scalars of ``Clock``, so a
+resumed run continues bit for bit.
 """
 
 from dataclasses import dataclass, field
@@ -64,28 +65,6 @@ class State:
 
     def copy(self):
         return State(*(np.array(getattr(self, f)) for f in self.__dataclass_fields__))
-
-
-@dataclass
-class ContactHistory:
-    """Persistent contacts with their tangential springs, capacity C rows.
-
-    i (C,) particle index; j (C,) partner particle index or a wall id (< 0);
-    anchor (C, 3): contact point in the body frame of the grid-holding body
-    (particle j, or i for a wall), used to recognise the same patch next step;
-    spring (C, 3): tangential displacement (m), world frame; count: rows in use.
-    """
-
-    i: np.ndarray
-    j: np.ndarray
-    anchor: np.ndarray
-    spring: np.ndarray
-    count: int = 0
-
-    @classmethod
-    def empty(cls, capacity=0):
-        return cls(np.zeros(capacity, np.int64), np.zeros(capacity, np.int64),
-                   np.zeros((capacity, 3)), np.zeros((capacity, 3)), 0)
 
 
 @dataclass

@@ -1,12 +1,15 @@
 """RUN/checkpoints/step_XXXXXXXXXX.h5: everything a run needs to continue bit for bit.
 
-A checkpoint holds the ``State`` arrays, the rows in use of the
-``ContactHistory`` (with its capacity, restored on load), the ``Clock``
-scalars including the RNG state, and an ``extra`` dict (JSON values and/or
-numpy arrays at its top level). Arrays are stored as they are (dtype and
-shape), everything else as JSON: exact for Python and numpy ints and floats,
-while tuples and nested arrays come back as lists. A sha256 over all of it is stored and
-checked on load.
+A checkpoint holds the ``State`` arrays, the contact store as a unit (the ``SAVED`` arrays of
+``lsdem.contacts.ContactStore``: pair list, slots, springs, anchors, pair results, reference
+positions), the ``Clock`` scalars including the RNG state, and an ``extra`` dict (JSON values
+and/or numpy arrays at its top level). Arrays are stored as they are (dtype and shape),
+everything else as JSON: exact for Python and numpy ints and floats, while tuples and nested
+arrays come back as lists. A sha256 over all of it is stored and checked on load.
+
+Format versions: 2 keeps the contact store in its own group (``contacts/``); 1 kept a never
+filled ``ContactHistory`` and the real contact arrays among the extra arrays. A version 1 file
+is refused with a CheckpointError that says so (it cannot be resumed by this build).
 
 The file starts with a 512-byte HDF5 user block (which HDF5 readers skip)
 holding a sha256 of every byte after it. It is checked before the HDF5 library
@@ -31,11 +34,12 @@ from pathlib import Path
 
 import numpy as np
 
-from ..state import Clock, ContactHistory, State
+from ..contacts import ContactStore
+from ..state import Clock, State
 from . import faults
 
 FORMAT = "lsdem-checkpoint"
-VERSION = 1
+VERSION = 2
 FOLDER = "checkpoints"
 NAME = "step_{:010d}.h5"
 _PATTERN = re.compile(r"^step_(\d{10,})\.h5$")
@@ -44,7 +48,7 @@ _FILE_DIGEST = b"lsdem-checkpoint file sha256 "  # then 64 hex digits and a newl
 _HDF5_SIGNATURE = b"\x89HDF\r\n\x1a\n"
 # Every field of the dataclasses is stored, so a field added to them later is checkpointed too.
 STATE_FIELDS = tuple(f.name for f in fields(State))
-HISTORY_FIELDS = tuple(f.name for f in fields(ContactHistory) if f.name != "count")
+CONTACT_FIELDS = ContactStore.SAVED
 CLOCK_FIELDS = tuple(f.name for f in fields(Clock))
 
 
@@ -149,9 +153,10 @@ def _split_extra(extra):
     return arrays, plain
 
 
-def save_checkpoint(run_dir, clock, state, history, extra=None, keep=3):
+def save_checkpoint(run_dir, clock, state, contacts, extra=None, keep=3):
     """Write ``checkpoints/step_%010d.h5`` for ``clock.step`` atomically; returns its path.
 
+    contacts: the ContactStore (or a mapping of its ``SAVED`` arrays), saved whole.
     Keeps the newest ``keep`` checkpoints and deletes any of a later step than this one.
     """
     import h5py
@@ -163,11 +168,12 @@ def save_checkpoint(run_dir, clock, state, history, extra=None, keep=3):
     step = int(clock.step)
     if step < 0:
         raise ValueError(f"clock.step must be >= 0, got {step}")
-    count = int(history.count)
-    if not 0 <= count <= len(history.i):
-        raise ValueError(f"history.count {count} outside its capacity {len(history.i)}")
+    held = contacts.arrays() if isinstance(contacts, ContactStore) else contacts
+    missing = [k for k in CONTACT_FIELDS if k not in held]
+    if missing:
+        raise ValueError(f"the contacts to checkpoint lack {', '.join(missing)}")
     arrays = {f"state/{k}": np.asarray(getattr(state, k)) for k in STATE_FIELDS}
-    arrays.update({f"history/{k}": np.asarray(getattr(history, k))[:count] for k in HISTORY_FIELDS})
+    arrays.update({f"contacts/{k}": np.asarray(held[k]) for k in CONTACT_FIELDS})
     extra_arrays, extra_plain = _split_extra(extra)
     arrays.update({f"extra/{k}": v for k, v in extra_arrays.items()})
     clock_record = {k: getattr(clock, k) for k in CLOCK_FIELDS}
@@ -184,8 +190,6 @@ def save_checkpoint(run_dir, clock, state, history, extra=None, keep=3):
             h5.attrs["version"] = VERSION
             h5.attrs["clock"] = clock_text
             h5.attrs["extra"] = extra_text
-            h5.attrs["history_capacity"] = len(history.i)
-            h5.attrs["history_count"] = count
             h5.attrs["sha256"] = _digest(arrays, clock_text, extra_text)
             for key, value in arrays.items():
                 h5.create_dataset(key, data=value)
@@ -234,7 +238,8 @@ def _prune(run_dir, step, keep):
 
 
 def load_checkpoint(path):
-    """(clock, state, history, extra) from a checkpoint, after checking its sha256."""
+    """(clock, state, contacts, extra) from a checkpoint, after checking its sha256; contacts is
+    {name: array} of the contact store's ``SAVED`` arrays (``Simulation.restore_contacts``)."""
     import h5py
 
     path = Path(path)
@@ -250,12 +255,15 @@ def load_checkpoint(path):
             if h5.attrs.get("format") != FORMAT:
                 raise CheckpointError(path, "not a checkpoint (missing format attribute)")
             version = int(h5.attrs.get("version", -1))
+            if 0 <= version < VERSION:
+                raise CheckpointError(path, f"checkpoint format version {version} is older than this build's "
+                                            f"{VERSION} (which saves the contact store as a unit): this build "
+                                            "cannot resume it; start the run again, or resume it with the lsdem "
+                                            "version that wrote it")
             if version != VERSION:
                 raise CheckpointError(path, f"checkpoint version {version}, this build reads {VERSION}")
             clock_text = str(h5.attrs["clock"])
             extra_text = str(h5.attrs["extra"])
-            capacity = int(h5.attrs["history_capacity"])
-            count = int(h5.attrs["history_count"])
             stored = str(h5.attrs["sha256"])
             arrays = {}
 
@@ -270,25 +278,17 @@ def load_checkpoint(path):
         raise CheckpointError(path, f"corrupt checkpoint ({error})") from None
     if _digest(arrays, clock_text, extra_text) != stored:
         raise CheckpointError(path, "sha256 mismatch: the checkpoint is corrupted")
-    missing = [k for k in [f"state/{f}" for f in STATE_FIELDS] + [f"history/{f}" for f in HISTORY_FIELDS]
+    missing = [k for k in [f"state/{f}" for f in STATE_FIELDS] + [f"contacts/{f}" for f in CONTACT_FIELDS]
                if k not in arrays]  # (an older file lacking a newer field cannot resume bit for bit)
     if missing:
         raise CheckpointError(path, f"incomplete checkpoint: missing /{missing[0]}")
     record = json.loads(clock_text)
     clock = Clock(**{k: record[k] for k in CLOCK_FIELDS if k in record})  # older files: defaults
     state = State(**{k: arrays[f"state/{k}"] for k in STATE_FIELDS})
-    rows = {}
-    for key in HISTORY_FIELDS:
-        used = arrays[f"history/{key}"]
-        if len(used) != count:
-            raise CheckpointError(path, f"history/{key} holds {len(used)} rows, count is {count}")
-        full = np.zeros((max(capacity, count),) + used.shape[1:], dtype=used.dtype)
-        full[:count] = used
-        rows[key] = full
-    history = ContactHistory(**rows, count=count)
+    contacts = {k: arrays[f"contacts/{k}"] for k in CONTACT_FIELDS}
     extra = json.loads(extra_text)
     extra.update({k[len("extra/"):]: v for k, v in arrays.items() if k.startswith("extra/")})
-    return clock, state, history, extra
+    return clock, state, contacts, extra
 
 
 def latest_checkpoint(run_dir):
@@ -307,7 +307,7 @@ def latest_checkpoint(run_dir):
 
 
 def load_latest(run_dir, on_skip=None):
-    """(path, clock, state, history, extra) of the newest good checkpoint, or None (reads it once).
+    """(path, clock, state, contacts, extra) of the newest good checkpoint, or None (reads it once).
 
     on_skip : called with the CheckpointError of each newer file passed over as unreadable or
         corrupt, before the good one is returned (a caller reports them; nothing is changed on disk).

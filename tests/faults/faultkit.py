@@ -103,9 +103,9 @@ def write_levelset_case(folder, name="levelset.toml", settle=0.04, duration=0.08
 def multi_patch_pairs(checkpoint_path):
     """Particle pairs of a checkpoint that touch at >= 2 patches, each with a non-zero tangential
     spring (the history a resumed level-set run must carry on bit for bit)."""
-    extra = load_checkpoint(checkpoint_path)[3]
-    count = np.asarray(extra["pair_count"])  # (pairs,) patches in use
-    spring = np.asarray(extra["pair_spring"])  # (pairs, MAX_PATCHES, 3) m
+    contacts = load_checkpoint(checkpoint_path)[2]  # the contact store's arrays
+    count = np.asarray(contacts["pair_count"])  # (pairs,) patches in use
+    spring = np.asarray(contacts["pair_spring"])  # (pairs, MAX_PATCHES, 3) m
     in_use = np.arange(spring.shape[1])[None, :] < count[:, None]
     held = np.count_nonzero(in_use & np.any(spring != 0.0, axis=2), axis=1)
     return int(np.count_nonzero((count >= 2) & (held >= 2)))

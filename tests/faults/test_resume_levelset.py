@@ -106,6 +106,9 @@ def test_levelset_run_killed_at_seeded_points_resumes_bit_identically(tmp_path, 
     assert final_a[0] == final_b[0]  # the clock: step, time, frames, drum angle, RNG state
     for name in ("position", "velocity", "quaternion", "angular_momentum", "force", "torque"):
         assert np.array_equal(getattr(final_a[1], name), getattr(final_b[1], name)), name
+    assert sorted(final_a[2]) == sorted(final_b[2])  # the contact store
+    for key, value in final_a[2].items():
+        assert value.dtype == final_b[2][key].dtype and np.array_equal(value, final_b[2][key]), key
     assert sorted(final_a[3]) == sorted(final_b[3])
     for key, value in final_a[3].items():
         if isinstance(value, np.ndarray):

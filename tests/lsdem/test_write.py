@@ -16,7 +16,8 @@ from hypothesis import HealthCheck, given, settings, strategies as st
 from hypothesis.extra import numpy as hnp
 
 from lsdem import provenance
-from lsdem.state import Clock, ContactHistory, Particles, State, rotate
+from lsdem.contacts import ContactStore
+from lsdem.state import Clock, Particles, State, rotate
 from lsdem.write import (CheckpointError, ParaviewWriter, ThermoWriter, TrajectoryError, TrajectoryWriter,
                          frame_contacts, latest_checkpoint, list_checkpoints, load_checkpoint, load_latest, read_pvd,
                          read_trajectory, save_checkpoint, template_record)
@@ -418,14 +419,18 @@ def test_thermo_append_truncate_and_reopen(tmp_path):
 # ---------------------------------------------------------------- checkpoints
 
 
-def _history(rng, capacity, count):
-    history = ContactHistory.empty(capacity)
-    history.i[:] = rng.integers(0, 100, capacity)
-    history.j[:] = rng.integers(-3, 100, capacity)
-    history.anchor[:] = rng.normal(size=(capacity, 3))
-    history.spring[:] = rng.normal(size=(capacity, 3))
-    history.count = count
-    return history
+def _store_arrays(rng, pairs, particles=5, walls=3, patches=4):
+    """The arrays a checkpoint keeps of a contact store (ContactStore.SAVED), random: ``pairs``
+    pairs of ``particles`` particles, ``walls`` walls, ``patches`` slots each."""
+    def floats(*shape):
+        return rng.normal(size=shape)
+
+    return {"pairs": np.sort(rng.integers(0, particles, (pairs, 2)), axis=1),
+            "pair_count": rng.integers(0, patches + 1, pairs), "pair_geometry": floats(pairs, patches, 9),
+            "pair_spring": floats(pairs, patches, 3), "pair_force": floats(pairs, 3),
+            "pair_torque": floats(pairs, 2, 3), "reference": floats(particles, 3),
+            "wall_count": rng.integers(0, patches + 1, (particles, walls)),
+            "wall_geometry": floats(particles, walls, patches, 9), "wall_spring": floats(particles, walls, patches, 3)}
 
 
 def _clock(step, seed=3):
@@ -448,24 +453,23 @@ def test_checkpoint_round_trip_is_bit_exact(tmp_path_factory, position, data):
                            for _ in range(4)]
     quaternion = data.draw(hnp.arrays(np.float64, (n, 4), elements=st.floats(-1, 1)))
     state = State(arrays[0], arrays[1], quaternion, arrays[2], arrays[3], arrays[4])
-    capacity = data.draw(st.integers(0, 20))
-    count = data.draw(st.integers(0, capacity))
-    rng = np.random.default_rng(capacity)
-    history = _history(rng, capacity, count)
+    pairs = data.draw(st.integers(0, 20))
+    rng = np.random.default_rng(pairs)
+    contacts = _store_arrays(rng, pairs, particles=n)
     clock = _clock(data.draw(st.integers(0, 10**9)))
     extra = {"seed": 12345678901234567890, "drum_rpm": 0.1 + 0.2, "note": "x", "verlet_reference": arrays[1][::-1].copy(),
              "flag": np.float64(0.7)}
-    path = save_checkpoint(run, clock, state, history, extra)
+    path = save_checkpoint(run, clock, state, contacts, extra)
     assert path.name == f"step_{clock.step:010d}.h5"
-    clock2, state2, history2, extra2 = load_checkpoint(path)
+    clock2, state2, contacts2, extra2 = load_checkpoint(path)
     assert clock2 == clock
     for key in ("position", "velocity", "quaternion", "angular_momentum", "force", "torque"):
         a, b = getattr(state, key), getattr(state2, key)
         assert a.dtype == b.dtype and a.shape == b.shape and a.tobytes() == b.tobytes(), key
-    assert history2.count == count and len(history2.i) == capacity
-    for key in ("i", "j", "anchor", "spring"):
-        a, b = getattr(history, key)[:count], getattr(history2, key)[:count]
-        assert a.dtype == b.dtype and a.tobytes() == b.tobytes(), key
+    assert sorted(contacts2) == sorted(ContactStore.SAVED)
+    for key in ContactStore.SAVED:
+        a, b = contacts[key], contacts2[key]
+        assert a.dtype == b.dtype and a.shape == b.shape and a.tobytes() == b.tobytes(), key
     assert extra2["seed"] == extra["seed"] and extra2["drum_rpm"] == extra["drum_rpm"] and extra2["note"] == "x"
     assert extra2["verlet_reference"].tobytes() == extra["verlet_reference"].tobytes()
     assert extra2["flag"] == 0.7
@@ -479,17 +483,17 @@ def test_checkpoint_round_trip_is_bit_exact(tmp_path_factory, position, data):
 
 
 def _small(rng, n=4):
-    return _state(n, rng), _history(rng, 10, 6)
+    return _state(n, rng), _store_arrays(rng, 6, particles=n)
 
 
 def test_checkpoints_keep_the_last_k(tmp_path, rng):
-    state, history = _small(rng)
+    state, contacts = _small(rng)
     for step in range(0, 600, 100):
-        save_checkpoint(tmp_path, _clock(step), state, history, {}, keep=3)
+        save_checkpoint(tmp_path, _clock(step), state, contacts, {}, keep=3)
     assert [s for s, _ in list_checkpoints(tmp_path)] == [300, 400, 500]
     assert latest_checkpoint(tmp_path).name == "step_0000000500.h5"
     # resuming from 400 and checkpointing again drops the abandoned step 500
-    save_checkpoint(tmp_path, _clock(450), state, history, {}, keep=3)
+    save_checkpoint(tmp_path, _clock(450), state, contacts, {}, keep=3)
     assert [s for s, _ in list_checkpoints(tmp_path)] == [300, 400, 450]
     assert sorted(p.name for p in (tmp_path / "checkpoints").iterdir()) == [
         "step_0000000300.h5", "step_0000000400.h5", "step_0000000450.h5"]
@@ -497,9 +501,9 @@ def test_checkpoints_keep_the_last_k(tmp_path, rng):
 
 
 def test_a_corrupt_latest_checkpoint_falls_back_to_the_previous(tmp_path, rng):
-    state, history = _small(rng)
+    state, contacts = _small(rng)
     for step in (10, 20, 30):
-        save_checkpoint(tmp_path, _clock(step), state, history, {"k": step})
+        save_checkpoint(tmp_path, _clock(step), state, contacts, {"k": step})
     folder = tmp_path / "checkpoints"
     # flip one byte inside the stored positions of step 30
     newest = folder / "step_0000000030.h5"
@@ -525,7 +529,7 @@ def test_a_corrupt_latest_checkpoint_falls_back_to_the_previous(tmp_path, rng):
     path, clock, *_ = load_latest(tmp_path)
     assert path == found and clock.step == 10
     # the next save removes the stale temp file
-    save_checkpoint(tmp_path, _clock(40), state, history, {})
+    save_checkpoint(tmp_path, _clock(40), state, contacts, {})
     assert not [p for p in folder.iterdir() if p.name.startswith(".")]
 
 
@@ -535,6 +539,23 @@ def test_load_checkpoint_rejects_foreign_files(tmp_path):
         h5["a"] = 1
     with pytest.raises(CheckpointError, match="x.h5"):
         load_checkpoint(other)
+
+
+def test_a_checkpoint_of_the_older_format_is_refused_by_name(tmp_path, rng, monkeypatch):
+    """Format 1 kept the contacts among the extra arrays beside an empty ContactHistory; this
+    build keeps the contact store in its own group and cannot resume such a file: loading it
+    says which file, and that its format is older."""
+    from lsdem.write import checkpoint
+
+    state, contacts = _small(rng)
+    monkeypatch.setattr(checkpoint, "VERSION", 1)
+    path = save_checkpoint(tmp_path, _clock(10), state, contacts, {})
+    monkeypatch.setattr(checkpoint, "VERSION", 2)
+    with pytest.raises(CheckpointError) as caught:
+        load_checkpoint(path)
+    message = str(caught.value)
+    assert message.startswith(f"{path}: ") and "format version 1 is older than this build's 2" in message
+    assert latest_checkpoint(tmp_path) is None  # not a checkpoint this build can resume
 
 
 # ---------------------------------------------------------------- provenance
