@@ -327,6 +327,19 @@ def run_case(spec: CaseSpec):
             status = _status(run_dir)
             env = dict(os.environ, PYTHONUNBUFFERED="1")
             preexec = _die_with_worker()
+
+            def failed(name, command):
+                """Run the ``lsdem name`` command with its output in the case's log: the case's failed
+                row when it exits non-zero, else None."""
+                handle.write("$ " + " ".join(command) + "\n")
+                handle.flush()
+                code = subprocess.run(command, stdout=handle, stderr=subprocess.STDOUT, env=env,
+                                      preexec_fn=preexec).returncode
+                if code == 0:
+                    return None
+                return {**row, "status": "failed", "error": f"lsdem {name} exited {code}: {_last_line(log)}",
+                        "wall_seconds": time.time() - start}
+
             if status == "completed" and metrics_file.exists():
                 row["status"] = "done"
             else:
@@ -337,13 +350,9 @@ def run_case(spec: CaseSpec):
                         if run_dir.exists():  # a run that died before its first checkpoint: nothing to resume
                             shutil.rmtree(run_dir)
                         command = _lsdem("run", spec.case_file, "--out", str(run_dir), "--threads", str(spec.threads))
-                    handle.write("$ " + " ".join(command) + "\n")
-                    handle.flush()
-                    code = subprocess.run(command, stdout=handle, stderr=subprocess.STDOUT, env=env,
-                                          preexec_fn=preexec).returncode
-                    if code != 0:
-                        return {**row, "status": "failed", "error": f"lsdem run exited {code}: {_last_line(log)}",
-                                "wall_seconds": time.time() - start}
+                    failure = failed("run", command)
+                    if failure:
+                        return failure
                 command = _lsdem("analyze", str(run_dir))
                 if spec.window is not None:
                     command += ["--window", repr(spec.window[0]), repr(spec.window[1])]
@@ -351,13 +360,9 @@ def run_case(spec: CaseSpec):
                     command.append("--plots")
                 if spec.fit_m0:
                     command.append("--fit-m0")
-                handle.write("$ " + " ".join(command) + "\n")
-                handle.flush()
-                code = subprocess.run(command, stdout=handle, stderr=subprocess.STDOUT, env=env,
-                                      preexec_fn=preexec).returncode
-                if code != 0:
-                    return {**row, "status": "failed", "error": f"lsdem analyze exited {code}: {_last_line(log)}",
-                            "wall_seconds": time.time() - start}
+                failure = failed("analyze", command)
+                if failure:
+                    return failure
                 row["status"] = "completed"
         metrics = json.loads(metrics_file.read_text())
     except OSError as error:

@@ -63,6 +63,17 @@ class _Lines:
         self.number += 1
         return line.rstrip("\n")
 
+    def filled(self):
+        """The lines that are not blank, one at a time, to the end of the file (frames are
+        separated by any number of blank lines; ``number`` is that of the line yielded). The
+        reader may take more lines with :meth:`next` between two."""
+        while True:
+            line = self.next()
+            if line is None:
+                return
+            if line.strip():
+                yield line
+
     def close(self):
         self.handle.close()
 
@@ -101,12 +112,7 @@ def read_lammps(path, columns, kind="ATOMS"):
     columns = tuple(columns)
     try:
         previous = None
-        while True:
-            line = lines.next()
-            if line is None:
-                return
-            if not line.strip():
-                continue
+        for line in lines.filled():
             start = lines.number
             if line.strip() != "ITEM: TIMESTEP":
                 what = "a LAMMPS dump frame" if previous is None else "the next frame"
@@ -190,12 +196,7 @@ def read_yade(path):
             raise DumpError(path, 1, f"not a YADE frame file of this harness (first line {first.strip()[:60]!r}, "
                             f"expected {YADE_MAGIC!r})")
         previous = None
-        while True:
-            line = lines.next()
-            if line is None:
-                return
-            if not line.strip():
-                continue
+        for line in lines.filled():
             start = lines.number
             fields = line.split()
             if fields[:1] != ["FRAME"] or len(fields) != 5:

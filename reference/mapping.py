@@ -164,7 +164,7 @@ def yade_wall_material(youngs_modulus, poisson_ratio, radius_factor):
         log_ew, nu_w = x
         ew = math.exp(log_ew)
         e_y = e * ew / ((1 - nu * nu) * ew + (1 - nu_w * nu_w) * e)
-        g_y = 0.5 * (g + ew / (2.0 * (1.0 + nu_w)))
+        g_y = 0.5 * (g + shear_modulus(ew, nu_w))
         k_s = 4.0 * g_y / (2.0 - 0.5 * (nu + nu_w))
         return [e_y / want_n - 1.0, k_s / want_s - 1.0]
 

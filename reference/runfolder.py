@@ -36,6 +36,48 @@ class Frame:
         self.drum_angle, self.contacts = float(drum_angle), contacts
 
 
+ENGINE_NAMES = {"liggghts": "LIGGGHTS", "yade": "YADE"}
+
+
+def engine_outputs(deck_dir, record, output):
+    """(the dump ``record["files"][output]``, the start-of-rotation dump) of a deck folder the
+    engine has run; ReferenceError naming the one that is missing."""
+    path = deck_dir / record["files"][output]
+    if not path.exists():
+        raise ReferenceError(f"{path}: missing; run the deck first (`lsdem reference run {deck_dir}`)")
+    start_path = deck_dir / record["files"]["start"]
+    if not start_path.exists():
+        raise ReferenceError(f"{start_path}: missing: the run did not reach the start of rotation "
+                             f"(see {deck_dir / 'stdout.log'})")
+    return path, start_path
+
+
+def first_frame(path, frames):
+    """The first of the frames an engine dump reader yields for ``path`` (all are read, so a
+    damaged one raises its DumpError); DumpError when the file holds none."""
+    from .dumps import DumpError
+
+    frames = list(frames)
+    if not frames:
+        raise DumpError(path, 0, "holds no frame")
+    return frames[0]
+
+
+def parse_deck(deck_dir, run_dir, engine, frames, command_line=""):
+    """Write the run folder ``run_dir`` from the ``engine`` deck folder ``deck_dir``, whose frames
+    ``frames(deck_dir, record)`` gives as (species, rotation start time s, iterator of Frame);
+    returns the frame count."""
+    from .deck import read_deck, read_particles
+
+    record = read_deck(deck_dir)
+    if record["engine"] != engine:
+        raise ReferenceError(f"{deck_dir}: a {record['engine']} deck, not a {ENGINE_NAMES[engine]} one")
+    arrays, records = read_particles(deck_dir)
+    species, start_time, stream = frames(deck_dir, record)
+    run_dir = prepare_run(run_dir)
+    return write_run(run_dir, deck_dir, record, arrays, records, species, start_time, stream, command_line)
+
+
 def prepare_run(run_dir):
     run_dir = Path(run_dir)
     if run_dir.exists() and not run_dir.is_dir():

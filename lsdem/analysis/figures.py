@@ -22,7 +22,7 @@ from matplotlib.patches import Circle
 from matplotlib.ticker import MaxNLocator
 from shtools import atomic
 
-from .measures import VelocityField, mixing_curve
+from .measures import VelocityField, mixing_curve, positive_scalar
 
 __all__ = [
     "plot_snapshot",
@@ -78,13 +78,6 @@ def _vector(name, value, n=None):
     return arr
 
 
-def _positive(name, value):
-    value = float(value)
-    if not np.isfinite(value) or value <= 0.0:
-        raise ValueError(f"{name} must be a positive finite number, got {value}")
-    return value
-
-
 def plot_snapshot(position, species, radius, drum_radius, path, title="", quaternion=None, template=None,
                   meshes=None, plane_z=0.0):
     """Mixing pattern in the cross-section z = plane_z (Fig. 9 style).
@@ -127,7 +120,7 @@ def plot_snapshot(position, species, radius, drum_radius, path, title="", quater
     if not np.all((sp == 0) | (sp == 1)):
         raise ValueError("species must be 0 (blue) or 1 (red)")
     r = _vector("radius", radius, n)
-    R = _positive("drum_radius", drum_radius)
+    R = positive_scalar("drum_radius", drum_radius)
     if meshes is None:  # exact spheres: a one-vertex stand-in mesh marks them
         meshes = [BodyMesh(np.zeros((1, 3)), np.zeros((1, 3), np.int64), True, 0.0)]
     quaternion = np.tile([1.0, 0.0, 0.0, 0.0], (n, 1)) if quaternion is None else quaternion
@@ -185,7 +178,7 @@ def plot_velocity_field(field: VelocityField, drum_radius, path, title=""):
             f"mean_speed shape {speed.shape} does not match the edges "
             f"({xe.size - 1}, {ye.size - 1})"
         )
-    R = _positive("drum_radius", drum_radius)
+    R = positive_scalar("drum_radius", drum_radius)
     fig = _new_figure((6.2, 5.2))
     ax = fig.add_subplot()
     # pcolormesh wants (ny, nx): rows follow y.
@@ -239,6 +232,17 @@ def plot_lacey(time, M, path, M_r=None, t0=0.0, label=None, M0=0.0, residual=Non
     return _save(fig, path)
 
 
+def _save_labelled(fig, ax, path, xlabel, ylabel, title):
+    """Axis labels, the title (if any), a light grid and the legend on ``ax``, then :func:`_save`."""
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+    if title:
+        ax.set_title(title)
+    ax.grid(alpha=0.3)
+    ax.legend()
+    return _save(fig, path)
+
+
 def _curve_dict(name, curves):
     if not isinstance(curves, dict) or not curves:
         raise ValueError(f"{name} must be a non-empty dict of label -> data")
@@ -266,13 +270,7 @@ def plot_series(time, series, path, ylabel, title=""):
     ax = fig.add_subplot()
     for label, values in series.items():
         ax.plot(t, _vector(f"series[{label!r}]", values, t.size), "-", label=str(label))
-    ax.set_xlabel("time (s)")
-    ax.set_ylabel(ylabel)
-    if title:
-        ax.set_title(title)
-    ax.grid(alpha=0.3)
-    ax.legend()
-    return _save(fig, path)
+    return _save_labelled(fig, ax, path, "time (s)", ylabel, title)
 
 
 def plot_force_pdf(curves, path):
@@ -328,10 +326,4 @@ def plot_curves(curves, path, xlabel, ylabel, title="", kind="line"):
     for label, (x, y) in curves.items():
         xv = _vector(f"x of {label!r}", x)
         ax.plot(xv, _vector(f"y of {label!r}", y, xv.size), style, label=str(label))
-    ax.set_xlabel(xlabel)
-    ax.set_ylabel(ylabel)
-    if title:
-        ax.set_title(title)
-    ax.grid(alpha=0.3)
-    ax.legend()
-    return _save(fig, path)
+    return _save_labelled(fig, ax, path, xlabel, ylabel, title)

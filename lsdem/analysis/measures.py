@@ -64,7 +64,9 @@ def _float_array(name, value, ndim=None, last=None, allow_empty=False):
     return arr
 
 
-def _positive_scalar(name, value):
+def positive_scalar(name, value):
+    """``value`` as a float; ValueError naming ``name`` unless it is positive and finite. The
+    argument check of the measures and of analysis.figures."""
     value = float(value)
     if not np.isfinite(value) or value <= 0.0:
         raise ValueError(f"{name} must be a positive finite number, got {value}")
@@ -161,7 +163,7 @@ def _lacey_validated(position, species, volume, cube_size, by, origin):
 
 def _lacey_inputs(species, volume, cube_size, by, n):
     _check_by(by)
-    cube_size = _positive_scalar("cube_size", cube_size)
+    cube_size = positive_scalar("cube_size", cube_size)
     sp = _species_array(species, n)
     vol = _float_array("volume", volume, ndim=1)
     if vol.shape != (n,):
@@ -449,13 +451,13 @@ def _repose_options(radius, n, drum_radius, column_width, central_fraction, wall
         raise ValueError(f"radius must have shape ({n},), got {r.shape}")
     if np.any(r < 0.0):
         raise ValueError("radius must be non-negative")
-    drum_radius = _positive_scalar("drum_radius", drum_radius)
+    drum_radius = positive_scalar("drum_radius", drum_radius)
     mean_d = 2.0 * float(r.mean())
     if column_width is None:
         if mean_d <= 0.0:
             raise ValueError("column_width is needed when all radii are zero")
         column_width = 2.0 * mean_d
-    column_width = _positive_scalar("column_width", column_width)
+    column_width = positive_scalar("column_width", column_width)
     central_fraction = float(central_fraction)
     if not 0.0 < central_fraction <= 1.0:
         raise ValueError(f"central_fraction must lie in (0, 1], got {central_fraction}")
@@ -826,7 +828,7 @@ def velocity_field(position, velocity, drum_radius, bins=20):
         raise ValueError(
             f"position and velocity must have the same shape, got {pos.shape} and {vel.shape}"
         )
-    R = _positive_scalar("drum_radius", drum_radius)
+    R = positive_scalar("drum_radius", drum_radius)
     nb = int(bins)
     if nb != bins or nb < 1:
         raise ValueError(f"bins must be a positive integer, got {bins}")

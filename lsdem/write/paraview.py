@@ -24,6 +24,7 @@ from shtools import atomic
 
 from ..state import rotation_matrices
 from . import faults
+from .trajectory import mesh_arrays
 
 FRAME_DIR = "paraview"
 FRAME_NAME = "frame_{:06d}.vtp"
@@ -63,14 +64,7 @@ class ParaviewWriter:
         self.pvd_path = self.run_dir / PVD_NAME
         self.meshes = []
         for k, item in enumerate(templates_meshes):
-            vertices, faces = _mesh_fields(item)
-            vertices = np.asarray(vertices, dtype=np.float64)
-            faces = np.asarray(faces, dtype=np.int64)
-            if vertices.ndim != 2 or vertices.shape[1] != 3 or faces.ndim != 2 or faces.shape[1] != 3:
-                raise ValueError(f"template mesh {k}: vertices must be (V, 3) and faces (T, 3)")
-            if faces.size and (faces.min() < 0 or faces.max() >= len(vertices)):
-                raise ValueError(f"template mesh {k}: face indices out of range")
-            self.meshes.append((vertices, faces))
+            self.meshes.append(mesh_arrays(*_mesh_fields(item), f"template mesh {k}"))
         self.frame_dir.mkdir(parents=True, exist_ok=True)
         self.entries = []  # (frame index, time, relative file name)
         if resume:

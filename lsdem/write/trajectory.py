@@ -184,12 +184,7 @@ class TrajectoryWriter:
                 group.create_dataset(key, data=value)
             group = h5.create_group("templates")
             for k, (name, content_hash, vertices, faces, file) in enumerate(records):
-                vertices = np.asarray(vertices, dtype=np.float64)
-                faces = np.asarray(faces, dtype=np.int64)
-                if vertices.ndim != 2 or vertices.shape[1] != 3 or faces.ndim != 2 or faces.shape[1] != 3:
-                    raise ValueError(f"template {k} ({name}): vertices must be (V, 3) and faces (T, 3)")
-                if faces.size and (faces.min() < 0 or faces.max() >= len(vertices)):
-                    raise ValueError(f"template {k} ({name}): face indices out of range")
+                vertices, faces = mesh_arrays(vertices, faces, f"template {k} ({name})")
                 sub = group.create_group(str(k))
                 sub.attrs["name"] = str(name)
                 sub.attrs["content_hash"] = str(content_hash)
@@ -392,6 +387,19 @@ def _check_chunks(path, h5, frames, rows):
             what = "frame" if dataset.name.startswith("/frames") or dataset.name.endswith("frame_offset") else "row"
             raise TrajectoryError(path, f"damaged trajectory: {dataset.name} lost its chunk at {what} {missing[0]} "
                                         f"({len(missing)} chunk(s) missing below {length})")
+
+
+def mesh_arrays(vertices, faces, label):
+    """A triangle mesh as (vertices (V, 3) float64 m, faces (T, 3) int64); ValueError starting with
+    ``label`` when the shapes are wrong or a face index is out of range. The check of the template
+    meshes a trajectory stores and the ParaView writer draws."""
+    vertices = np.asarray(vertices, dtype=np.float64)
+    faces = np.asarray(faces, dtype=np.int64)
+    if vertices.ndim != 2 or vertices.shape[1] != 3 or faces.ndim != 2 or faces.shape[1] != 3:
+        raise ValueError(f"{label}: vertices must be (V, 3) and faces (T, 3)")
+    if faces.size and (faces.min() < 0 or faces.max() >= len(vertices)):
+        raise ValueError(f"{label}: face indices out of range")
+    return vertices, faces
 
 
 def _check_file(path):

@@ -19,7 +19,7 @@ import numpy as np
 from ..deck import kabsch_pose, matrix_to_quaternion, quaternion_to_matrix, read_deck, read_particles
 from ..dumps import DumpError, read_lammps
 from ..errors import ReferenceError
-from ..runfolder import Frame, species_from
+from ..runfolder import Frame, engine_outputs, first_frame, parse_deck, species_from
 
 
 def _particle_frames(path, columns, n):
@@ -70,28 +70,15 @@ def frames(deck_dir, record=None):
     record = record or read_deck(deck_dir)
     if record.get("model") == "multisphere":
         return _clump_frames(deck_dir, record)
-    files, columns = record["files"], record["columns"]
+    columns = record["columns"]
     n, dt = int(record["n_particles"]), float(record["dt"])
     omega = record["drum"]["omega"] if record.get("drum") else 0.0
-    particles_path = deck_dir / files["particles"]
-    if not particles_path.exists():
-        raise ReferenceError(f"{particles_path}: missing; run the deck first (`lsdem reference run {deck_dir}`)")
-    start_path = deck_dir / files["start"]
-    if not start_path.exists():
-        raise ReferenceError(f"{start_path}: missing: the run did not reach the start of rotation "
-                             f"(see {deck_dir / 'stdout.log'})")
-    snapshots = list(_particle_frames(start_path, columns["particles"], n))
-    if not snapshots:
-        raise DumpError(start_path, 0, "holds no frame")
-    start_step, start_rows, _ = snapshots[0]
+    particles_path, start_path = engine_outputs(deck_dir, record, "particles")
+    start_step, start_rows, _ = first_frame(start_path, _particle_frames(start_path, columns["particles"], n))
     species = species_from(start_rows[:, 1:4])
     start_time = start_step * dt
 
-    contacts_path = deck_dir / files["contacts"]
-    wall_ids = np.asarray(record.get("wall_ids", []), np.int64)
-    walls_path = deck_dir / files["walls"] if len(wall_ids) else None
-    if not contacts_path.exists():
-        raise ReferenceError(f"{contacts_path}: missing; the run wrote no contact dump")
+    contacts_path, walls_path, wall_ids = _contact_dumps(deck_dir, record)
 
     def generate():
         pair_stream = _local_frames(contacts_path, columns["contacts"])
@@ -183,23 +170,26 @@ class _Clumps:
         return position, quaternion, velocity, omega
 
 
+def _contact_dumps(deck_dir, record):
+    """(pair contact dump, wall contact dump or None when the deck has no mesh walls, the walls'
+    LIGGGHTS ids (W,) int64); ReferenceError when the pair dump is missing."""
+    contacts_path = deck_dir / record["files"]["contacts"]
+    wall_ids = np.asarray(record.get("wall_ids", []), np.int64)
+    walls_path = deck_dir / record["files"]["walls"] if len(wall_ids) else None
+    if not contacts_path.exists():
+        raise ReferenceError(f"{contacts_path}: missing; the run wrote no contact dump")
+    return contacts_path, walls_path, wall_ids
+
+
 def _clump_frames(deck_dir, record):
-    files, columns = record["files"], record["columns"]
+    columns = record["columns"]
     n, dt = int(record["n_particles"]), float(record["dt"])
     atoms = int(record["n_atoms"])
     omega = record["drum"]["omega"] if record.get("drum") else 0.0
     arrays, _ = read_particles(deck_dir)
-    particles_path = deck_dir / files["particles"]
-    if not particles_path.exists():
-        raise ReferenceError(f"{particles_path}: missing; run the deck first (`lsdem reference run {deck_dir}`)")
-    start_path = deck_dir / files["start"]
-    if not start_path.exists():
-        raise ReferenceError(f"{start_path}: missing: the run did not reach the start of rotation "
-                             f"(see {deck_dir / 'stdout.log'})")
-    snapshots = list(_particle_frames(start_path, columns["particles"], atoms))
-    if not snapshots:
-        raise DumpError(start_path, 0, "holds no frame")
-    start_step, start_rows, start_line = snapshots[0]
+    particles_path, start_path = engine_outputs(deck_dir, record, "particles")
+    start_step, start_rows, start_line = first_frame(start_path, _particle_frames(start_path, columns["particles"],
+                                                                                  atoms))
     first = next(iter(_particle_frames(particles_path, columns["particles"], atoms)), None)
     if first is None:
         raise DumpError(particles_path, 0, "holds no frame")
@@ -208,11 +198,7 @@ def _clump_frames(deck_dir, record):
     start_clumps = _Clumps(record, arrays, start_path)
     start_clumps.mol_to_k = matcher.mol_to_k
     species = species_from(start_clumps.pose(start_rows, start_step, start_line)[0])
-    contacts_path = deck_dir / files["contacts"]
-    wall_ids = np.asarray(record.get("wall_ids", []), np.int64)
-    walls_path = deck_dir / files["walls"] if len(wall_ids) else None
-    if not contacts_path.exists():
-        raise ReferenceError(f"{contacts_path}: missing; the run wrote no contact dump")
+    contacts_path, walls_path, wall_ids = _contact_dumps(deck_dir, record)
 
     def generate():
         clumps = _Clumps(record, arrays, particles_path)
@@ -277,12 +263,4 @@ def _check_ids(ids, n, path, step):
 
 def parse(deck_dir, run_dir, command_line=""):
     """Write the run folder ``run_dir`` from a LIGGGHTS deck folder; returns the frame count."""
-    from ..runfolder import prepare_run, write_run
-
-    record = read_deck(deck_dir)
-    if record["engine"] != "liggghts":
-        raise ReferenceError(f"{deck_dir}: a {record['engine']} deck, not a LIGGGHTS one")
-    arrays, records = read_particles(deck_dir)
-    species, start_time, stream = frames(deck_dir, record)
-    run_dir = prepare_run(run_dir)
-    return write_run(run_dir, deck_dir, record, arrays, records, species, start_time, stream, command_line)
+    return parse_deck(deck_dir, run_dir, "liggghts", frames, command_line)

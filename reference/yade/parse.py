@@ -11,10 +11,9 @@ from pathlib import Path
 
 import numpy as np
 
-from ..deck import read_deck, read_particles
+from ..deck import read_deck
 from ..dumps import DumpError, read_yade
-from ..errors import ReferenceError
-from ..runfolder import Frame, species_from
+from ..runfolder import Frame, engine_outputs, first_frame, parse_deck, species_from
 
 
 def _frames(path, n):
@@ -38,20 +37,10 @@ def frames(deck_dir, record=None):
     """(species, rotation start time s, iterator of Frame) from a YADE deck folder."""
     deck_dir = Path(deck_dir)
     record = record or read_deck(deck_dir)
-    files = record["files"]
     n, dt = int(record["n_particles"]), float(record["dt"])
     omega = record["drum"]["omega"] if record.get("drum") else 0.0
-    frames_path = deck_dir / files["frames"]
-    if not frames_path.exists():
-        raise ReferenceError(f"{frames_path}: missing; run the deck first (`lsdem reference run {deck_dir}`)")
-    start_path = deck_dir / files["start"]
-    if not start_path.exists():
-        raise ReferenceError(f"{start_path}: missing: the run did not reach the start of rotation "
-                             f"(see {deck_dir / 'stdout.log'})")
-    snapshots = list(_frames(start_path, n))
-    if not snapshots:
-        raise DumpError(start_path, 0, "holds no frame")
-    start_step, start_rows, _, _ = snapshots[0]
+    frames_path, start_path = engine_outputs(deck_dir, record, "frames")
+    start_step, start_rows, _, _ = first_frame(start_path, _frames(start_path, n))
     species = species_from(start_rows[:, 1:4])
 
     def generate():
@@ -72,12 +61,4 @@ def frames(deck_dir, record=None):
 
 def parse(deck_dir, run_dir, command_line=""):
     """Write the run folder ``run_dir`` from a YADE deck folder; returns the frame count."""
-    from ..runfolder import prepare_run, write_run
-
-    record = read_deck(deck_dir)
-    if record["engine"] != "yade":
-        raise ReferenceError(f"{deck_dir}: a {record['engine']} deck, not a YADE one")
-    arrays, records = read_particles(deck_dir)
-    species, start_time, stream = frames(deck_dir, record)
-    run_dir = prepare_run(run_dir)
-    return write_run(run_dir, deck_dir, record, arrays, records, species, start_time, stream, command_line)
+    return parse_deck(deck_dir, run_dir, "yade", frames, command_line)
