@@ -25,6 +25,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from clicall import call_main
 from lsdem.case import CaseError, load_case
 from lsdem.cli import main as lsdem_main
 
@@ -269,15 +270,7 @@ ACCEPTED = collections.Counter()
 
 
 def call(capsys, argv):
-    capsys.readouterr()
-    try:
-        status = lsdem_main(argv)
-    except SystemExit as stop:
-        status = stop.code
-    except BaseException as error:  # noqa: BLE001 - a traceback for the user is the failure tested for
-        pytest.fail(f"lsdem {' '.join(argv)} raised {type(error).__name__}: {error}")
-    captured = capsys.readouterr()
-    return status, captured.out, captured.err
+    return call_main(capsys, "lsdem", lsdem_main, argv)
 
 
 def assert_rejected(capsys, folder, case_path, overrides):

@@ -24,6 +24,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from clicall import call_main
 from shtools import cli
 from shtools.io import MAX_DEGREE
 
@@ -35,15 +36,7 @@ PASSED = collections.Counter()
 
 
 def call(capsys, *argv):
-    capsys.readouterr()
-    try:
-        status = cli.main([str(a) for a in argv])
-    except SystemExit as stop:
-        status = stop.code
-    except BaseException as error:  # noqa: BLE001 - a traceback for the user is the failure tested for
-        pytest.fail(f"shtools {' '.join(map(str, argv))} raised {type(error).__name__}: {error}")
-    captured = capsys.readouterr()
-    return status, captured.out, captured.err
+    return call_main(capsys, "shtools", cli.main, argv)
 
 
 def one_line(status, out, err, path):

@@ -20,12 +20,14 @@ import pytest
 from shtools import cli, io, template as templates
 from shtools.massprops import quadrature_properties
 from shtools.shape import Ellipsoid
+from clicall import call_main
+from pngfile import read_png
+from vcctl_table import assert_printed
 
 VOXEL = "1e-5"  # metres per voxel for Ottawa sand (0.01 mm)
 OTTAWA = "Ottawa-sand-anm-20001.dat"
 REQUIRED_INFO_KEYS = {"degree", "volume", "surface_area", "sphericity", "equivalent_diameter",
                       "principal_moments", "bounding_radius"}
-PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 
 # Small build settings for the conversions that are not about resolution.
 SMALL = ["--mesh-level", "2", "--nodes", "150"]
@@ -42,22 +44,8 @@ def run_cli(*args, cwd=None, timeout=120):
 
 
 def call(capsys, *args):
-    """``shtools.cli.main(ARGS)`` in-process; returns (exit status, stdout, stderr).
-
-    argparse reports bad options by SystemExit; any other exception escaping
-    main() would be a traceback for the user, so it fails the test here.
-    """
-    capsys.readouterr()  # drop anything printed before
-    try:
-        status = cli.main([str(a) for a in args])
-    except SystemExit as stop:
-        status = stop.code
-    except Exception as error:  # noqa: BLE001 - this is the point of the test
-        captured = capsys.readouterr()
-        pytest.fail(f"shtools {' '.join(map(str, args))} raised {type(error).__name__}: {error} "
-                    f"(the user would see a traceback); stderr so far: {captured.err!r}")
-    captured = capsys.readouterr()
-    return status, captured.out, captured.err
+    """``shtools.cli.main(ARGS)`` in-process; returns (exit status, stdout, stderr) (tests/clicall.py)."""
+    return call_main(capsys, "shtools", cli.main, args)
 
 
 def assert_one_line_error(status, err, *needles):
@@ -69,31 +57,6 @@ def assert_one_line_error(status, err, *needles):
     for needle in needles:
         assert str(needle) in lines[0], f"{needle!r} not named in the error line {lines[0]!r}"
     return lines[0]
-
-
-def parse_geometry_table(path):
-    """Garboczi's geometry table: header split on spaces, rows on tabs -> {Name: {column: text}}."""
-    lines = path.read_text().splitlines()
-    header = lines[0].split()
-    rows = {}
-    for line in lines[1:]:
-        if not line.strip():
-            continue
-        fields = line.split("\t")
-        assert len(fields) == len(header), f"geometry table row with {len(fields)} columns: {line!r}"
-        rows[fields[0]] = dict(zip(header, fields))
-    return rows
-
-
-def decimals(text):
-    return len(text.split(".")[1]) if "." in text else 0
-
-
-def assert_matches_printed(value, printed, what):
-    """``value`` agrees with the table entry ``printed`` to the digits printed (half an ulp)."""
-    half = 0.5 * 10.0 ** -decimals(printed)
-    assert abs(value - float(printed)) <= half * (1 + 1e-9), \
-        f"{what}: {value:.7f} does not round to the table's {printed}"
 
 
 def write(path, text):
@@ -111,14 +74,6 @@ def ottawa(vcctl_dir):
     if not path.is_file():
         pytest.fail(f"VCCTL data file {path} is missing", pytrace=False)
     return path
-
-
-@pytest.fixture(scope="module")
-def geometry(vcctl_dir):
-    path = vcctl_dir / "Ottawa-sand-geom-head.txt"
-    if not path.is_file():
-        pytest.fail(f"geometry table {path} is missing", pytrace=False)
-    return parse_geometry_table(path)
 
 
 @pytest.fixture
@@ -176,9 +131,9 @@ def test_no_command_is_a_usage_error(capsys):
 # info
 # --------------------------------------------------------------------------
 
-def test_info_json_reproduces_garboczi_table_20001(ottawa, geometry):
+def test_info_json_reproduces_garboczi_table_20001(ottawa, geometry_table):
     """Subprocess, as a user runs it: one JSON object, SI units, the published row."""
-    row = geometry[OTTAWA]
+    row = geometry_table[OTTAWA]
     assert row["Nnn"] == "16"
     result = run_cli("info", ottawa, "--unit", VOXEL, "--degree", row["Nnn"], "--json")
     assert result.returncode == 0, result.stderr
@@ -190,28 +145,28 @@ def test_info_json_reproduces_garboczi_table_20001(ottawa, geometry):
     assert isinstance(record, dict)
     assert REQUIRED_INFO_KEYS <= set(record), f"missing keys {REQUIRED_INFO_KEYS - set(record)}"
     assert record["degree"] == 16
-    assert_matches_printed(record["volume"] * 1e9, row["volume"], "volume (mm^3)")
-    assert_matches_printed(record["surface_area"] * 1e6, row["surf._area"], "surface area (mm^2)")
-    assert_matches_printed(1.0 / record["sphericity"], row["norm_surf_area"], "1/sphericity")
-    assert_matches_printed(record["equivalent_diameter"] * 1e3, row["Equiv._sph._diam."], "d_eq (mm)")
+    assert_printed(record["volume"] * 1e9, row["volume"], "volume (mm^3)")
+    assert_printed(record["surface_area"] * 1e6, row["surf._area"], "surface area (mm^2)")
+    assert_printed(1.0 / record["sphericity"], row["norm_surf_area"], "1/sphericity")
+    assert_printed(record["equivalent_diameter"] * 1e3, row["Equiv._sph._diam."], "d_eq (mm)")
 
 
 @pytest.mark.parametrize("name", ["Ottawa-sand-anm-20002.dat", "Ottawa-sand-anm-20097.dat"])
-def test_info_json_reproduces_garboczi_table_others(name, vcctl_dir, geometry, capsys):
-    row = geometry[name]
+def test_info_json_reproduces_garboczi_table_others(name, vcctl_dir, geometry_table, capsys):
+    row = geometry_table[name]
     status, out, err = call(capsys, "info", vcctl_dir / name, "--unit", VOXEL, "--degree", row["Nnn"], "--json")
     assert status == 0, err
     record = json.loads(out)
     assert record["degree"] == int(row["Nnn"])
-    assert_matches_printed(record["volume"] * 1e9, row["volume"], "volume (mm^3)")
-    assert_matches_printed(record["surface_area"] * 1e6, row["surf._area"], "surface area (mm^2)")
-    assert_matches_printed(1.0 / record["sphericity"], row["norm_surf_area"], "1/sphericity")
-    assert_matches_printed(record["equivalent_diameter"] * 1e3, row["Equiv._sph._diam."], "d_eq (mm)")
+    assert_printed(record["volume"] * 1e9, row["volume"], "volume (mm^3)")
+    assert_printed(record["surface_area"] * 1e6, row["surf._area"], "surface area (mm^2)")
+    assert_printed(1.0 / record["sphericity"], row["norm_surf_area"], "1/sphericity")
+    assert_printed(record["equivalent_diameter"] * 1e3, row["Equiv._sph._diam."], "d_eq (mm)")
 
 
 @pytest.mark.parametrize("name", ["Ottawa-sand-anm-20001.dat", "Ottawa-sand-anm-20002.dat",
                                   "Ottawa-sand-anm-20097.dat"])
-def test_info_moments_and_bounding_radius_agree_with_table(name, vcctl_dir, geometry, capsys):
+def test_info_moments_and_bounding_radius_agree_with_table(name, vcctl_dir, geometry_table, capsys):
     """principal_moments (about the centroid) and bounding_radius against the table's
     Itrace and bounding box.
 
@@ -219,7 +174,7 @@ def test_info_moments_and_bounding_radius_agree_with_table(name, vcctl_dir, geom
     README's recomputation), i.e. the centroid trace plus 2 V |c|^2; it is
     printed to 3 decimals.
     """
-    row = geometry[name]
+    row = geometry_table[name]
     status, out, err = call(capsys, "info", vcctl_dir / name, "--unit", VOXEL, "--degree", row["Nnn"], "--json")
     assert status == 0, err
     record = json.loads(out)
@@ -230,7 +185,7 @@ def test_info_moments_and_bounding_radius_agree_with_table(name, vcctl_dir, geom
     centroid = np.array(record.get("centroid", [0.0, 0.0, 0.0]))
     trace_origin = moments.sum() + 2.0 * volume * centroid @ centroid
     itrace = trace_origin / (3 * 0.4 * volume * radius**2)
-    assert_matches_printed(itrace, row["Itrace"], "Itrace")
+    assert_printed(itrace, row["Itrace"], "Itrace")
     # the bounding box (mm, expansion frame) brackets the bounding radius about the centroid
     box = np.array([float(row[k]) for k in ("xlow", "xhi", "ylow", "yhi", "zlow", "zhi")]).reshape(3, 2) * 1e-3
     rel = box - centroid[:, None]
@@ -528,16 +483,9 @@ def test_generated_file_feeds_info(tmp_path, capsys):
 # --------------------------------------------------------------------------
 
 def assert_png(path):
-    from PIL import Image
-
-    data = Path(path).read_bytes()
-    assert data[:8] == PNG_SIGNATURE, f"{path} is not a PNG"
-    with Image.open(path) as image:
-        image.verify()
-    with Image.open(path) as image:
-        width, height = image.size
-        pixels = np.asarray(image.convert("RGB"))
-    assert 200 <= width <= 5000 and 100 <= height <= 5000, image.size
+    pixels = read_png(path)
+    height, width = pixels.shape[:2]
+    assert 200 <= width <= 5000 and 100 <= height <= 5000, (width, height)
     assert len(np.unique(pixels.reshape(-1, 3), axis=0)) > 16, "image is (nearly) blank"
     return width, height
 

@@ -10,6 +10,7 @@ import pytest
 import naive
 from shtools import harmonics, io, massprops, metrics
 from shtools.shape import Ellipsoid, SHShape, sphere
+from vcctl_table import assert_printed
 
 PI = math.pi
 VOXEL = 1e-5  # metres per voxel (0.01 mm) for Ottawa sand
@@ -243,40 +244,12 @@ def test_as_dict_is_json_ready():
 # Garboczi's geometry table
 # --------------------------------------------------------------------------
 
-def read_geometry_table(path):
-    """{file name: {column: printed string}} from the head of Ottawa-sand-geom.txt."""
-    lines = path.read_text().splitlines()
-    header = lines[0].split()
-    rows = {}
-    for line in lines[1:]:
-        fields = line.split("\t")
-        if len(fields) != len(header):
-            continue  # a cut last line
-        rows[fields[0]] = dict(zip(header, fields))
-    return rows
-
-
-def assert_printed(value, printed, what):
-    """``value`` equals the table's ``printed`` string to its printed precision."""
-    decimals = len(printed.split(".")[1]) if "." in printed else 0
-    half_ulp = 0.5 * 10.0 ** (-decimals)
-    assert abs(value - float(printed)) <= half_ulp * (1 + 1e-9), f"{what}: computed {value:.6f}, table {printed}"
-
-
 def itrace_about_origin(props):
     """Trace of the inertia about the expansion origin over that of the equal-volume sphere."""
     c = props.centroid
     trace = np.trace(props.inertia) + 2 * props.volume * float(c @ c)
     r_eq = props.equivalent_diameter / 2
     return trace / (3 * 0.4 * props.volume * r_eq**2)
-
-
-@pytest.fixture(scope="module")
-def geometry_table(vcctl_dir):
-    path = vcctl_dir / "Ottawa-sand-geom-head.txt"
-    if not path.is_file():
-        pytest.fail(f"geometry table {path} is missing", pytrace=False)
-    return read_geometry_table(path)
 
 
 @pytest.mark.parametrize("particle", ["20001", "20097", "20002"])

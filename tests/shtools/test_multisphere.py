@@ -12,6 +12,7 @@ import math
 import numpy as np
 import pytest
 
+from clicall import call_main
 from shtools import cli, multisphere as ms, multisphere_kernels as kernels
 from shtools.errors import ShapeFileError
 from shtools.massprops import quadrature_properties
@@ -368,13 +369,7 @@ def test_read_header_mismatch_and_empty(tmp_path):
 # --------------------------------------------------------------------------
 
 def _call(capsys, *args):
-    capsys.readouterr()
-    try:
-        status = cli.main([str(a) for a in args])
-    except SystemExit as stop:
-        status = stop.code
-    captured = capsys.readouterr()
-    return status, captured.out, captured.err
+    return call_main(capsys, "shtools", cli.main, args)
 
 
 def test_cli_clump_writes_three_files(tmp_path, capsys):

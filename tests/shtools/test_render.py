@@ -7,12 +7,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from PIL import Image
-
+from pngfile import read_png
 from shtools import io, render, template as templates
 from shtools.shape import Ellipsoid
-
-PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 
 
 @pytest.fixture(scope="module")
@@ -30,16 +27,6 @@ def ottawa_template(vcctl_dir):
 def ellipsoid_template():
     return templates.build_template(Ellipsoid(1e-3, 1.5e-3, 2e-3), mesh_level=2, distance_mesh_level=4,
                                     cells_per_diameter=8, node_count=80)
-
-
-def read_png(path):
-    data = Path(path).read_bytes()
-    assert data[:8] == PNG_SIGNATURE, f"{path} does not start with the PNG signature"
-    with Image.open(path) as image:
-        image.verify()
-    with Image.open(path) as image:
-        assert image.format == "PNG"
-        return np.asarray(image.convert("RGB"))
 
 
 # --------------------------------------------------------------------------
