@@ -37,7 +37,7 @@ STATE = ("position", "velocity", "quaternion", "angular_momentum", "force", "tor
 
 def bed(template, count, rng, density=2500.0):
     from lsdem import drum, fill
-    from lsdem.run import body_moments
+    from lsdem.setup import body_moments
     from lsdem.simulation import MaterialLaw, Simulation, Walls
     from lsdem.state import Particles, State
 

@@ -58,7 +58,8 @@ def seconds_per_particle_step(is_sphere, nodes, threads, figures=None):
 
 def estimate_loaded_case(case, threads, templates=None):
     """A dict: particles, nodes, dt, step counts, particle-steps and the estimated wall time (s, h)."""
-    from .run import Schedule, build_templates, time_step
+    from .setup import build_templates, time_step
+    from .triggers import Schedule
 
     if templates is None:
         templates, group_template = build_templates(case)

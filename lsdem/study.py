@@ -633,7 +633,7 @@ def run_study(study_file, out=None, workers=None, scheduler=None, dry_run=False,
     if dry_run:
         from .case import load_case
         from .estimate import estimate_loaded_case
-        from .run import build_templates
+        from .setup import build_templates
 
         rows, built = [], {}
         threads = study.threads or os.cpu_count() or 1

@@ -15,7 +15,7 @@ A deck folder (``lsdem reference deck CASE --engine E --model M --out DIR``)::
     DIR/dumps/           what the engine writes (parse reads it)
     DIR/*.log            what `run` stores
 
-The schedule is lsdem's (lsdem.run.Schedule): settle_steps = round(settle / dt),
+The schedule is lsdem's (lsdem.triggers.Schedule): settle_steps = round(settle / dt),
 rotation_steps = round(duration / dt), a frame every round(frame_interval / dt) steps.
 """
 
@@ -39,7 +39,7 @@ DECK_FILE = "deck.json"
 
 def schedule(case, dt):
     """lsdem's step counts for ``case`` at ``dt``: dict settle_steps, rotation_steps, frame_every."""
-    from lsdem.run import Schedule
+    from lsdem.triggers import Schedule
 
     s = Schedule(case, dt)
     return {"settle_steps": s.settle_steps, "rotation_steps": s.rotation_steps, "frame_every": s.frame_every}

@@ -1,8 +1,8 @@
 """lsdem's own seeded initial packing, so every engine starts from the same particles.
 
 :func:`initial_packing` builds the case's templates and initial conditions exactly
-as ``lsdem run`` does (``lsdem.run.build_templates`` and
-``lsdem.run.initial_conditions`` with the case's SeedSequence), and returns plain
+as ``lsdem run`` does (``lsdem.setup.build_templates`` and
+``lsdem.setup.initial_conditions`` with the case's SeedSequence), and returns plain
 arrays for the deck writers.
 """
 
@@ -45,15 +45,15 @@ class Packing:
 
 def initial_packing(case):
     """The t = 0 packing lsdem would start ``case`` from (identical arrays)."""
-    from lsdem import run
+    from lsdem import setup
     from lsdem.state import rotate
 
     try:
-        templates, group_template = run.build_templates(case)
+        templates, group_template = setup.build_templates(case)
         rng = np.random.default_rng(case.seed_sequence())
-        particles, state = run.initial_conditions(case, templates, group_template, rng)
-        dt, t_r, t_c, _ = run.time_step(case, templates)
-    except run.RunError as error:
+        particles, state = setup.initial_conditions(case, templates, group_template, rng)
+        dt, t_r, t_c, _ = setup.time_step(case, templates)
+    except setup.RunError as error:
         raise ReferenceError(f"{case.source}: {error}") from None
     omega_body = state.angular_momentum / particles.inertia
     return Packing(position=state.position.copy(), quaternion=state.quaternion.copy(),
