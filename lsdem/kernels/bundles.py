@@ -90,6 +90,27 @@ the law's copies of the old slots old_anchor, old_spring (H, MAX, 3), used (H, M
 accumulate (H, 3, 3) a contact's force on n and torques on n and g; wall_axis (H, 3) a wall's
 angular velocity."""
 
+Work = namedtuple("Work", "hit_index hit_depth hit_gradient hit_point parent label patch deepest fit "
+                          "contact_delta contact_normal contact_point contact_force contact_torque")
+Work.__doc__ = """One thread's block of the contact scratch that a contact search uses (the first fields
+of Scratch, one row of each: R rows of recorded nodes hit_index (R,) ... hit_point (R, 3); the
+grouping's parent, label, patch (R,), deepest (MAX,); fit (FIT_WORK + R,); the contacts found
+contact_delta (MAX,), contact_normal ... contact_torque (MAX, 3))."""
+
+Grid = namedtuple("Grid", "is_sphere sphere_radius lipschitz values offset nx ny nz origin spacing bound")
+Grid.__doc__ = """The grid holder of a contact search: is_sphere (an exact sphere of sphere_radius, m:
+phi analytic) or its level set, values (flat) from offset, nx * ny * nz points from origin (3,) m
+spacing (m) apart, lipschitz the bound of its interpolated phi; bound (m) its bounding radius."""
+
+NodeSet = namedtuple("NodeSet", "nodes normals bin_lo bin_hi bin_axis bin_angle bin_nodes bin_centre bin_radius link")
+NodeSet.__doc__ = """The node holder's surface nodes: nodes (., 3) m and normals (., 3) of every template,
+of which its direction bins bin_lo to bin_hi - 1 (bin_nodes (. + 1,) into the nodes; bin_axis,
+bin_angle, bin_centre (., 3), bin_radius (.,)); link (m) its patch grouping distance."""
+
+NodeCache = namedtuple("NodeCache", "pose nodes count")
+NodeCache.__doc__ = """One pair's (or particle and wall's) node cache: pose (POSE,), the candidate nodes
+(CACHE_NODES,) int16 from the template's first node and their count (1,) (-1: too many)."""
+
 Lanes = namedtuple("Lanes", "pairs particles")
 Lanes.__doc__ = """The force pass's blocks (step.lane_splits): lane l does pairs pairs[l] to
 pairs[l + 1] and particles particles[l] to particles[l + 1], each (lanes + 1,) int64."""

@@ -35,32 +35,36 @@ def cross(a0, a1, a2, b0, b1, b2):
 
 
 @inline_kernel
-def respond(count, c_delta, c_normal, c_point, c_force, c_torque,
-            x_n, v_n, w_n, radius_n,
-            x_g, v_g, w_g, radius_g, g_is_wall, q_anchor,
-            old_count, slot_geometry, slot_spring, old_anchor, old_spring, used, match_distance,
-            r_star, m_star, spin_inertia, material, dt, out):
+def respond(count, found, body_n, body_g, g_is_wall, q_anchor, slots, old, pair, material, dt, out):
     """Forces of ``count`` new contacts on the node holder n (and the opposite on g).
 
-    c_delta, c_normal, c_point, c_force, c_torque: the equivalent overlap,
+    found = (c_delta, c_normal, c_point, c_force, c_torque): the equivalent overlap,
     normal, contact point, elastic force on n and its torque about x_n of each
     contact (narrowphase). The Table 1 damping and the clip at zero scale the
     elastic force and torque by one factor; friction and rolling act at the point.
 
-    x, v, w: position, velocity, world angular velocity (3,) of n and g; for a
-    wall (g_is_wall) x_g is the particle's position again, v_g is unused and the
-    wall velocity at a point p is w_g x p (a drum turning about the z axis through
-    the origin). Anchors are kept in the frame of (x_g, q_anchor): the grid holder's
-    for pairs, the particle's for walls.
-    slot_geometry (MAX, GEOMETRY) / slot_spring (MAX, 3) hold the old slots on
-    entry (old_count rows) and the new ones on exit (count rows).
+    body_n = (x_n, v_n, w_n, radius_n), body_g = (x_g, v_g, w_g, radius_g): position, velocity,
+    world angular velocity (3,) and radius of n and g; for a wall (g_is_wall) x_g is the
+    particle's position again, v_g is unused and the wall velocity at a point p is w_g x p (a
+    drum turning about the z axis through the origin). Anchors are kept in the frame of
+    (x_g, q_anchor): the grid holder's for pairs, the particle's for walls.
+    slots = (old_count, slot_geometry (MAX, GEOMETRY), slot_spring (MAX, 3)): the old slots on
+    entry (old_count rows) and the new ones on exit (count rows); old = (old_anchor, old_spring
+    (MAX, 3), used (MAX,)) scratch for the old slots; pair = (match_distance (m), r_star (m),
+    m_star (kg), spin_inertia (kg m^2)).
     out (3, 3): the force on n, the torque on n and the torque on g are added to its rows.
     Returns the largest overlap of the new contacts.
 
-    At most 30 arguments: CPython passes a call with more as a tuple (CALL_FUNCTION_EX),
-    which numba cannot inline ("Calling a closure with *args"); inlined, this saves a
-    call of ~20 arrays per contact.
+    Inlined (a call of its ~20 arrays per contact would cost about as much as the law); numba
+    inlines only calls of at most 30 arguments (CPython passes more as a tuple,
+    CALL_FUNCTION_EX, "Calling a closure with *args").
     """
+    c_delta, c_normal, c_point, c_force, c_torque = found
+    x_n, v_n, w_n, radius_n = body_n
+    x_g, v_g, w_g, radius_g = body_g
+    old_count, slot_geometry, slot_spring = slots
+    old_anchor, old_spring, used = old
+    match_distance, r_star, m_star, spin_inertia = pair
     # copy the old slots aside: the new ones overwrite them
     for s in range(old_count):
         used[s] = False
@@ -113,7 +117,7 @@ def respond(count, c_delta, c_normal, c_point, c_force, c_torque,
         e0, e1, e2 = scale * c_force[c, 0], scale * c_force[c, 1], scale * c_force[c, 2]
         q0, q1, q2 = scale * c_torque[c, 0], scale * c_torque[c, 1], scale * c_torque[c, 2]
         f0, f1, f2, s0, s1, s2, sliding = laws.tangential_force(
-            elastic, delta, s0, s1, s2, vr0, vr1, vr2, n0, n1, n2, dt, material[POISSON], m_star,
+            elastic, delta, (s0, s1, s2), (vr0, vr1, vr2), (n0, n1, n2), dt, material[POISSON], m_star,
             material[FRICTION], material[DAMP_T])
         out[0, 0] += e0 + f0
         out[0, 1] += e1 + f1

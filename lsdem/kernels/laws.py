@@ -43,20 +43,23 @@ def normal_force(delta, v_n, e_star, r_star, m_star, damping_normal):
 
 
 @inline_kernel
-def tangential_force(elastic_normal, delta, s0, s1, s2, v0, v1, v2, n0, n1, n2, dt, poisson_ratio,
-                     m_star, friction, damping_tangential):
+def tangential_force(elastic_normal, delta, spring, velocity, normal, dt, poisson_ratio, m_star, friction,
+                     damping_tangential):
     """Table 1 tangential force with its spring history.
 
     elastic_normal : F_n^e (N); delta : overlap (m);
-    (s0, s1, s2) : tangential spring (displacement, m) from the last step;
-    (v0, v1, v2) : relative velocity of the node-holder at the contact (m/s);
-    (n0, n1, n2) : unit normal.
+    spring = (s0, s1, s2) : tangential spring (displacement, m) from the last step;
+    velocity = (v0, v1, v2) : relative velocity of the node-holder at the contact (m/s);
+    normal = (n0, n1, n2) : unit normal.
     Returns (f0, f1, f2, s0', s1', s2', sliding): the force on the node-holder
     and the updated spring. The old spring is first turned onto the current
     tangent plane keeping its length, then grows by v_t dt; beyond
     delta_t,max = mu_s (2 - nu) / (2 (1 - nu)) delta the contact slides with
     |F_t| = mu_s F_n^e and the spring is held at delta_t,max.
     """
+    s0, s1, s2 = spring
+    v0, v1, v2 = velocity
+    n0, n1, n2 = normal
     # tangential relative velocity
     vn = v0 * n0 + v1 * n1 + v2 * n2
     t0 = v0 - vn * n0

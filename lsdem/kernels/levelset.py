@@ -126,8 +126,10 @@ def _catmull_rom(t):
 
 
 @inline_kernel
-def _cubic_line(values, row, wz0, wz1, wz2, wz3, dz0, dz1, dz2, dz3):
-    """Four consecutive values from ``row``: their Catmull-Rom value and z-derivative."""
+def _cubic_line(values, row, wz):
+    """Four consecutive values from ``row``: their Catmull-Rom value and z-derivative (wz: the
+    weights and derivative weights of ``_catmull_rom``)."""
+    wz0, wz1, wz2, wz3, dz0, dz1, dz2, dz3 = wz
     v0 = values[row]
     v1 = values[row + 1]
     v2 = values[row + 2]
@@ -136,12 +138,14 @@ def _cubic_line(values, row, wz0, wz1, wz2, wz3, dz0, dz1, dz2, dz3):
 
 
 @inline_kernel
-def _cubic_plane(values, row, nz, wy0, wy1, wy2, wy3, dy0, dy1, dy2, dy3, wz0, wz1, wz2, wz3, dz0, dz1, dz2, dz3):
-    """Four lines of four values (a plane of constant x): (value, y-derivative, z-derivative)."""
-    p0, q0 = _cubic_line(values, row, wz0, wz1, wz2, wz3, dz0, dz1, dz2, dz3)
-    p1, q1 = _cubic_line(values, row + nz, wz0, wz1, wz2, wz3, dz0, dz1, dz2, dz3)
-    p2, q2 = _cubic_line(values, row + 2 * nz, wz0, wz1, wz2, wz3, dz0, dz1, dz2, dz3)
-    p3, q3 = _cubic_line(values, row + 3 * nz, wz0, wz1, wz2, wz3, dz0, dz1, dz2, dz3)
+def _cubic_plane(values, row, nz, wy, wz):
+    """Four lines of four values (a plane of constant x): (value, y-derivative, z-derivative);
+    wy, wz: ``_catmull_rom``'s weights along y and z."""
+    wy0, wy1, wy2, wy3, dy0, dy1, dy2, dy3 = wy
+    p0, q0 = _cubic_line(values, row, wz)
+    p1, q1 = _cubic_line(values, row + nz, wz)
+    p2, q2 = _cubic_line(values, row + 2 * nz, wz)
+    p3, q3 = _cubic_line(values, row + 3 * nz, wz)
     return (wy0 * p0 + wy1 * p1 + wy2 * p2 + wy3 * p3, dy0 * p0 + dy1 * p1 + dy2 * p2 + dy3 * p3,
             wy0 * q0 + wy1 * q1 + wy2 * q2 + wy3 * q3)
 
@@ -167,18 +171,12 @@ def sample_cubic(values, offset, nx, ny, nz, ox, oy, oz, spacing, x, y, z):
         # the 4 x 4 x 4 points all inside the grid (any point near a body's surface): unrolled,
         # with no clamping and no tuple indexing (~4 x faster than the general loop below)
         wx0, wx1, wx2, wx3, dx0, dx1, dx2, dx3 = wx
-        wy0, wy1, wy2, wy3, dy0, dy1, dy2, dy3 = wy
-        wz0, wz1, wz2, wz3, dz0, dz1, dz2, dz3 = wz
         plane = ny * nz
         row = offset + ((i - 1) * ny + j - 1) * nz + k - 1
-        p0, y0, z0 = _cubic_plane(values, row, nz, wy0, wy1, wy2, wy3, dy0, dy1, dy2, dy3,
-                                  wz0, wz1, wz2, wz3, dz0, dz1, dz2, dz3)
-        p1, y1, z1 = _cubic_plane(values, row + plane, nz, wy0, wy1, wy2, wy3, dy0, dy1, dy2, dy3,
-                                  wz0, wz1, wz2, wz3, dz0, dz1, dz2, dz3)
-        p2, y2, z2 = _cubic_plane(values, row + 2 * plane, nz, wy0, wy1, wy2, wy3, dy0, dy1, dy2, dy3,
-                                  wz0, wz1, wz2, wz3, dz0, dz1, dz2, dz3)
-        p3, y3, z3 = _cubic_plane(values, row + 3 * plane, nz, wy0, wy1, wy2, wy3, dy0, dy1, dy2, dy3,
-                                  wz0, wz1, wz2, wz3, dz0, dz1, dz2, dz3)
+        p0, y0, z0 = _cubic_plane(values, row, nz, wy, wz)
+        p1, y1, z1 = _cubic_plane(values, row + plane, nz, wy, wz)
+        p2, y2, z2 = _cubic_plane(values, row + 2 * plane, nz, wy, wz)
+        p3, y3, z3 = _cubic_plane(values, row + 3 * plane, nz, wy, wz)
         return (True, wx0 * p0 + wx1 * p1 + wx2 * p2 + wx3 * p3,
                 (dx0 * p0 + dx1 * p1 + dx2 * p2 + dx3 * p3) / spacing,
                 (wx0 * y0 + wx1 * y1 + wx2 * y2 + wx3 * y3) / spacing,

@@ -73,6 +73,7 @@ import numpy as np
 
 from . import laws, levelset, quaternion
 from ._jit import allocating_kernel, inline_kernel, kernel
+from .bundles import NodeSet
 
 MAX_PATCHES = 4
 LINK_SPACINGS = 1.5
@@ -256,24 +257,28 @@ def _window_offset(a, c, label, depth, points, reach, top, r0, r1, r2):
 
 
 @kernel
-def fitted_contacts(m, count, label, node_index, depth, gradients, points, band, spacing, x_n, e_star, r_star,
-                    sensitivity, work, holder, out_delta, out_normal, out_point, out_force, out_torque):
-    """One contact per patch whose fitted overlap is positive (the law of the module docstring).
+def fitted_contacts(m, count, band, spacing, x_n, e_star, r_star, work):
+    """One contact per patch whose fitted overlap is positive (the law of the module docstring),
+    written into work's contact_* rows (work: bundles.Work).
 
-    m recorded nodes (phi = depth[a] < band) in ``count`` patches (label[a]); gradients (m, 6):
-    world grad(phi) of the partner at each node (0:3: the force directions, d d_a / dx = -grad phi_a)
-    and the node's contact direction (3:6: minus the node holder's world normal, a wall's normal;
-    they set the tangent plane);
-    points (m, 3) world node positions; spacing (m) the
-    node spacing h; sensitivity (>= m,) scratch for d delta / d d_a; work (>= FIT_WORK,) float and
-    holder (>= FIT_MIN_NODES,) int scratch (no allocation per call). Returns the number of
-    contacts written.
+    m recorded nodes in work's hit rows (phi = hit_depth[a] < band) in ``count`` patches
+    (label[a]); hit_gradient (m, 6): world grad(phi) of the partner at each node (0:3: the force
+    directions, d d_a / dx = -grad phi_a) and the node's contact direction (3:6: minus the node
+    holder's world normal, a wall's normal; they set the tangent plane); hit_point (m, 3) world
+    node positions; spacing (m) the node spacing h. Scratch (no allocation per call): fit
+    (FIT_WORK + m,) the fit's work space, then d delta / d d_a; patch (>= FIT_MIN_NODES,) int.
+    Returns the number of contacts written.
     """
+    label, depth, gradients, points = work.label, work.hit_depth, work.hit_gradient, work.hit_point
+    sensitivity = work.fit[FIT_WORK:]
+    holder = work.patch
+    out_delta, out_normal, out_point = work.contact_delta, work.contact_normal, work.contact_point
+    out_force, out_torque = work.contact_force, work.contact_torque
     hertz = 4.0 / 3.0 * e_star * np.sqrt(r_star)
     between_nodes = spacing * spacing / (2.0 * r_star)  # the most the surface dips between nodes h apart
-    gram = work[:16].reshape((4, 4))
-    system = work[16:36].reshape((4, 5))
-    heaviest = work[36:36 + FIT_MIN_NODES]
+    gram = work.fit[:16].reshape((4, 4))
+    system = work.fit[16:36].reshape((4, 5))
+    heaviest = work.fit[36:36 + FIT_MIN_NODES]
     kept = 0
     for c in range(count):
         deepest = -1
@@ -481,22 +486,24 @@ def fitted_contacts(m, count, label, node_index, depth, gradients, points, band,
 
 
 @kernel
-def record_hit(m, k, phi, g0, g1, g2, a0, a1, a2, p0, p1, p2, scratch_index, scratch_depth, scratch_normal,
-               scratch_point):
-    """Store node k (phi < band, world gradient g of the partner's phi, the node's contact
-    direction a (minus the node holder's world normal; a wall's normal), world position p)
-    in scratch row m."""
-    scratch_index[m] = k
-    scratch_depth[m] = phi
-    scratch_normal[m, 0] = g0
-    scratch_normal[m, 1] = g1
-    scratch_normal[m, 2] = g2
-    scratch_normal[m, 3] = a0
-    scratch_normal[m, 4] = a1
-    scratch_normal[m, 5] = a2
-    scratch_point[m, 0] = p0
-    scratch_point[m, 1] = p1
-    scratch_point[m, 2] = p2
+def record_hit(m, k, phi, gradient, direction, point, work):
+    """Store node k (phi < band, world gradient (3-tuple) of the partner's phi, the node's
+    contact direction (3-tuple: minus the node holder's world normal; a wall's normal), world
+    position (3-tuple)) in row m of work's hits (bundles.Work)."""
+    g0, g1, g2 = gradient
+    a0, a1, a2 = direction
+    p0, p1, p2 = point
+    work.hit_index[m] = k
+    work.hit_depth[m] = phi
+    work.hit_gradient[m, 0] = g0
+    work.hit_gradient[m, 1] = g1
+    work.hit_gradient[m, 2] = g2
+    work.hit_gradient[m, 3] = a0
+    work.hit_gradient[m, 4] = a1
+    work.hit_gradient[m, 5] = a2
+    work.hit_point[m, 0] = p0
+    work.hit_point[m, 1] = p1
+    work.hit_point[m, 2] = p2
 
 
 @inline_kernel
@@ -520,11 +527,11 @@ def relative_transform(x_n, q_n, x_g, q_g):
 
 
 @inline_kernel
-def _node_hit(k, m, overflow, nodes, node_normals, transform, rn, rg, x_n, grid_is_sphere, sphere_radius,
-              grid_values, grid_offset, nx, ny, nz, origin, spacing, bound2, band,
-              scratch_index, scratch_depth, scratch_normal, scratch_point):
-    """Test node k of the node holder; if phi < band there, store it in scratch row m.
-    bound2 is (bounding radius + band)^2 of the grid holder. Returns the new (m, overflow)."""
+def _node_hit(k, m, overflow, nodes, node_normals, frames, x_n, grid, bound2, band, work):
+    """Test node k of the node holder against the grid holder (bundles.Grid); if phi < band
+    there, store it in row m of work's hits. frames: ``relative_transform``'s; bound2 is
+    (bounding radius + band)^2 of the grid holder. Returns the new (m, overflow)."""
+    transform, rn, rg = frames
     m00, m01, m02, m10, m11, m12, m20, m21, m22, t0, t1, t2 = transform
     v0 = nodes[k, 0]
     v1 = nodes[k, 1]
@@ -535,22 +542,23 @@ def _node_hit(k, m, overflow, nodes, node_normals, transform, rn, rg, x_n, grid_
     r2 = b0 * b0 + b1 * b1 + b2 * b2
     if r2 >= bound2:
         return m, overflow  # outside the grid holder's bounding sphere
-    if grid_is_sphere:
+    if grid.is_sphere:
         r = np.sqrt(r2)
-        phi = r - sphere_radius
+        phi = r - grid.sphere_radius
         if phi >= band or r == 0.0:
             return m, overflow
         h0, h1, h2 = b0 / r, b1 / r, b2 / r
     else:
-        ok, phi = levelset.sample_phi(grid_values, grid_offset, nx, ny, nz,
-                                      origin[0], origin[1], origin[2], spacing, b0, b1, b2)
+        origin = grid.origin
+        ok, phi = levelset.sample_phi(grid.values, grid.offset, grid.nx, grid.ny, grid.nz,
+                                      origin[0], origin[1], origin[2], grid.spacing, b0, b1, b2)
         if not ok or phi >= band:
             return m, overflow
         # the node's depth and force direction from the tricubic phi (smooth, no interpolation
         # bias); trilinear phi only chose it, and the window stays WINDOW band clear of that choice
-        ok, phi, h0, h1, h2 = levelset.sample_cubic(grid_values, grid_offset, nx, ny, nz,
-                                                    origin[0], origin[1], origin[2], spacing, b0, b1, b2)
-    if m == scratch_index.shape[0]:
+        ok, phi, h0, h1, h2 = levelset.sample_cubic(grid.values, grid.offset, grid.nx, grid.ny, grid.nz,
+                                                    origin[0], origin[1], origin[2], grid.spacing, b0, b1, b2)
+    if m == work.hit_index.shape[0]:
         return m, overflow + 1
     # to the world: the gradient by R_g (|grad phi| ~ 1, unnormalised); the node and minus its
     # normal (the contact direction at the apex) by R_n
@@ -564,8 +572,7 @@ def _node_hit(k, m, overflow, nodes, node_normals, transform, rn, rg, x_n, grid_
     p0 = x_n[0] + rn[0] * v0 + rn[1] * v1 + rn[2] * v2
     p1 = x_n[1] + rn[3] * v0 + rn[4] * v1 + rn[5] * v2
     p2 = x_n[2] + rn[6] * v0 + rn[7] * v1 + rn[8] * v2
-    record_hit(m, k, phi, g0, g1, g2, a0, a1, a2, p0, p1, p2, scratch_index, scratch_depth, scratch_normal,
-               scratch_point)
+    record_hit(m, k, phi, (g0, g1, g2), (a0, a1, a2), (p0, p1, p2), work)
     return m + 1, overflow
 
 
@@ -600,55 +607,44 @@ def _facing(bb, bin_axis, bin_angle, cone):
 
 
 @kernel
-def levelset_pair_binned(nodes, node_normals, bin_lo, bin_hi, bin_axis, bin_angle, bin_nodes, link, x_n, q_n,
-                         e_star, r_star, grid_is_sphere, sphere_radius, grid_values, grid_offset, nx, ny, nz, origin,
-                         spacing, bound_g, x_g, q_g, scratch_index, scratch_depth, scratch_normal, scratch_point,
-                         scratch_parent, scratch_label, scratch_patch, deepest, scratch_fit, out_delta, out_normal,
-                         out_point, out_force, out_torque):
-    """``levelset_pair`` over the node holder's direction bins bin_lo .. bin_hi-1
-    (``lsdem.templates.direction_bins``): bins facing away from the grid holder
+def levelset_pair_binned(node_set, x_n, q_n, e_star, r_star, grid, x_g, q_g, work):
+    """``levelset_pair`` over the node holder's direction bins (bundles.NodeSet: bin_lo ..
+    bin_hi - 1, ``lsdem.templates.direction_bins``): bins facing away from the grid holder
     are skipped whole, most of the nodes of a pair at contact distance.
     """
     # One transform per pair, node holder's body frame -> grid holder's body frame;
     # world positions and normals are computed for penetrating nodes only.
-    transform, rn, rg = relative_transform(x_n, q_n, x_g, q_g)
+    frames = relative_transform(x_n, q_n, x_g, q_g)
+    transform, rn, rg = frames
     # Direction cull, in the node holder's frame: the grid holder's bounding sphere
     # (centre c, radius rho) is seen from the centroid within a cone of half-angle
     # beta = asin(rho / |c|); a node p can lie in it only if angle(p, c) <= beta, so
     # a bin whose nodes are within alpha of its axis u is skipped when
     # angle(u, c) > alpha + beta.
-    band = pair_band(link, r_star, grid_is_sphere, spacing)
-    bound2 = (bound_g + band) * (bound_g + band)
-    cone = _cone(rn, x_n[0] - x_g[0], x_n[1] - x_g[1], x_n[2] - x_g[2], bound_g + band)
+    band = pair_band(node_set.link, r_star, grid.is_sphere, grid.spacing)
+    bound2 = (grid.bound + band) * (grid.bound + band)
+    cone = _cone(rn, x_n[0] - x_g[0], x_n[1] - x_g[1], x_n[2] - x_g[2], grid.bound + band)
     m = 0
     overflow = 0
-    for bb in range(bin_lo, bin_hi):
-        if not _facing(bb, bin_axis, bin_angle, cone):
+    for bb in range(node_set.bin_lo, node_set.bin_hi):
+        if not _facing(bb, node_set.bin_axis, node_set.bin_angle, cone):
             continue
-        for k in range(bin_nodes[bb], bin_nodes[bb + 1]):
-            m, overflow = _node_hit(k, m, overflow, nodes, node_normals, transform, rn, rg, x_n, grid_is_sphere,
-                                    sphere_radius, grid_values, grid_offset, nx, ny, nz, origin, spacing, bound2,
-                                    band, scratch_index, scratch_depth, scratch_normal, scratch_point)
-    return contacts_of_hits(m, overflow, nodes, link, x_n, e_star, r_star, band, scratch_index, scratch_depth,
-                            scratch_normal, scratch_point, scratch_parent, scratch_label, scratch_patch, deepest,
-                            scratch_fit, out_delta, out_normal, out_point, out_force, out_torque)
+        for k in range(node_set.bin_nodes[bb], node_set.bin_nodes[bb + 1]):
+            m, overflow = _node_hit(k, m, overflow, node_set.nodes, node_set.normals, frames, x_n, grid, bound2,
+                                    band, work)
+    return contacts_of_hits(m, overflow, node_set.link, x_n, e_star, r_star, band, work)
 
 
 @kernel
-def contacts_of_hits(m, overflow, nodes, link, x_n, e_star, r_star, band, scratch_index, scratch_depth,
-                     scratch_normal, scratch_point, scratch_parent, scratch_label, scratch_patch, deepest, scratch_fit,
-                     out_delta, out_normal, out_point, out_force, out_torque):
-    """Patches and contacts of the m nodes within the band in the scratch rows (pairs and walls);
-    Returns (count, overflow)."""
+def contacts_of_hits(m, overflow, link, x_n, e_star, r_star, band, work):
+    """Patches and contacts of the m nodes within the band in work's hit rows (bundles.Work;
+    pairs and walls), the contacts in its contact_* rows. Returns (count, overflow)."""
     if m == 0:
         return 0, overflow
-    count = group_patches(m, scratch_point, scratch_depth, link, scratch_parent, scratch_label, scratch_patch,
-                          deepest)
-    # scratch_patch is free once the patches are grouped (their deepest nodes are in ``deepest``)
-    count = fitted_contacts(m, count, scratch_label, scratch_index, scratch_depth, scratch_normal, scratch_point,
-                            band, link / LINK_SPACINGS, x_n, e_star, r_star, scratch_fit[FIT_WORK:],
-                            scratch_fit[:FIT_WORK], scratch_patch, out_delta, out_normal, out_point, out_force,
-                            out_torque)
+    count = group_patches(m, work.hit_point, work.hit_depth, link, work.parent, work.label, work.patch,
+                          work.deepest)
+    # work.patch is free once the patches are grouped (their deepest nodes are in work.deepest)
+    count = fitted_contacts(m, count, band, link / LINK_SPACINGS, x_n, e_star, r_star, work)
     return count, overflow
 
 
@@ -685,10 +681,9 @@ more than CACHE_NODES."""
 
 
 @kernel
-def select_nodes(transform, rn, e0, e1, e2, bin_lo, bin_hi, bin_axis, bin_angle, bin_nodes, bin_centre, bin_radius,
-                 nodes, margin, band, grid_is_sphere, sphere_radius, lipschitz, grid_values, grid_offset, nx, ny, nz,
-                 origin, spacing, bound_g, candidates):
-    """The node holder's nodes (indices from its first node, into ``candidates``) that may be
+def select_nodes(transform, rn, offset, node_set, margin, band, grid, candidates):
+    """The node holder's nodes (bundles.NodeSet; indices from its first node, into
+    ``candidates``) that may be
     inside the grid holder at this relative pose or at any pose that moves no node by more
     than ``margin`` (m) in the grid holder's frame, in the order the full test visits them.
     Returns their count, or -1 when more than len(candidates) or one past CACHE_INDEX_LIMIT.
@@ -700,27 +695,26 @@ def select_nodes(transform, rn, e0, e1, e2, bin_lo, bin_hi, bin_axis, bin_angle,
     - c farther than rho + margin outside that sphere or outside the grid's box;
     - phi(c) > L (rho + margin).
     The nodes of the remaining bins are kept unless, in the same way, they are farther than
-    the margin outside the bounding sphere or the grid, or phi > L margin.
+    the margin outside the bounding sphere or the grid, or phi > L margin. offset: the
+    3-tuple x_n - x_g (m); transform, rn: ``relative_transform``'s; grid: bundles.Grid.
     """
-    m00, m01, m02, m10, m11, m12, m20, m21, m22, t0, t1, t2 = transform
+    e0, e1, e2 = offset
     slack = 1.0 + 1e-9  # round-off: the cull must never drop a node the full test would keep
-    cone = _cone(rn, e0, e1, e2, bound_g + band + margin)
-    hi0 = origin[0] + spacing * (nx - 1)
-    hi1 = origin[1] + spacing * (ny - 1)
-    hi2 = origin[2] + spacing * (nz - 1)
-    first = bin_nodes[bin_lo]
+    cone = _cone(rn, e0, e1, e2, grid.bound + band + margin)
+    origin, spacing = grid.origin, grid.spacing
+    hi = (origin[0] + spacing * (grid.nx - 1), origin[1] + spacing * (grid.ny - 1), origin[2] + spacing * (grid.nz - 1))
+    nodes, bin_nodes, bin_centre, bin_radius = (node_set.nodes, node_set.bin_nodes, node_set.bin_centre,
+                                                node_set.bin_radius)
+    first = bin_nodes[node_set.bin_lo]
     count = 0
-    for bb in range(bin_lo, bin_hi):
-        if not _facing(bb, bin_axis, bin_angle, cone):
+    for bb in range(node_set.bin_lo, node_set.bin_hi):
+        if not _facing(bb, node_set.bin_axis, node_set.bin_angle, cone):
             continue
         if not _may_reach(bin_centre[bb, 0], bin_centre[bb, 1], bin_centre[bb, 2], (bin_radius[bb] + margin) * slack,
-                          band, transform, grid_is_sphere, sphere_radius, lipschitz, grid_values, grid_offset, nx, ny,
-                          nz, origin, spacing, hi0, hi1, hi2, bound_g):
+                          band, transform, grid, hi):
             continue
         for k in range(bin_nodes[bb], bin_nodes[bb + 1]):
-            if not _may_reach(nodes[k, 0], nodes[k, 1], nodes[k, 2], margin * slack, band, transform,
-                              grid_is_sphere, sphere_radius, lipschitz, grid_values, grid_offset, nx, ny, nz, origin,
-                              spacing, hi0, hi1, hi2, bound_g):
+            if not _may_reach(nodes[k, 0], nodes[k, 1], nodes[k, 2], margin * slack, band, transform, grid, hi):
                 continue
             if count == candidates.shape[0] or k - first > CACHE_INDEX_LIMIT:
                 return -1
@@ -730,11 +724,12 @@ def select_nodes(transform, rn, e0, e1, e2, bin_lo, bin_hi, bin_axis, bin_angle,
 
 
 @inline_kernel
-def _may_reach(v0, v1, v2, reach, band, transform, grid_is_sphere, sphere_radius, lipschitz, grid_values,
-               grid_offset, nx, ny, nz, origin, spacing, hi0, hi1, hi2, bound_g):
+def _may_reach(v0, v1, v2, reach, band, transform, grid, hi):
     """Whether a point within ``reach`` of node-frame point v (after the transform to the grid
-    holder's frame) can come within ``band`` of the grid holder's bounding sphere and surface,
-    inside its grid box."""
+    holder's frame) can come within ``band`` of the grid holder's (bundles.Grid) bounding sphere
+    and surface, inside its grid box (whose far corner is the 3-tuple hi)."""
+    hi0, hi1, hi2 = hi
+    origin, spacing, bound_g = grid.origin, grid.spacing, grid.bound
     m00, m01, m02, m10, m11, m12, m20, m21, m22, t0, t1, t2 = transform
     b0 = m00 * v0 + m01 * v1 + m02 * v2 + t0
     b1 = m10 * v0 + m11 * v1 + m12 * v2 + t1
@@ -742,12 +737,12 @@ def _may_reach(v0, v1, v2, reach, band, transform, grid_is_sphere, sphere_radius
     r = np.sqrt(b0 * b0 + b1 * b1 + b2 * b2)
     if r - bound_g > reach + band:
         return False
-    if grid_is_sphere:
-        return r - sphere_radius <= reach + band
-    ok, phi = levelset.sample_phi(grid_values, grid_offset, nx, ny, nz, origin[0], origin[1], origin[2], spacing,
-                                  b0, b1, b2)
+    if grid.is_sphere:
+        return r - grid.sphere_radius <= reach + band
+    ok, phi = levelset.sample_phi(grid.values, grid.offset, grid.nx, grid.ny, grid.nz, origin[0], origin[1], origin[2],
+                                  spacing, b0, b1, b2)
     if ok:
-        return phi <= lipschitz * reach + band
+        return phi <= grid.lipschitz * reach + band
     d0 = max(0.0, origin[0] - b0, b0 - hi0)
     d1 = max(0.0, origin[1] - b1, b1 - hi1)
     d2 = max(0.0, origin[2] - b2, b2 - hi2)
@@ -755,82 +750,63 @@ def _may_reach(v0, v1, v2, reach, band, transform, grid_is_sphere, sphere_radius
 
 
 @kernel
-def levelset_pair_cached(nodes, node_normals, bin_lo, bin_hi, bin_axis, bin_angle, bin_nodes, bin_centre, bin_radius,
-                         link, x_n, q_n, bound_n, margin, e_star, r_star, grid_is_sphere, sphere_radius, lipschitz,
-                         grid_values, grid_offset, nx, ny, nz, origin, spacing, bound_g, x_g, q_g,
-                         cache_pose, cache_nodes, cache_count, scratch_index, scratch_depth, scratch_normal,
-                         scratch_point, scratch_parent, scratch_label, scratch_patch, deepest, scratch_fit, out_delta,
-                         out_normal, out_point, out_force, out_torque):
+def levelset_pair_cached(node_set, x_n, q_n, bound_n, margin, e_star, r_star, grid, x_g, q_g, cache, work):
     """``levelset_pair_binned`` with a per-pair cache of the nodes worth testing.
 
-    cache_pose (12,) is the relative transform (M row-major, t; see ``relative_transform``)
-    at which cache_nodes (CACHE_NODES,) int16 and cache_count (1,) were chosen by
+    cache (bundles.NodeCache): pose (12,) is the relative transform (M row-major, t; see
+    ``relative_transform``) at which nodes (CACHE_NODES,) int16 and count (1,) were chosen by
     ``select_nodes`` (NaN: none yet). While no node of the node holder (all within
     bound_n, m, of its centroid) has moved by more than ``margin`` (m) in the grid
     holder's frame since then, |dM| bound_n + |dt| <= margin with |dM| the Frobenius norm,
     the cached nodes are the only ones that can penetrate, so the result is bit for bit
     that of ``levelset_pair_binned``; otherwise the cache is chosen again.
     """
-    transform, rn, rg = relative_transform(x_n, q_n, x_g, q_g)
+    frames = relative_transform(x_n, q_n, x_g, q_g)
+    transform, rn, rg = frames
     e0, e1, e2 = x_n[0] - x_g[0], x_n[1] - x_g[1], x_n[2] - x_g[2]
-    band = pair_band(link, r_star, grid_is_sphere, spacing)
-    if cache_is_stale(transform, cache_pose, bound_n, margin):
-        cache_count[0] = select_nodes(transform, rn, e0, e1, e2, bin_lo, bin_hi, bin_axis, bin_angle, bin_nodes,
-                                      bin_centre, bin_radius, nodes, margin, band, grid_is_sphere, sphere_radius,
-                                      lipschitz, grid_values, grid_offset, nx, ny, nz, origin, spacing, bound_g,
-                                      cache_nodes)
+    band = pair_band(node_set.link, r_star, grid.is_sphere, grid.spacing)
+    if cache_is_stale(transform, cache.pose, bound_n, margin):
+        cache.count[0] = select_nodes(transform, rn, (e0, e1, e2), node_set, margin, band, grid, cache.nodes)
         for e in range(12):
-            cache_pose[e] = transform[e]
+            cache.pose[e] = transform[e]
     m = 0
     overflow = 0
-    bound2 = (bound_g + band) * (bound_g + band)
-    if cache_count[0] < 0:  # too many candidates to cache: the per-step direction cull
-        cone = _cone(rn, e0, e1, e2, bound_g + band)
-        for bb in range(bin_lo, bin_hi):
-            if _facing(bb, bin_axis, bin_angle, cone):
+    bound2 = (grid.bound + band) * (grid.bound + band)
+    nodes, normals, bin_nodes = node_set.nodes, node_set.normals, node_set.bin_nodes
+    if cache.count[0] < 0:  # too many candidates to cache: the per-step direction cull
+        cone = _cone(rn, e0, e1, e2, grid.bound + band)
+        for bb in range(node_set.bin_lo, node_set.bin_hi):
+            if _facing(bb, node_set.bin_axis, node_set.bin_angle, cone):
                 for k in range(bin_nodes[bb], bin_nodes[bb + 1]):
-                    m, overflow = _node_hit(k, m, overflow, nodes, node_normals, transform, rn, rg, x_n, grid_is_sphere,
-                                            sphere_radius, grid_values, grid_offset, nx, ny, nz, origin, spacing,
-                                            bound2, band, scratch_index, scratch_depth, scratch_normal,
-                                            scratch_point)
+                    m, overflow = _node_hit(k, m, overflow, nodes, normals, frames, x_n, grid, bound2, band, work)
     else:
-        first = bin_nodes[bin_lo]
-        for a in range(cache_count[0]):
-            m, overflow = _node_hit(first + cache_nodes[a], m, overflow, nodes, node_normals, transform, rn, rg, x_n,
-                                    grid_is_sphere, sphere_radius, grid_values, grid_offset, nx, ny, nz, origin,
-                                    spacing, bound2, band, scratch_index, scratch_depth, scratch_normal, scratch_point)
+        first = bin_nodes[node_set.bin_lo]
+        for a in range(cache.count[0]):
+            m, overflow = _node_hit(first + cache.nodes[a], m, overflow, nodes, normals, frames, x_n, grid, bound2,
+                                    band, work)
     if m == 0:  # most pairs in reach: no call (see step's module notes on what a call costs)
         return 0, overflow
-    return contacts_of_hits(m, overflow, nodes, link, x_n, e_star, r_star, band, scratch_index, scratch_depth,
-                            scratch_normal, scratch_point, scratch_parent, scratch_label, scratch_patch, deepest,
-                            scratch_fit, out_delta, out_normal, out_point, out_force, out_torque)
+    return contacts_of_hits(m, overflow, node_set.link, x_n, e_star, r_star, band, work)
 
 
 @allocating_kernel
-def levelset_pair(nodes, node_normals, node_start, node_stop, link, x_n, q_n, e_star, r_star,
-                  grid_is_sphere, sphere_radius, grid_values, grid_offset, nx, ny, nz, origin, spacing,
-                  bound_g, x_g, q_g, scratch_index, scratch_depth, scratch_normal, scratch_point,
-                  scratch_parent, scratch_label, scratch_patch, deepest, scratch_fit, out_delta, out_normal, out_point,
-                  out_force, out_torque):
-    """Contacts between a node holder (nodes, pose x_n, q_n) and a grid holder (pose x_g, q_g).
+def levelset_pair(nodes, node_normals, node_range, link, x_n, q_n, e_star, r_star, grid, x_g, q_g, work):
+    """Contacts between a node holder (nodes node_range = (start, stop) of nodes and
+    node_normals, pose x_n, q_n) and a grid holder (bundles.Grid, pose x_g, q_g).
 
-    The grid holder is an exact sphere (grid_is_sphere, sphere_radius) or a
-    template grid. Outputs per contact c < returned count: out_delta[c] the
-    equivalent overlap (m), out_normal[c] (3,) world unit normal out of the
-    grid holder, out_point[c] (3,) world contact point, out_force[c] (3,) the
-    elastic force on the node holder (N) and out_torque[c] (3,) its torque
-    about x_n (N m). Scratch arrays have room for len(scratch_index)
-    penetrating nodes; extra ones are ignored (and counted in the return).
-    Returns (count, overflow).
+    The grid holder is an exact sphere (grid.is_sphere, grid.sphere_radius) or a
+    template grid. Outputs, in work (bundles.Work), per contact c < returned count:
+    contact_delta[c] the equivalent overlap (m), contact_normal[c] (3,) world unit normal
+    out of the grid holder, contact_point[c] (3,) world contact point, contact_force[c] (3,)
+    the elastic force on the node holder (N) and contact_torque[c] (3,) its torque about x_n
+    (N m). work's hit rows have room for len(work.hit_index) penetrating nodes; extra ones
+    are ignored (and counted in the return). Returns (count, overflow).
     """
     axis = np.zeros((1, 3))
     angle = np.array([[np.pi, -1.0, 0.0]])  # one bin of every node, never culled
-    bin_nodes = np.array([node_start, node_stop], dtype=np.int64)
-    return levelset_pair_binned(nodes, node_normals, 0, 1, axis, angle, bin_nodes, link, x_n, q_n, e_star, r_star,
-                                grid_is_sphere, sphere_radius, grid_values, grid_offset, nx, ny, nz, origin, spacing,
-                                bound_g, x_g, q_g, scratch_index, scratch_depth, scratch_normal, scratch_point,
-                                scratch_parent, scratch_label, scratch_patch, deepest, scratch_fit, out_delta,
-                                out_normal, out_point, out_force, out_torque)
+    bin_nodes = np.array([node_range[0], node_range[1]], dtype=np.int64)
+    node_set = NodeSet(nodes, node_normals, 0, 1, axis, angle, bin_nodes, np.zeros((1, 3)), np.zeros(1), link)
+    return levelset_pair_binned(node_set, x_n, q_n, e_star, r_star, grid, x_g, q_g, work)
 
 
 @kernel

@@ -36,7 +36,7 @@ from numba import prange
 
 from . import cells, forces, narrowphase, quaternion, spheres, walls as wallkernels
 from ._jit import allocating_kernel, inline_kernel, kernel, parallel_kernel
-from .bundles import Lanes, PairContacts
+from .bundles import Grid, Lanes, NodeCache, NodeSet, PairContacts, Work
 from .contacts import HOLDER, matching_rows, remap_bin_cache, remap_slots
 
 MAX_PATCHES = narrowphase.MAX_PATCHES
@@ -74,22 +74,42 @@ def _pair_contact(k, tid, world, bodies, particles, shapes, contacts, scratch):
     tn = template[n]
     tg = template[g]
     r_star = forces.harmonic(particles.radius[n], particles.radius[g])
-    s = scratch
+    grid = Grid(t_sphere[tg], shapes.radius[tg], shapes.lipschitz[tg], shapes.grid_values, shapes.grid_offset[tg],
+                shapes.grid_dims[tg, 0], shapes.grid_dims[tg, 1], shapes.grid_dims[tg, 2], shapes.grid_origin[tg],
+                shapes.grid_spacing[tg], bound[g])
+    cache = NodeCache(contacts.cache_pose[k], contacts.cache_nodes[k], contacts.cache_count[k:k + 1])
     count, overflow = narrowphase.levelset_pair_cached(
-        shapes.nodes, shapes.node_normals, shapes.bins[tn], shapes.bins[tn + 1], shapes.bin_axis, shapes.bin_angle,
-        shapes.bin_nodes, shapes.bin_centre, shapes.bin_radius, shapes.link[tn], x[n], q[n], bound[n],
-        CACHE_MARGIN * particles.radius[n], world.material[forces.E_STAR], r_star,
-        t_sphere[tg], shapes.radius[tg], shapes.lipschitz[tg], shapes.grid_values, shapes.grid_offset[tg],
-        shapes.grid_dims[tg, 0], shapes.grid_dims[tg, 1], shapes.grid_dims[tg, 2], shapes.grid_origin[tg],
-        shapes.grid_spacing[tg], bound[g], x[g], q[g],
-        contacts.cache_pose[k], contacts.cache_nodes[k], contacts.cache_count[k:k + 1],
-        s.hit_index[tid], s.hit_depth[tid], s.hit_gradient[tid], s.hit_point[tid], s.parent[tid],
-        s.label[tid], s.patch[tid], s.deepest[tid], s.fit[tid], s.contact_delta[tid], s.contact_normal[tid],
-        s.contact_point[tid], s.contact_force[tid], s.contact_torque[tid])
+        _node_set(shapes, tn), x[n], q[n], bound[n], CACHE_MARGIN * particles.radius[n],
+        world.material[forces.E_STAR], r_star, grid, x[g], q[g], cache, _thread_work(scratch, tid))
     if count == 0 and contacts.count[k] == 0:  # nothing now or before: force and torques are zero already
         return 0.0, overflow
     deepest = _respond_pair(k, tid, n, g, count, r_star, world, bodies, particles, contacts, scratch)
     return deepest, overflow
+
+
+@inline_kernel
+def _node_set(shapes, t):
+    """bundles.NodeSet of template t's nodes and direction bins."""
+    return NodeSet(shapes.nodes, shapes.node_normals, shapes.bins[t], shapes.bins[t + 1], shapes.bin_axis,
+                   shapes.bin_angle, shapes.bin_nodes, shapes.bin_centre, shapes.bin_radius, shapes.link[t])
+
+
+@inline_kernel
+def _thread_work(scratch, tid):
+    """bundles.Work: thread tid's block of the contact search's scratch (views, no copies)."""
+    s = scratch
+    return Work(s.hit_index[tid], s.hit_depth[tid], s.hit_gradient[tid], s.hit_point[tid], s.parent[tid],
+                s.label[tid], s.patch[tid], s.deepest[tid], s.fit[tid], s.contact_delta[tid], s.contact_normal[tid],
+                s.contact_point[tid], s.contact_force[tid], s.contact_torque[tid])
+
+
+@inline_kernel
+def _found(scratch, tid):
+    """Thread tid's contacts of the last search: (delta, normal, point, force, torque), as
+    forces.respond takes them."""
+    s = scratch
+    return (s.contact_delta[tid], s.contact_normal[tid], s.contact_point[tid], s.contact_force[tid],
+            s.contact_torque[tid])
 
 
 @inline_kernel
@@ -106,12 +126,11 @@ def _respond_pair(k, tid, n, g, count, r_star, world, bodies, particles, contact
     m_star = forces.harmonic(mass[n], mass[g])
     spin = forces.harmonic(forces.least_moment(inertia, n), forces.least_moment(inertia, g))
     match = 0.5 * min(radius[n], radius[g])
-    deepest = forces.respond(count, s.contact_delta[tid], s.contact_normal[tid], s.contact_point[tid],
-                             s.contact_force[tid], s.contact_torque[tid],
-                             x[n], v[n], omega[n], radius[n], x[g], v[g], omega[g], radius[g], False,
-                             q[g], contacts.count[k], contacts.geometry[k], contacts.spring[k],
-                             s.old_anchor[tid], s.old_spring[tid], s.used[tid], match,
-                             r_star, m_star, spin, world.material, world.dt, acc)
+    deepest = forces.respond(count, _found(s, tid), (x[n], v[n], omega[n], radius[n]),
+                             (x[g], v[g], omega[g], radius[g]), False, q[g],
+                             (contacts.count[k], contacts.geometry[k], contacts.spring[k]),
+                             (s.old_anchor[tid], s.old_spring[tid], s.used[tid]), (match, r_star, m_star, spin),
+                             world.material, world.dt, acc)
     contacts.count[k] = count
     first_holds = n == contacts.pairs[k, 0]
     holder = 0.0 if first_holds else 1.0
@@ -170,15 +189,11 @@ def _wall_force(p, w, tid, world, bodies, particles, shapes, contacts, scratch):
     (zeroed first). Returns the overflow count."""
     tp = particles.template[p]
     radius = particles.radius
-    s = scratch
+    cache = NodeCache(contacts.cache_pose[p, w], contacts.cache_nodes[p, w], contacts.cache_count[p, w:w + 1])
     count, overflow = wallkernels.wall_contacts_cached(
-        world.walls[w], shapes.is_sphere[tp], radius[p], particles.bound[p], bodies.x[p], bodies.q[p], shapes.nodes,
-        shapes.node_normals, shapes.bins[tp], shapes.bins[tp + 1], shapes.bin_nodes, shapes.bin_centre,
-        shapes.bin_radius, shapes.link[tp], world.material[forces.E_STAR], CACHE_MARGIN * radius[p],
-        contacts.cache_pose[p, w], contacts.cache_nodes[p, w], contacts.cache_count[p, w:w + 1], s.hit_index[tid],
-        s.hit_depth[tid], s.hit_gradient[tid], s.hit_point[tid], s.parent[tid], s.label[tid], s.patch[tid],
-        s.deepest[tid], s.fit[tid], s.contact_delta[tid], s.contact_normal[tid], s.contact_point[tid],
-        s.contact_force[tid], s.contact_torque[tid])
+        world.walls[w], shapes.is_sphere[tp], radius[p], particles.bound[p], bodies.x[p], bodies.q[p],
+        _node_set(shapes, tp), world.material[forces.E_STAR], CACHE_MARGIN * radius[p], cache,
+        _thread_work(scratch, tid))
     _respond_wall(p, w, tid, count, world, bodies, particles, contacts, scratch)
     return overflow
 
@@ -200,12 +215,11 @@ def _respond_wall(p, w, tid, count, world, bodies, particles, contacts, scratch)
     w_axis[0] = 0.0
     w_axis[1] = 0.0
     w_axis[2] = world.omega_drum if wallkernels.wall_turns(world.walls[w]) else 0.0
-    forces.respond(count, s.contact_delta[tid], s.contact_normal[tid], s.contact_point[tid], s.contact_force[tid],
-                   s.contact_torque[tid], x[p], v[p], omega[p], radius[p], x[p], v[p], w_axis, np.inf, True,
-                   q[p], contacts.count[p, w], contacts.geometry[p, w], contacts.spring[p, w],
-                   s.old_anchor[tid], s.old_spring[tid], s.used[tid], 0.5 * radius[p],
-                   radius[p], particles.mass[p], forces.least_moment(particles.inertia, p), world.material, world.dt,
-                   acc)
+    forces.respond(count, _found(s, tid), (x[p], v[p], omega[p], radius[p]), (x[p], v[p], w_axis, np.inf), True,
+                   q[p], (contacts.count[p, w], contacts.geometry[p, w], contacts.spring[p, w]),
+                   (s.old_anchor[tid], s.old_spring[tid], s.used[tid]),
+                   (0.5 * radius[p], radius[p], particles.mass[p], forces.least_moment(particles.inertia, p)),
+                   world.material, world.dt, acc)
     contacts.count[p, w] = count
 
 

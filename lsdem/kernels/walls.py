@@ -41,11 +41,10 @@ def wall_turns(wall):
 
 
 @kernel
-def wall_contacts(wall, is_sphere, radius, bound, x, q, nodes, node_normals, node_start, node_stop, link, e_star,
-                  scratch_index, scratch_depth, scratch_normal, scratch_point, scratch_parent, scratch_label,
-                  scratch_patch, deepest, scratch_fit, out_delta, out_normal, out_point, out_force, out_torque):
-    """Contacts of one particle with one wall; same outputs as ``narrowphase.levelset_pair``
-    (a wall has infinite radius: R* = the particle's radius).
+def wall_contacts(wall, is_sphere, radius, bound, x, q, nodes, node_normals, node_range, link, e_star, work):
+    """Contacts of one particle (its nodes node_range = (start, stop) of nodes and node_normals)
+    with one wall; same outputs as ``narrowphase.levelset_pair``, in work (bundles.Work; a wall
+    has infinite radius: R* = the particle's radius).
 
     The normal points out of the wall into the particle. Returns (count, overflow).
     """
@@ -54,20 +53,16 @@ def wall_contacts(wall, is_sphere, radius, bound, x, q, nodes, node_normals, nod
     if centre >= bound + (0.0 if is_sphere else band):
         return 0, 0
     if is_sphere:
-        return _sphere_contact(centre, c0, c1, c2, radius, x, e_star, out_delta, out_normal, out_point, out_force,
-                               out_torque), 0
+        return _sphere_contact(centre, c0, c1, c2, radius, x, e_star, work.contact_delta, work.contact_normal,
+                               work.contact_point, work.contact_force, work.contact_torque), 0
     m = 0
     overflow = 0
     rotation = quaternion.matrix(q)  # once per particle, not per node
-    for k in range(node_start, node_stop):
-        m, overflow = _wall_node_hit(k, m, overflow, wall, x, rotation, nodes, band, scratch_index, scratch_depth,
-                                     scratch_normal, scratch_point)
+    for k in range(node_range[0], node_range[1]):
+        m, overflow = _wall_node_hit(k, m, overflow, wall, x, rotation, nodes, band, work)
     if m == 0:
         return 0, overflow
-    return narrowphase.contacts_of_hits(m, overflow, nodes, link, x, e_star, radius, band, scratch_index,
-                                        scratch_depth, scratch_normal, scratch_point, scratch_parent, scratch_label,
-                                        scratch_patch, deepest, scratch_fit, out_delta, out_normal, out_point,
-                                        out_force, out_torque)
+    return narrowphase.contacts_of_hits(m, overflow, link, x, e_star, radius, band, work)
 
 
 @inline_kernel
@@ -90,9 +85,9 @@ def _sphere_contact(centre, c0, c1, c2, radius, x, e_star, out_delta, out_normal
 
 
 @inline_kernel
-def _wall_node_hit(k, m, overflow, wall, x, rotation, nodes, band, scratch_index, scratch_depth,
-                   scratch_normal, scratch_point):
-    """Test node k against the wall; if phi < band there, store it in scratch row m. Returns (m, overflow)."""
+def _wall_node_hit(k, m, overflow, wall, x, rotation, nodes, band, work):
+    """Test node k against the wall; if phi < band there, store it in row m of work's hits
+    (bundles.Work). Returns (m, overflow)."""
     r00, r01, r02, r10, r11, r12, r20, r21, r22 = rotation
     v0 = nodes[k, 0]
     v1 = nodes[k, 1]
@@ -103,26 +98,26 @@ def _wall_node_hit(k, m, overflow, wall, x, rotation, nodes, band, scratch_index
     phi, g0, g1, g2 = wall_phi(wall, p0, p1, p2)
     if phi >= band:
         return m, overflow
-    if m == scratch_index.shape[0]:
+    if m == work.hit_index.shape[0]:
         return m, overflow + 1
-    narrowphase.record_hit(m, k, phi, g0, g1, g2, g0, g1, g2, p0, p1, p2, scratch_index, scratch_depth,
-                           scratch_normal, scratch_point)
+    narrowphase.record_hit(m, k, phi, (g0, g1, g2), (g0, g1, g2), (p0, p1, p2), work)
     return m + 1, overflow
 
 
 @kernel
-def select_wall_nodes(wall, x, rotation, nodes, bin_lo, bin_hi, bin_nodes, bin_centre, bin_radius, margin, band,
-                      candidates):
-    """The particle's nodes (indices from its first node, into ``candidates``, in node order)
+def select_wall_nodes(wall, x, rotation, node_set, margin, band, candidates):
+    """The particle's nodes (bundles.NodeSet; indices from its first node, into ``candidates``, in node order)
     that may come within ``band`` of the wall at this pose or at any pose that moves no node
     by more than ``margin`` (m). A wall's phi is a distance (1-Lipschitz), so a point with
     phi > margin + band stays out; whole bins go first, by their centre (phi > radius + margin + band).
     Returns the count, or -1 when more than len(candidates) or one past narrowphase.CACHE_INDEX_LIMIT."""
     r00, r01, r02, r10, r11, r12, r20, r21, r22 = rotation
     slack = 1.0 + 1e-9  # round-off: the cull must never drop a node the full test would keep
-    first = bin_nodes[bin_lo]
+    nodes, bin_nodes, bin_centre, bin_radius = (node_set.nodes, node_set.bin_nodes, node_set.bin_centre,
+                                                node_set.bin_radius)
+    first = bin_nodes[node_set.bin_lo]
     count = 0
-    for bb in range(bin_lo, bin_hi):
+    for bb in range(node_set.bin_lo, node_set.bin_hi):
         v0, v1, v2 = bin_centre[bb, 0], bin_centre[bb, 1], bin_centre[bb, 2]
         phi, _, _, _ = wall_phi(wall, x[0] + r00 * v0 + r01 * v1 + r02 * v2, x[1] + r10 * v0 + r11 * v1 + r12 * v2,
                                 x[2] + r20 * v0 + r21 * v1 + r22 * v2)
@@ -142,47 +137,38 @@ def select_wall_nodes(wall, x, rotation, nodes, bin_lo, bin_hi, bin_nodes, bin_c
 
 
 @kernel
-def wall_contacts_cached(wall, is_sphere, radius, bound, x, q, nodes, node_normals, bin_lo, bin_hi, bin_nodes,
-                         bin_centre, bin_radius, link, e_star, margin, cache_pose, cache_nodes, cache_count,
-                         scratch_index, scratch_depth, scratch_normal, scratch_point, scratch_parent, scratch_label,
-                         scratch_patch, deepest, scratch_fit, out_delta, out_normal, out_point, out_force, out_torque):
-    """``wall_contacts`` with a per particle-wall cache of the nodes worth testing.
+def wall_contacts_cached(wall, is_sphere, radius, bound, x, q, node_set, e_star, margin, cache, work):
+    """``wall_contacts`` with a per particle-wall cache of the nodes worth testing (the particle's
+    nodes: bundles.NodeSet).
 
-    cache_pose (12,) holds the particle's rotation matrix (row-major) and centroid at which
-    cache_nodes (CACHE_NODES,) int16 and cache_count (1,) were chosen by
+    cache (bundles.NodeCache): pose (12,) holds the particle's rotation matrix (row-major) and
+    centroid at which nodes (CACHE_NODES,) int16 and count (1,) were chosen by
     ``select_wall_nodes`` (NaN: none yet); they stand while |dR| bound + |dx| <= margin
     (|dR| the Frobenius norm), so the result is bit for bit that of ``wall_contacts``.
     Wall geometry is fixed in the world (the drum turns about its own axis, which moves
     neither the cylinder nor the end plates), so only the particle's motion counts.
     """
     centre, _, _, _ = wall_phi(wall, x[0], x[1], x[2])
+    link, nodes, bin_nodes = node_set.link, node_set.nodes, node_set.bin_nodes
     band = narrowphase.fit_band(link, radius, np.inf)
     if centre >= bound + band or is_sphere:
-        return wall_contacts(wall, is_sphere, radius, bound, x, q, nodes, node_normals, bin_nodes[bin_lo],
-                             bin_nodes[bin_hi], link, e_star, scratch_index, scratch_depth, scratch_normal,
-                             scratch_point, scratch_parent, scratch_label, scratch_patch, deepest, scratch_fit,
-                             out_delta, out_normal, out_point, out_force, out_torque)
+        return wall_contacts(wall, is_sphere, radius, bound, x, q, nodes, node_set.normals,
+                             (bin_nodes[node_set.bin_lo], bin_nodes[node_set.bin_hi]), link, e_star, work)
     rotation = quaternion.matrix(q)
     pose = rotation + (x[0], x[1], x[2])
-    if narrowphase.cache_is_stale(pose, cache_pose, bound, margin):
-        cache_count[0] = select_wall_nodes(wall, x, rotation, nodes, bin_lo, bin_hi, bin_nodes, bin_centre,
-                                           bin_radius, margin, band, cache_nodes)
+    if narrowphase.cache_is_stale(pose, cache.pose, bound, margin):
+        cache.count[0] = select_wall_nodes(wall, x, rotation, node_set, margin, band, cache.nodes)
         for e in range(12):
-            cache_pose[e] = pose[e]
+            cache.pose[e] = pose[e]
     m = 0
     overflow = 0
-    if cache_count[0] < 0:
-        for k in range(bin_nodes[bin_lo], bin_nodes[bin_hi]):
-            m, overflow = _wall_node_hit(k, m, overflow, wall, x, rotation, nodes, band, scratch_index,
-                                         scratch_depth, scratch_normal, scratch_point)
+    if cache.count[0] < 0:
+        for k in range(bin_nodes[node_set.bin_lo], bin_nodes[node_set.bin_hi]):
+            m, overflow = _wall_node_hit(k, m, overflow, wall, x, rotation, nodes, band, work)
     else:
-        first = bin_nodes[bin_lo]
-        for a in range(cache_count[0]):
-            m, overflow = _wall_node_hit(first + cache_nodes[a], m, overflow, wall, x, rotation, nodes, band,
-                                         scratch_index, scratch_depth, scratch_normal, scratch_point)
+        first = bin_nodes[node_set.bin_lo]
+        for a in range(cache.count[0]):
+            m, overflow = _wall_node_hit(first + cache.nodes[a], m, overflow, wall, x, rotation, nodes, band, work)
     if m == 0:
         return 0, overflow
-    return narrowphase.contacts_of_hits(m, overflow, nodes, link, x, e_star, radius, band, scratch_index,
-                                        scratch_depth, scratch_normal, scratch_point, scratch_parent, scratch_label,
-                                        scratch_patch, deepest, scratch_fit, out_delta, out_normal, out_point,
-                                        out_force, out_torque)
+    return narrowphase.contacts_of_hits(m, overflow, link, x, e_star, radius, band, work)

@@ -242,9 +242,10 @@ def test_rolling_friction_follows_table_1_for_unequal_bodies():
     force = np.zeros((mp, 3))
     force[0] = 4.0 / 3.0 * E_STAR * np.sqrt(r_star) * delta[0] ** 1.5 * normal[0]  # the elastic force on n
     torque = np.zeros((mp, 3))  # about x_n: the point is on the line of centres
-    forces.respond(1, delta, normal, point, force, torque, x_n, np.zeros(3), w_n, r_n, x_g, np.zeros(3), w_g, r_g, False,
-                   np.array([1.0, 0, 0, 0]), 0, geometry, spring, np.zeros((mp, 3)), np.zeros((mp, 3)),
-                   np.zeros(mp, bool), 1e-4, r_star, 1e-6, 1e-6, material, 1e-9, out)
+    forces.respond(1, (delta, normal, point, force, torque), (x_n, np.zeros(3), w_n, r_n), (x_g, np.zeros(3), w_g, r_g),
+                   False, np.array([1.0, 0, 0, 0]), (0, geometry, spring),
+                   (np.zeros((mp, 3)), np.zeros((mp, 3)), np.zeros(mp, bool)), (1e-4, r_star, 1e-6, 1e-6), material,
+                   1e-9, out)
     fn = geometry[0, 1]
     assert fn == pytest.approx(force[0, 0], rel=1e-12) and fn > 0  # undamped: the elastic force
     # the normal force has no lever arm (the point is on the line of centres); the spins slip

@@ -20,6 +20,7 @@ import naive
 from lsdem.kernels import levelset as ls_kernel
 from lsdem.kernels import contacts as contact_kernels, narrowphase, quaternion
 from lsdem.kernels import step as step_kernels, walls as wall_kernels
+from lsdem.kernels.bundles import Grid, NodeCache, NodeSet, Work
 from lsdem.kernels.contacts import ANCHOR
 from lsdem.simulation import MaterialLaw, Simulation
 from lsdem.state import Particles, State
@@ -81,6 +82,19 @@ def _scratch():
             np.zeros((MP, 3)), np.zeros((MP, 3)), np.zeros((MP, 3)))
 
 
+def _grid(tab, tg):
+    """bundles.Grid of template tg as the grid holder."""
+    return Grid(tab.is_sphere[tg], tab.radius[tg], tab.lipschitz[tg], tab.grid_values, tab.grid_offset[tg],
+                *(int(d) for d in tab.grid_dims[tg]), tab.grid_origin[tg], tab.grid_spacing[tg],
+                tab.bounding_radius[tg])
+
+
+def _node_set(tab, tn):
+    """bundles.NodeSet of template tn's nodes and direction bins."""
+    return NodeSet(tab.nodes, tab.node_normals, tab.bins[tn], tab.bins[tn + 1], tab.bin_axis, tab.bin_angle,
+                   tab.bin_nodes, tab.bin_centre, tab.bin_radius, tab.link[tn])
+
+
 def _unpack(count, overflow, scratch, source):
     """source: the table's node_source (the table groups nodes by direction bin; the naive
     twins number them as their template does)."""
@@ -102,10 +116,9 @@ def kernel_pair(tab, tn, tg, x_n, q_n, x_g, q_g, e_star=E_STAR, r_star=None):
     r_star = r_star_of(tab, tn, tg) if r_star is None else r_star
     scratch = _scratch()
     count, overflow = narrowphase.levelset_pair(
-        tab.nodes, tab.node_normals, tab.node_offset[tn], tab.node_offset[tn + 1], tab.link[tn],
-        np.asarray(x_n, float), np.asarray(q_n, float), e_star, r_star, tab.is_sphere[tg], tab.radius[tg],
-        tab.grid_values, tab.grid_offset[tg], *(int(d) for d in tab.grid_dims[tg]), tab.grid_origin[tg],
-        tab.grid_spacing[tg], tab.bounding_radius[tg], np.asarray(x_g, float), np.asarray(q_g, float), *scratch)
+        tab.nodes, tab.node_normals, (tab.node_offset[tn], tab.node_offset[tn + 1]), tab.link[tn],
+        np.asarray(x_n, float), np.asarray(q_n, float), e_star, r_star, _grid(tab, tg), np.asarray(x_g, float),
+        np.asarray(q_g, float), Work(*scratch))
     return _unpack(count, overflow, scratch, tab.node_source)
 
 
@@ -113,8 +126,8 @@ def kernel_wall(tab, tn, wall, x, q, e_star=E_STAR):
     scratch = _scratch()
     count, overflow = wall_kernels.wall_contacts(
         np.asarray(wall, float), tab.is_sphere[tn], tab.radius[tn], tab.bounding_radius[tn], np.asarray(x, float),
-        np.asarray(q, float), tab.nodes, tab.node_normals, tab.node_offset[tn], tab.node_offset[tn + 1], tab.link[tn],
-        e_star, *scratch)
+        np.asarray(q, float), tab.nodes, tab.node_normals, (tab.node_offset[tn], tab.node_offset[tn + 1]),
+        tab.link[tn], e_star, Work(*scratch))
     return _unpack(count, overflow, scratch, tab.node_source)
 
 
@@ -219,9 +232,7 @@ def test_direction_bins_skip_only_nodes_that_cannot_touch(table, rng):
     differing = contacts = 0
     for tn, tg in ((0, 1), (1, 2), (2, 0), (1, 4), (3, 1)):
         node_range = (tab.node_offset[tn], tab.node_offset[tn + 1])
-        grid = (tab.is_sphere[tg], tab.radius[tg], tab.grid_values, tab.grid_offset[tg],
-                *(int(d) for d in tab.grid_dims[tg]), tab.grid_origin[tg], tab.grid_spacing[tg],
-                tab.bounding_radius[tg])
+        grid = _grid(tab, tg)
         reach = tab.bounding_radius[tn] + tab.bounding_radius[tg]
         for _ in range(60):
             q_n, q_g = (q / np.linalg.norm(q) for q in rng.normal(size=(2, 4)))
@@ -232,12 +243,11 @@ def test_direction_bins_skip_only_nodes_that_cannot_touch(table, rng):
                 scratch = _scratch()
                 out = scratch[9:]
                 if binned:
-                    result = narrowphase.levelset_pair_binned(
-                        tab.nodes, tab.node_normals, tab.bins[tn], tab.bins[tn + 1], tab.bin_axis, tab.bin_angle,
-                        tab.bin_nodes, tab.link[tn], x_n, q_n, 1e7, 1e-3, *grid, np.zeros(3), q_g, *scratch)
+                    result = narrowphase.levelset_pair_binned(_node_set(tab, tn), x_n, q_n, 1e7, 1e-3, grid,
+                                                              np.zeros(3), q_g, Work(*scratch))
                 else:
-                    result = narrowphase.levelset_pair(tab.nodes, tab.node_normals, *node_range, tab.link[tn], x_n, q_n,
-                                                       1e7, 1e-3, *grid, np.zeros(3), q_g, *scratch)
+                    result = narrowphase.levelset_pair(tab.nodes, tab.node_normals, node_range, tab.link[tn], x_n, q_n,
+                                                       1e7, 1e-3, grid, np.zeros(3), q_g, Work(*scratch))
                 outputs.append((result, [a[:result[0]].copy() for a in out]))
             (r0, o0), (r1, o1) = outputs
             contacts += r0[0] > 0
@@ -256,23 +266,17 @@ def test_direction_bins_skip_only_nodes_that_cannot_touch(table, rng):
 
 
 def _cached_pair(tab, tn, tg, x_n, q_n, q_g, cache, margin):
-    grid = (tab.is_sphere[tg], tab.radius[tg], tab.lipschitz[tg], tab.grid_values, tab.grid_offset[tg],
-            *(int(d) for d in tab.grid_dims[tg]), tab.grid_origin[tg], tab.grid_spacing[tg], tab.bounding_radius[tg])
     scratch = _scratch()
     result = narrowphase.levelset_pair_cached(
-        tab.nodes, tab.node_normals, tab.bins[tn], tab.bins[tn + 1], tab.bin_axis, tab.bin_angle, tab.bin_nodes,
-        tab.bin_centre, tab.bin_radius, tab.link[tn], x_n, q_n, tab.bounding_radius[tn], margin, 1e7, 1e-3, *grid,
-        np.zeros(3), q_g, *cache, *scratch)
+        _node_set(tab, tn), x_n, q_n, tab.bounding_radius[tn], margin, 1e7, 1e-3, _grid(tab, tg), np.zeros(3), q_g,
+        NodeCache(*cache), Work(*scratch))
     return result, [a[:result[0]].copy() for a in scratch[9:]]
 
 
 def _binned_pair(tab, tn, tg, x_n, q_n, q_g):
-    grid = (tab.is_sphere[tg], tab.radius[tg], tab.grid_values, tab.grid_offset[tg],
-            *(int(d) for d in tab.grid_dims[tg]), tab.grid_origin[tg], tab.grid_spacing[tg], tab.bounding_radius[tg])
     scratch = _scratch()
-    result = narrowphase.levelset_pair_binned(
-        tab.nodes, tab.node_normals, tab.bins[tn], tab.bins[tn + 1], tab.bin_axis, tab.bin_angle, tab.bin_nodes,
-        tab.link[tn], x_n, q_n, 1e7, 1e-3, *grid, np.zeros(3), q_g, *scratch)
+    result = narrowphase.levelset_pair_binned(_node_set(tab, tn), x_n, q_n, 1e7, 1e-3, _grid(tab, tg), np.zeros(3),
+                                              q_g, Work(*scratch))
     return result, [a[:result[0]].copy() for a in scratch[9:]]
 
 
@@ -402,14 +406,13 @@ def test_cached_wall_candidates_give_the_full_result_along_a_trajectory(table, r
             before = cache[0].copy()
             scratch = _scratch()
             got = wall_kernels.wall_contacts_cached(
-                wall, tab.is_sphere[tn], tab.radius[tn], bound, x, q, tab.nodes, tab.node_normals, tab.bins[tn],
-                tab.bins[tn + 1], tab.bin_nodes, tab.bin_centre, tab.bin_radius, tab.link[tn], E_STAR, margin,
-                *cache, *scratch)
+                wall, tab.is_sphere[tn], tab.radius[tn], bound, x, q, _node_set(tab, tn), E_STAR, margin,
+                NodeCache(*cache), Work(*scratch))
             got_out = [a[:got[0]].copy() for a in scratch[9:]]
             scratch = _scratch()
             want = wall_kernels.wall_contacts(
                 wall, tab.is_sphere[tn], tab.radius[tn], bound, x, q, tab.nodes, tab.node_normals,
-                tab.node_offset[tn], tab.node_offset[tn + 1], tab.link[tn], E_STAR, *scratch)
+                (tab.node_offset[tn], tab.node_offset[tn + 1]), tab.link[tn], E_STAR, Work(*scratch))
             want_out = [a[:want[0]].copy() for a in scratch[9:]]
             assert got == want and all(np.array_equal(a, b) for a, b in zip(got_out, want_out)), (tn, step)
             touching += want[0] > 0

@@ -203,6 +203,7 @@ def _uncached(sim, x, q, wall=None):
     """(overlaps, node indices in the band) of body 0 against body 1 (at x[1], q[1]) or against
     ``wall`` by the kernels that test every node (no cache)."""
     from lsdem.kernels import narrowphase, walls as wall_kernels
+    from lsdem.kernels.bundles import Grid, Work
 
     tab, capacity, patches = sim.table, sim.node_limit, narrowphase.MAX_PATCHES
     scratch = (np.full(capacity, -1, np.int64), np.zeros(capacity), np.zeros((capacity, 6)), np.zeros((capacity, 3)),
@@ -211,15 +212,15 @@ def _uncached(sim, x, q, wall=None):
                np.zeros((patches, 3)), np.zeros((patches, 3)), np.zeros((patches, 3)), np.zeros((patches, 3)))
     e_star = sim.material.effective_modulus
     if wall is None:
+        grid = Grid(False, tab.radius[0], tab.lipschitz[0], tab.grid_values, tab.grid_offset[0],
+                    *(int(d) for d in tab.grid_dims[0]), tab.grid_origin[0], tab.grid_spacing[0], tab.bounding_radius[0])
         count, _ = narrowphase.levelset_pair(
-            tab.nodes, tab.node_normals, tab.node_offset[0], tab.node_offset[1], tab.link[0], x[0], q[0], e_star,
-            0.5 * tab.radius[0], False, tab.radius[0], tab.grid_values, tab.grid_offset[0],
-            *(int(d) for d in tab.grid_dims[0]), tab.grid_origin[0], tab.grid_spacing[0], tab.bounding_radius[0],
-            x[1], q[1], *scratch)
+            tab.nodes, tab.node_normals, (tab.node_offset[0], tab.node_offset[1]), tab.link[0], x[0], q[0], e_star,
+            0.5 * tab.radius[0], grid, x[1], q[1], Work(*scratch))
     else:
         count, _ = wall_kernels.wall_contacts(wall, False, tab.radius[0], tab.bounding_radius[0], x[0], q[0], tab.nodes,
-                                              tab.node_normals, tab.node_offset[0], tab.node_offset[1], tab.link[0],
-                                              e_star, *scratch)
+                                              tab.node_normals, (tab.node_offset[0], tab.node_offset[1]), tab.link[0],
+                                              e_star, Work(*scratch))
     return np.sort(scratch[9][:count]), scratch[0][scratch[0] >= 0] - tab.node_offset[0]
 
 

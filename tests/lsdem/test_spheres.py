@@ -59,10 +59,10 @@ def _general_pair(b, old_count, old_geometry, old_spring, material):
     m_star = b["mass"][0] * b["mass"][1] / (b["mass"][0] + b["mass"][1])
     least = b["inertia"].min(axis=1)
     spin = least[0] * least[1] / (least[0] + least[1])
-    forces.respond(1, c_delta, c_normal, c_point, c_force, c_torque, x[0], b["v"][0], b["omega"][0], r[0],
-                   x[1], b["v"][1], b["omega"][1], r[1], False, b["q"][1], old_count, geometry, spring,
-                   np.zeros((MP, 3)), np.zeros((MP, 3)), np.zeros(MP, bool), 0.5 * min(r[0], r[1]),
-                   r_star, m_star, spin, material, DT, out)
+    forces.respond(1, (c_delta, c_normal, c_point, c_force, c_torque), (x[0], b["v"][0], b["omega"][0], r[0]),
+                   (x[1], b["v"][1], b["omega"][1], r[1]), False, b["q"][1], (old_count, geometry, spring),
+                   (np.zeros((MP, 3)), np.zeros((MP, 3)), np.zeros(MP, bool)),
+                   (0.5 * min(r[0], r[1]), r_star, m_star, spin), material, DT, out)
     return 1, geometry, spring, out[0], out[1], out[2]
 
 
@@ -159,10 +159,10 @@ def _general_wall(b, row, omega_drum, old_count, old_geometry, old_spring, mater
     if count == 0:
         return 0, geometry, spring, out[0], out[1]
     w_axis = np.array([0.0, 0.0, omega_drum if wallkernels.wall_turns(row) else 0.0])
-    forces.respond(count, c_delta, c_normal, c_point, c_force, c_torque, x, b["v"][0], b["omega"][0], r,
-                   x, b["v"][0], w_axis, np.inf, True, b["q"][0], old_count, geometry, spring,
-                   np.zeros((MP, 3)), np.zeros((MP, 3)), np.zeros(MP, bool), 0.5 * r,
-                   r, b["mass"][0], b["inertia"][0].min(), material, DT, out)
+    forces.respond(count, (c_delta, c_normal, c_point, c_force, c_torque), (x, b["v"][0], b["omega"][0], r),
+                   (x, b["v"][0], w_axis, np.inf), True, b["q"][0], (old_count, geometry, spring),
+                   (np.zeros((MP, 3)), np.zeros((MP, 3)), np.zeros(MP, bool)),
+                   (0.5 * r, r, b["mass"][0], b["inertia"][0].min()), material, DT, out)
     return count, geometry, spring, out[0], out[1]
 
 
