@@ -22,7 +22,7 @@ import tempfile
 from contextlib import contextmanager
 from pathlib import Path
 
-__all__ = ["write_text", "write_bytes", "write_json", "replacing", "fsync_file", "read_or_raise"]
+__all__ = ["write_text", "write_bytes", "write_json", "replacing", "fsync_file", "fsync_folder", "read_or_raise"]
 
 
 def _usual_mode():
@@ -69,7 +69,7 @@ def write_json(path, record, *, indent=2, default=None, fsync=True, mode=None, *
 
 
 @contextmanager
-def replacing(path, temporary=None, *, prefix=None, suffix=".tmp", mode=None):
+def replacing(path, temporary=None, *, prefix=None, suffix=".tmp", mode=None, sync_folder=False):
     """A temporary file to write ``path`` through, for writers that want a file name (HDF5,
     numpy, VTK, matplotlib): yields its name; when the block ends without an exception the
     temporary is renamed over ``path``, and otherwise (or if the rename fails) it is removed.
@@ -77,7 +77,9 @@ def replacing(path, temporary=None, *, prefix=None, suffix=".tmp", mode=None):
     ``temporary``: the name to use (in ``path``'s folder); by default a fresh, empty, closed
     ``tempfile.mkstemp`` file ``<prefix><random><suffix>`` beside ``path``, ``prefix``
     defaulting to ``.<name>.``. ``mode``: chmod before the rename (None keeps what the writer
-    made). Nothing is fsynced here: call :func:`fsync_file` in the block where it matters.
+    made). The file itself is not fsynced here: call :func:`fsync_file` in the block where it
+    matters; ``sync_folder`` fsyncs the folder after the rename (:func:`fsync_folder`), so that
+    the new name survives a power cut too.
     """
     path = Path(path)
     if temporary is None:
@@ -89,6 +91,8 @@ def replacing(path, temporary=None, *, prefix=None, suffix=".tmp", mode=None):
         if mode is not None:
             os.chmod(temporary, mode)
         os.replace(temporary, path)
+        if sync_folder:
+            fsync_folder(path.parent)
     finally:
         if os.path.exists(temporary):
             os.unlink(temporary)
@@ -99,6 +103,21 @@ def fsync_file(path):
     some systems; its contents are untouched)."""
     with open(path, "rb+") as handle:
         os.fsync(handle.fileno())
+
+
+def fsync_folder(folder):
+    """Flush a folder's entries (a rename just made in it) to disk, where the system allows it;
+    a folder that cannot be opened or synced is passed over (some file systems refuse)."""
+    try:
+        fd = os.open(folder, os.O_RDONLY)
+    except OSError:
+        return
+    try:
+        os.fsync(fd)
+    except OSError:
+        pass
+    finally:
+        os.close(fd)
 
 
 def read_or_raise(path, error, *, what="", encoding=None, not_text="not a text file"):

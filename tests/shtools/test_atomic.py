@@ -44,12 +44,14 @@ def test_a_failed_write_keeps_the_old_file_and_leaves_no_temporary(tmp_path):
 
 def test_replacing_renames_on_success_and_removes_on_failure(tmp_path):
     path = tmp_path / "frame.vtp"
-    with atomic.replacing(path, tmp_path / ".frame.tmp.vtp", mode=0o644) as tmp:
+    with atomic.replacing(path, tmp_path / ".frame.tmp.vtp", mode=0o644, sync_folder=True) as tmp:
         assert str(tmp).endswith(".frame.tmp.vtp")
         with open(tmp, "w") as handle:
             handle.write("one")
         atomic.fsync_file(tmp)
     assert path.read_text() == "one" and _mode(path) == 0o644
+    atomic.fsync_folder(tmp_path)
+    atomic.fsync_folder(tmp_path / "no such folder")  # passed over
     with pytest.raises(RuntimeError):
         with atomic.replacing(path) as tmp:
             assert os.path.basename(tmp).startswith(".frame.vtp.") and tmp.endswith(".tmp")
