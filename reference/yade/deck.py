@@ -18,7 +18,9 @@ clump's state and the constant offset of YADE's principal frame found at creatio
 
 The script writes DIR/dumps/frames.txt (every frame_every steps) and
 DIR/dumps/start.txt (the frame at which the drum starts turning) in the format
-reference.dumps.read_yade reads, and prints its progress (flushed).
+reference.dumps.read_yade reads, and prints its progress (flushed). The script's engines, frame
+writer and run protocol are the text reference.yade.pieces shares with the level-set deck; this
+module writes the set-up of spheres, clumps and the facet drum before them.
 """
 
 import json

@@ -56,7 +56,8 @@ YADE's ``distance``). The script writes dumps/frames.txt and dumps/start.txt lik
 deck (reference.dumps.read_yade) and dumps/shapes.json: for the first body of each grid
 template what YADE built (voxel volume, centre, geometric inertia, mass, inertia, aspherical,
 orientation, its surfNodes and ``distance`` at the probe points), for the tests to compare with
-lsdem's template.
+lsdem's template. After the level-set set-up the script is the text reference.yade.pieces
+shares with the sphere deck (engines, frame writer, run protocol).
 """
 
 from pathlib import Path

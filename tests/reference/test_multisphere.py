@@ -78,22 +78,20 @@ def _deck_run_parse(case_text, engine, tmp, spheres=10):
     return deck, run
 
 
+def _engine_runs(tmp_path_factory, case_text, name):
+    """{engine: (deck, run)} of ``case_text`` run by each engine, in folders ms_<name>_<engine>."""
+    return {engine: _deck_run_parse(case_text, engine, tmp_path_factory.mktemp(f"ms_{name}_{engine}"))
+            for engine in ENGINES}
+
+
 @pytest.fixture(scope="module")
 def drums(tmp_path_factory, engines_installed):
-    out = {}
-    for engine in ENGINES:
-        tmp = tmp_path_factory.mktemp(f"ms_drum_{engine}")
-        out[engine] = _deck_run_parse(DRUM, engine, tmp)
-    return out
+    return _engine_runs(tmp_path_factory, DRUM, "drum")
 
 
 @pytest.fixture(scope="module")
 def falls(tmp_path_factory, engines_installed):
-    out = {}
-    for engine in ENGINES:
-        tmp = tmp_path_factory.mktemp(f"ms_fall_{engine}")
-        out[engine] = _deck_run_parse(FALL, engine, tmp)
-    return out
+    return _engine_runs(tmp_path_factory, FALL, "fall")
 
 
 @pytest.mark.parametrize("engine", ENGINES)
