@@ -7,6 +7,14 @@
     lsdem study STUDY.toml [--out DIR] [--workers N | --scheduler ADDRESS] [--dry-run]
     lsdem reference deck|run|parse|compare ...   (LIGGGHTS/YADE cross-checks: reference/cli.py)
 
+Other packages add commands through the entry-point group ``lsdem.commands``
+(pyproject.toml, ``[project.entry-points."lsdem.commands"]``): ``lsdem NAME ARGS...``
+hands ARGS to the entry point NAME, a callable ``command(argv, prog)`` that
+parses them and returns the exit status; its ``help`` attribute is its line in
+``lsdem --help``. So lsdem imports none of those packages: ``reference``
+registers ``reference`` (reference.cli.lsdem_command), and has its own
+script, ``lsdem-reference``, too.
+
 Errors exit with status 2 and one line; Ctrl-C (or SIGTERM) writes a
 checkpoint and exits with status 130, saying how to resume.
 """
@@ -20,20 +28,32 @@ from shtools.cli import OneLineParser
 
 from . import __version__
 
+COMMAND_GROUP = "lsdem.commands"
+"""The entry-point group of the commands other packages add to ``lsdem``."""
 
-def _threads(text):
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"expected an integer >= 0 (0 = all cores), got {text!r}")
-    return value
+
+def integer_at_least(lowest, note=""):
+    """An argparse type: an integer >= ``lowest``; ``note`` follows the bound in its error message."""
+
+    def parse(text):
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
+        if value < lowest:
+            raise argparse.ArgumentTypeError(f"expected an integer >= {lowest}{note}, got {text!r}")
+        return value
+
+    return parse
+
+
+_threads = integer_at_least(0, " (0 = all cores)")
 
 
 def cmd_run(args):
     from .case import load_case
-    from .run import Run, RunError
+    from .run import Run
+    from .setup import RunError
 
     if args.resume:
         if args.case or args.out or args.set:
@@ -99,7 +119,7 @@ def cmd_study(args):
 
 
 def cmd_info(args):
-    from .run import RunError
+    from .setup import RunError
     from .write.trajectory import read_trajectory
 
     run = Path(args.dir)
@@ -126,7 +146,15 @@ def cmd_info(args):
     return 0
 
 
-def build_parser():
+def added_commands():
+    """{name: entry point} of the commands other packages add to lsdem (group COMMAND_GROUP)."""
+    from importlib.metadata import entry_points
+
+    return {point.name: point for point in entry_points(group=COMMAND_GROUP)}
+
+
+def build_parser(added=None):
+    """lsdem's parser; ``added`` (default: added_commands()) are listed as commands of their own."""
     parser = OneLineParser(prog="lsdem", description="level-set DEM for rotating drums")
     parser.add_argument("--version", action="version", version=f"lsdem {__version__}")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=OneLineParser)
@@ -162,34 +190,50 @@ def build_parser():
     study.add_argument("--scheduler", metavar="ADDRESS", help="a Dask distributed scheduler, e.g. tcp://host:8786")
     study.add_argument("--dry-run", action="store_true", help="print every case's step counts and time estimate")
     study.set_defaults(handler=cmd_study)
-    from reference.cli import register as register_reference
-
-    register_reference(sub)  # lsdem reference deck|run|parse|compare
+    for name, point in (added_commands() if added is None else added).items():
+        # listed only: main hands `lsdem NAME ...` to the entry point before this parser sees it
+        sub.add_parser(name, help=getattr(point.load(), "help", None), add_help=False)
     return parser
 
 
-def main(argv=None):
+def user_errors():
+    """The exception types whose message is a one-line user error (exit status 2)."""
     from .analysis.analyze import AnalysisError
     from .case import CaseError
-    from .run import RunError
+    from .setup import RunError
     from .study import StudyError
     from .write.trajectory import TrajectoryError
-    from reference.errors import ReferenceError as HarnessError  # not the builtin ReferenceError
 
-    args = build_parser().parse_args(argv)
+    return (CaseError, RunError, AnalysisError, StudyError, TrajectoryError)
+
+
+def run_handler(handler, args, command, subcommand=None, errors=()):
+    """``handler(args)``'s exit status, with a user error (``user_errors()`` or ``errors``) or an
+    OSError said in one line, "COMMAND[ SUBCOMMAND]: error: ..." (status 2), and Ctrl-C as
+    "COMMAND: interrupted" (status 130). command: "lsdem run", say; subcommand names the
+    command's own subcommand in the user-error line ("lsdem reference deck")."""
+    caught = user_errors() + tuple(errors)
     try:
-        return args.handler(args)
+        return handler(args)
     except KeyboardInterrupt:  # Ctrl-C before a run installs its own handler (while importing, say)
-        print(f"lsdem {args.command}: interrupted", file=sys.stderr)
+        print(f"{command}: interrupted", file=sys.stderr)
         return 130
-    except (CaseError, RunError, AnalysisError, StudyError, TrajectoryError, HarnessError) as error:
-        command = args.command if args.command != "reference" else f"reference {args.reference_command}"
-        print(f"lsdem {command}: error: {error}", file=sys.stderr)
+    except caught as error:
+        print(f"{command if subcommand is None else f'{command} {subcommand}'}: error: {error}", file=sys.stderr)
         return 2
     except OSError as error:
         where = f"{error.filename}: " if error.filename else ""
-        print(f"lsdem {args.command}: error: {where}{error.strerror or error}", file=sys.stderr)
+        print(f"{command}: error: {where}{error.strerror or error}", file=sys.stderr)
         return 2
+
+
+def main(argv=None):
+    argv = list(sys.argv[1:] if argv is None else argv)
+    added = added_commands()
+    if argv and argv[0] in added:  # `lsdem reference ...`: the package that adds the command parses the rest
+        return added[argv[0]].load()(argv[1:], prog=f"lsdem {argv[0]}")
+    args = build_parser(added).parse_args(argv)
+    return run_handler(args.handler, args, f"lsdem {args.command}")
 
 
 if __name__ == "__main__":

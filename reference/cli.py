@@ -6,27 +6,25 @@
     lsdem reference parse DIR --out RUN
     lsdem reference compare RUN_A RUN_B [...] --out DIR [--labels A,B,...]
 
-lsdem's CLI wires it with ``reference.cli.register(subparsers)``; every handler takes
-the parsed args and returns an exit status; user errors raise
-:class:`reference.errors.ReferenceError` (one line; lsdem maps it to exit status 2).
-``python -m reference.cli ...`` runs the same commands standalone.
+``lsdem reference ARGS...`` hands ARGS to :func:`lsdem_command`, the entry point
+``reference`` of the group ``lsdem.commands`` (pyproject.toml), so lsdem imports
+nothing of this package. The script ``lsdem-reference ARGS...`` (and
+``python -m reference.cli ARGS...``) runs the same commands under its own name.
+Every handler takes the parsed args and returns an exit status; user errors
+raise :class:`reference.errors.ReferenceError` (one line, exit status 2, as
+lsdem's own errors are).
 """
 
-import argparse
 import shlex
 import sys
 
+from lsdem.cli import integer_at_least, run_handler
+
 from .errors import ReferenceError
 
+HELP = "LIGGGHTS/YADE decks, runs, parsing and comparisons"
 
-def _threads(text):
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"expected an integer >= 1, got {text!r}")
-    return value
+_at_least_one = integer_at_least(1)
 
 
 def _command_line():
@@ -81,11 +79,21 @@ def cmd_compare(args):
 
 
 def register(subparsers):
-    """Add the ``reference`` command (with deck/run/parse/compare) to lsdem's subparsers."""
+    """Add the ``reference`` command (with deck/run/parse/compare) to a parser's subparsers."""
+    return add_commands(subparsers.add_parser("reference", help=HELP, description=__doc__.split("\n\n")[0]))
+
+
+def build_parser(prog):
+    """The parser of ``PROG deck|run|parse|compare ...``."""
     from shtools.cli import OneLineParser
 
-    parser = subparsers.add_parser("reference", help="LIGGGHTS/YADE decks, runs, parsing and comparisons",
-                                   description=__doc__.split("\n\n")[0])
+    return add_commands(OneLineParser(prog=prog, description=__doc__.split("\n\n")[0]))
+
+
+def add_commands(parser):
+    """Add deck/run/parse/compare (dest ``reference_command``) to ``parser``; returns it."""
+    from shtools.cli import OneLineParser
+
     sub = parser.add_subparsers(dest="reference_command", metavar="{deck,run,parse,compare}",
                                 parser_class=OneLineParser)
     sub.required = True
@@ -96,7 +104,7 @@ def register(subparsers):
     deck.add_argument("--model", default="sphere", choices=("sphere", "multisphere", "levelset"))
     deck.add_argument("--out", required=True, help="the deck folder to write")
     deck.add_argument("--set", action="append", metavar="section.key=value", help="override a case value")
-    deck.add_argument("--spheres", type=_threads, default=10,
+    deck.add_argument("--spheres", type=_at_least_one, default=10,
                       help="--model multisphere: spheres per clump (default 10)")
     deck.add_argument("--clump-method", default="edt", choices=("edt", "surface"),
                       help="--model multisphere: the clump fit (shtools.multisphere.fit_clump; default edt)")
@@ -104,7 +112,7 @@ def register(subparsers):
 
     run = sub.add_parser("run", help="run the engine on a deck folder")
     run.add_argument("dir", help="the deck folder")
-    run.add_argument("--threads", type=_threads, default=1,
+    run.add_argument("--threads", type=_at_least_one, default=1,
                      help="LIGGGHTS: MPI ranks (mpirun -np N); YADE: OpenMP threads (-jN)")
     run.add_argument("--quiet", action="store_true",
                      help="do not echo the engine's output (the progress line stays)")
@@ -128,20 +136,19 @@ def register(subparsers):
     return parser
 
 
-def main(argv=None):
-    """Standalone entry point: ``python -m reference.cli deck|run|parse|compare ...``."""
-    from shtools.cli import OneLineParser
+def lsdem_command(argv, prog="lsdem reference"):
+    """``PROG deck|run|parse|compare ...``: parse ``argv``, run the command, return its exit status;
+    errors are said as lsdem says its own ("lsdem reference deck: error: ...", status 2)."""
+    args = build_parser(prog).parse_args(argv)
+    return run_handler(args.handler, args, prog, args.reference_command, errors=(ReferenceError,))
 
-    parser = OneLineParser(prog="reference", description=__doc__.split("\n\n")[0])
-    subparsers = parser.add_subparsers(dest="command", parser_class=OneLineParser)
-    register(subparsers)
-    argv = list(sys.argv[1:] if argv is None else argv)
-    args = parser.parse_args(["reference"] + argv)
-    try:
-        return args.handler(args)
-    except ReferenceError as error:
-        print(f"reference: error: {error}", file=sys.stderr)
-        return 2
+
+lsdem_command.help = HELP
+
+
+def main(argv=None):
+    """The script ``lsdem-reference deck|run|parse|compare ...`` (and ``python -m reference.cli``)."""
+    return lsdem_command(list(sys.argv[1:] if argv is None else argv), prog="lsdem-reference")
 
 
 if __name__ == "__main__":

@@ -1,0 +1,58 @@
+"""The package layout: ``lsdem`` never imports ``reference``, and ``lsdem reference`` still works.
+
+``reference`` builds on lsdem (its decks start from lsdem's packing and schedule), so the
+dependency goes one way only: lsdem reaches ``lsdem reference ...`` through the entry point
+``reference`` of the group ``lsdem.commands`` (pyproject.toml), never by importing it. The
+set-up that ``lsdem run --dry-run`` estimates from is lsdem.setup, not the run loop.
+"""
+
+import ast
+import subprocess
+import sys
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def imports(path):
+    """(line, module) of each absolute import in ``path``, and (line, ".name") of each relative one;
+    also importlib.import_module("...") and __import__("...") with a literal name."""
+    tree = ast.parse(path.read_text(), filename=str(path))
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            for alias in node.names:
+                yield node.lineno, alias.name
+        elif isinstance(node, ast.ImportFrom):
+            yield node.lineno, "." * node.level + (node.module or "")
+        elif isinstance(node, ast.Call) and node.args and isinstance(node.args[0], ast.Constant):
+            name = node.func.attr if isinstance(node.func, ast.Attribute) else getattr(node.func, "id", "")
+            if name in ("import_module", "__import__") and isinstance(node.args[0].value, str):
+                yield node.lineno, node.args[0].value
+
+
+def test_lsdem_never_imports_reference():
+    found = [f"{path.relative_to(REPO)}:{line}: {module}"
+             for path in sorted((REPO / "lsdem").rglob("*.py"))
+             for line, module in imports(path) if module == "reference" or module.startswith("reference.")]
+    assert not found, "lsdem imports reference (reference imports lsdem: a cycle):\n" + "\n".join(found)
+
+
+def test_the_estimate_imports_the_set_up_not_the_run_loop():
+    found = [module for _, module in imports(REPO / "lsdem" / "estimate.py") if module in (".run", "lsdem.run")]
+    assert not found
+
+
+def test_lsdem_reference_reaches_the_reference_cli():
+    def lsdem(*args):
+        return subprocess.run([sys.executable, "-m", "lsdem.cli", *args], capture_output=True, text=True,
+                              timeout=300, cwd=REPO)
+
+    shown = lsdem("reference", "--help")
+    assert shown.returncode == 0, shown.stderr
+    assert shown.stdout.startswith("usage: lsdem reference [-h] {deck,run,parse,compare} ..."), shown.stdout
+    assert "LIGGGHTS" in shown.stdout
+    listed = lsdem("--help")
+    assert listed.returncode == 0 and "reference" in listed.stdout, listed.stdout + listed.stderr
+    refused = lsdem("reference", "deck", "x.toml", "--engine", "abaqus", "--out", "d")
+    assert refused.returncode == 2
+    assert refused.stderr.startswith("lsdem reference deck: error: argument --engine: invalid choice"), refused.stderr
