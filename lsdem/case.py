@@ -93,6 +93,7 @@ try:
 except ImportError:  # Python < 3.11
     import tomli as tomllib
 
+from .laws import DEFAULT_LAW, LAWS, LawError, law_keys, make_law
 from .physics import effective_modulus, froude_number, shear_modulus
 
 __all__ = [
@@ -173,7 +174,14 @@ class Drum:
 
 @dataclass(frozen=True)
 class Material:
-    """Particle (and wall) material; the defaults are Table 2 of the paper."""
+    """Particle (and wall) material; the defaults are Table 2 of the paper.
+
+    ``law`` picks the contact law (lsdem.laws.LAWS): Table 1's ``"hertz-mindlin"`` (the
+    default, with E, nu, C_n, C_t) or ``"linear"``, the spring-dashpot with Coulomb friction
+    of most LS-DEM papers and YADE's FrictPhys / CundallStrack, with normal_stiffness and
+    shear_stiffness (N/m) or stiffness_ratio (k_s / k_n; k_n then from E and the radii as
+    YADE derives it), and damping ratios. Keys of the law not chosen are None.
+    """
 
     density: float = 2500.0
     youngs_modulus: float = 1e7
@@ -182,6 +190,17 @@ class Material:
     damping_tangential: float = 0.3
     friction: float = 0.3
     rolling_friction: float = 0.002
+    law: str = DEFAULT_LAW
+    normal_stiffness: float | None = None
+    shear_stiffness: float | None = None
+    stiffness_ratio: float | None = None
+    damping_ratio: float | None = None
+    damping_ratio_tangential: float | None = None
+
+    def contact_law(self):
+        """The law's parameters (lsdem.laws.HertzMindlinLaw or LinearLaw), checked."""
+        values = {key: getattr(self, key) for key in law_keys(self.law) if getattr(self, key) is not None}
+        return make_law(self.law, values)
 
     @property
     def effective_modulus(self) -> float:
@@ -351,6 +370,8 @@ class Case:
         if self.drum is not None:
             out["drum"] = _fields(self.drum)
         out["material"] = _fields(self.material)
+        if out["material"]["law"] == DEFAULT_LAW:  # resolved cases of the default law read as before
+            del out["material"]["law"]
         out["levelset"] = _fields(self.levelset)
         out["time"] = _fields(self.time)
         out["output"] = _fields(self.output)
@@ -580,15 +601,44 @@ def _read_material(ctx, data):
     def get(key, **limits):
         return _number(ctx, path + (key,), data.get(key, getattr(d, key)), **limits)
 
-    return Material(
-        density=get("density", gt=0),
-        youngs_modulus=get("youngs_modulus", gt=0),
-        poisson_ratio=get("poisson_ratio", ge=0, lt=0.5),
-        damping_normal=get("damping_normal", ge=0),
-        damping_tangential=get("damping_tangential", ge=0),
-        friction=get("friction", ge=0),
-        rolling_friction=get("rolling_friction", ge=0),
-    )
+    law = data.get("law", DEFAULT_LAW)
+    if law not in LAWS:
+        raise ctx.error(path + ("law",), "must be one of " + " | ".join(f'"{name}"' for name in LAWS), law)
+    own = law_keys(law)
+    for key in data:
+        if key not in own and key not in ("law", "density") and any(key in law_keys(other) for other in LAWS):
+            raise ctx.error(path + (key,), f'is a parameter of another law, not of law = "{law}"')
+
+    def optional(key, **limits):
+        return _number(ctx, path + (key,), data[key], **limits) if key in data else None
+
+    if law == DEFAULT_LAW:
+        material = Material(
+            density=get("density", gt=0),
+            youngs_modulus=get("youngs_modulus", gt=0),
+            poisson_ratio=get("poisson_ratio", ge=0, lt=0.5),
+            damping_normal=get("damping_normal", ge=0),
+            damping_tangential=get("damping_tangential", ge=0),
+            friction=get("friction", ge=0),
+            rolling_friction=get("rolling_friction", ge=0),
+        )
+    else:
+        # Table 1's own keys are None: the linear law reads none of them
+        material = Material(
+            density=get("density", gt=0), youngs_modulus=get("youngs_modulus", gt=0), poisson_ratio=None,
+            damping_normal=None, damping_tangential=None, friction=get("friction", ge=0),
+            rolling_friction=get("rolling_friction", ge=0), law=law,
+            normal_stiffness=optional("normal_stiffness", gt=0), shear_stiffness=optional("shear_stiffness", ge=0),
+            stiffness_ratio=optional("stiffness_ratio", ge=0),
+            damping_ratio=optional("damping_ratio", ge=0) or 0.0,
+            damping_ratio_tangential=optional("damping_ratio_tangential", ge=0) or 0.0,
+        )
+    try:
+        material.contact_law()
+    except LawError as error:
+        name = error.key.split()[-1]
+        raise ctx.error(path + (name,), error.detail.replace(f"{error.key} ", "", 1)) from None
+    return material
 
 
 def _read_levelset(ctx, data):

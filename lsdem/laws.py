@@ -28,7 +28,6 @@ from typing import Mapping
 import numpy as np
 from scipy.integrate import solve_ivp
 
-from .kernels import linear_law as _linear_kernels
 
 DEFAULT_LAW = "hertz-mindlin"
 LAW_KEY = "law"
@@ -156,7 +155,9 @@ class LinearLaw:
             k_n = self.normal_stiffness
             k_s = self.shear_stiffness if self.shear_stiffness is not None else self.stiffness_ratio * k_n
             return k_n, k_s
-        return _linear_kernels.stiffness.py_func(self.youngs_modulus, self.stiffness_ratio, float(radius_a),
+        from .kernels import linear_law  # here, not at the top: lsdem.case reads laws without numba
+
+        return linear_law.stiffness.py_func(self.youngs_modulus, self.stiffness_ratio, float(radius_a),
                                                  float(radius_b))
 
     def contact_time(self, m_star, radius_a, radius_b=math.inf):

@@ -5,6 +5,7 @@ damping ratio zeta gives a dashpot of exactly 2 zeta kg/s.
 """
 
 import math
+import re
 
 import numpy as np
 import pytest
@@ -313,3 +314,58 @@ def test_make_law_reads_its_keys_and_refuses_another_laws():
     with pytest.raises(laws.LawError, match=r"\[material\] law = 'hooke' must be one of") as err:
         laws.make_law("hooke", {})
     assert err.value.key == "[material] law"
+
+
+# --------------------------------------------------------------------------- the case key
+
+def _case_text(material):
+    return f"""
+seed = 1
+[material]
+{material}
+[[particles]]
+shape = "sphere"
+count = 1
+equivalent_diameter = 0.004
+[time]
+dt = 1e-6
+duration = 0.001
+"""
+
+
+def _read(tmp_path, material):
+    from lsdem.case import load_case
+
+    path = tmp_path / "case.toml"
+    path.write_text(_case_text(material))
+    return load_case(path)
+
+
+def test_the_case_key_chooses_the_linear_law_with_its_parameters(tmp_path):
+    case = _read(tmp_path, 'law = "linear"\nnormal_stiffness = 2e4\nstiffness_ratio = 0.25\ndamping_ratio = 0.1')
+    law = case.material.contact_law()
+    assert isinstance(law, laws.LinearLaw)
+    assert law.stiffness(0.002) == (2e4, 0.25 * 2e4)
+    assert case.material.damping_normal is None  # Table 1's C_n is not the linear law's
+    assert case.to_dict()["material"]["law"] == "linear"
+
+
+def test_the_default_law_reads_and_writes_as_before(tmp_path):
+    case = _read(tmp_path, "friction = 0.3")
+    assert case.material.law == "hertz-mindlin"
+    assert isinstance(case.material.contact_law(), laws.HertzMindlinLaw)
+    assert "law" not in case.to_dict()["material"]
+
+
+@pytest.mark.parametrize("material, key", [
+    ('law = "cubic"', "[material] law"),
+    ('law = "linear"\ndamping_normal = 0.3\nstiffness_ratio = 0.3', "[material] damping_normal"),
+    ("normal_stiffness = 1e4", "[material] normal_stiffness"),
+    ('law = "linear"\nnormal_stiffness = 1e4', "[material] shear_stiffness"),
+    ('law = "linear"\nstiffness_ratio = -1', "[material] stiffness_ratio"),
+])
+def test_a_bad_law_key_names_itself(tmp_path, material, key):
+    from lsdem.case import CaseError
+
+    with pytest.raises(CaseError, match=re.escape(key)):
+        _read(tmp_path, material)
