@@ -72,7 +72,8 @@ def test_yade_level_set_deck_writes_the_drum_as_a_level_set_body(tmp_path):
     line = next(row for row in script.splitlines() if row.startswith("DRUM_MATERIAL = "))
     material = ast.literal_eval(line.split("=", 1)[1].strip())
     assert material["young"] == pytest.approx(ew, rel=1e-9) and material["poisson"] == pytest.approx(nuw, rel=1e-9)
-    assert "RotationEngine(ids=TURN_IDS" in script and "TURN.angularVelocity = DRUM[\"omega\"]" in script
+    assert "RotationEngine(ids=TURN_IDS" in script and "TURN.angularVelocity = OMEGA" in script
+    assert 'OMEGA = DRUM["omega"] if DRUM is not None else 0.0' in script
     assert "utils.wall(z, 2, sense=sense" in script  # the end plates
 
 
