@@ -180,7 +180,8 @@ class Material:
     default, with E, nu, C_n, C_t) or ``"linear"``, the spring-dashpot with Coulomb friction
     of most LS-DEM papers and YADE's FrictPhys / CundallStrack, with normal_stiffness and
     shear_stiffness (N/m) or stiffness_ratio (k_s / k_n; k_n then from E and the radii as
-    YADE derives it), and damping ratios. Keys of the law not chosen are None.
+    YADE derives it), and damping ratios. Keys of the law not chosen are None; poisson_ratio
+    stays a property of the material under either law (the Rayleigh time).
     """
 
     density: float = 2500.0
@@ -593,6 +594,11 @@ def _read_drum(ctx, data):
     )
 
 
+SHARED_MATERIAL_KEYS = ("law", "density", "poisson_ratio")
+"""[material] keys of every law: poisson_ratio is a property of the material (the Rayleigh time
+of ``dt = "auto"`` reads it) even where the law does not (the linear law's k_s is its own key)."""
+
+
 def _read_material(ctx, data):
     path = ("material",)
     d = Material()
@@ -606,7 +612,7 @@ def _read_material(ctx, data):
         raise ctx.error(path + ("law",), "must be one of " + " | ".join(f'"{name}"' for name in LAWS), law)
     own = law_keys(law)
     for key in data:
-        if key not in own and key not in ("law", "density") and any(key in law_keys(other) for other in LAWS):
+        if key not in own and key not in SHARED_MATERIAL_KEYS and any(key in law_keys(other) for other in LAWS):
             raise ctx.error(path + (key,), f'is a parameter of another law, not of law = "{law}"')
 
     def optional(key, **limits):
@@ -623,9 +629,10 @@ def _read_material(ctx, data):
             rolling_friction=get("rolling_friction", ge=0),
         )
     else:
-        # Table 1's own keys are None: the linear law reads none of them
+        # Table 1's damping keys are None: the linear law reads its damping ratios instead
         material = Material(
-            density=get("density", gt=0), youngs_modulus=get("youngs_modulus", gt=0), poisson_ratio=None,
+            density=get("density", gt=0), youngs_modulus=get("youngs_modulus", gt=0),
+            poisson_ratio=get("poisson_ratio", ge=0, lt=0.5),
             damping_normal=None, damping_tangential=None, friction=get("friction", ge=0),
             rolling_friction=get("rolling_friction", ge=0), law=law,
             normal_stiffness=optional("normal_stiffness", gt=0), shear_stiffness=optional("shear_stiffness", ge=0),

@@ -347,6 +347,7 @@ def test_the_case_key_chooses_the_linear_law_with_its_parameters(tmp_path):
     assert isinstance(law, laws.LinearLaw)
     assert law.stiffness(0.002) == (2e4, 0.25 * 2e4)
     assert case.material.damping_normal is None  # Table 1's C_n is not the linear law's
+    assert case.material.poisson_ratio == 0.3  # a property of the material: the Rayleigh time
     assert case.to_dict()["material"]["law"] == "linear"
 
 
