@@ -48,12 +48,12 @@ def sample(values, offset, nx, ny, nz, ox, oy, oz, spacing, x, y, z):
     """phi and grad(phi) at body-frame point (x, y, z) of one template grid.
 
     values[offset + (i * ny + j) * nz + k] is phi at origin + spacing (i, j, k).
-    Returns (inside_grid, phi, gx, gy, gz); outside the grid inside_grid is False.
+    Returns (inside_grid, phi, (gx, gy, gz)); outside the grid inside_grid is False.
     """
     ok, fx, fy, fz, c000, c001, c010, c011, c100, c101, c110, c111 = _cell(
         values, offset, nx, ny, nz, ox, oy, oz, spacing, x, y, z)
     if not ok:
-        return False, 0.0, 0.0, 0.0, 0.0
+        return False, 0.0, (0.0, 0.0, 0.0)
     # Eq. (6) factored: interpolate along z, then y, then x
     c00 = c000 + (c001 - c000) * fz
     c01 = c010 + (c011 - c010) * fz
@@ -70,7 +70,7 @@ def sample(values, offset, nx, ny, nz, ox, oy, oz, spacing, x, y, z):
     d10 = c101 - c100
     d11 = c111 - c110
     gz = ((1.0 - fx) * ((1.0 - fy) * d00 + fy * d01) + fx * ((1.0 - fy) * d10 + fy * d11)) / spacing
-    return True, phi, gx, gy, gz
+    return True, phi, (gx, gy, gz)
 
 
 @kernel
@@ -155,12 +155,12 @@ def sample_cubic(values, offset, nx, ny, nz, ox, oy, oz, spacing, x, y, z):
     """phi and grad(phi) by tricubic (Catmull-Rom) interpolation: C1, with the exact value at the
     grid points and third-order accuracy, where trilinear phi is only C0 with a gradient off by
     O(h) curvature. Grid points beyond the border repeat the border. Returns (inside_grid, phi,
-    gx, gy, gz) like ``sample``."""
+    (gx, gy, gz)) like ``sample``."""
     fx = (x - ox) / spacing
     fy = (y - oy) / spacing
     fz = (z - oz) / spacing
     if fx < 0.0 or fy < 0.0 or fz < 0.0 or fx > nx - 1 or fy > ny - 1 or fz > nz - 1:
-        return False, 0.0, 0.0, 0.0, 0.0
+        return False, 0.0, (0.0, 0.0, 0.0)
     i = min(int(fx), nx - 2)
     j = min(int(fy), ny - 2)
     k = min(int(fz), nz - 2)
@@ -178,9 +178,9 @@ def sample_cubic(values, offset, nx, ny, nz, ox, oy, oz, spacing, x, y, z):
         p2, y2, z2 = _cubic_plane(values, row + 2 * plane, nz, wy, wz)
         p3, y3, z3 = _cubic_plane(values, row + 3 * plane, nz, wy, wz)
         return (True, wx0 * p0 + wx1 * p1 + wx2 * p2 + wx3 * p3,
-                (dx0 * p0 + dx1 * p1 + dx2 * p2 + dx3 * p3) / spacing,
-                (wx0 * y0 + wx1 * y1 + wx2 * y2 + wx3 * y3) / spacing,
-                (wx0 * z0 + wx1 * z1 + wx2 * z2 + wx3 * z3) / spacing)
+                ((dx0 * p0 + dx1 * p1 + dx2 * p2 + dx3 * p3) / spacing,
+                 (wx0 * y0 + wx1 * y1 + wx2 * y2 + wx3 * y3) / spacing,
+                 (wx0 * z0 + wx1 * z1 + wx2 * z2 + wx3 * z3) / spacing))
     phi = gx = gy = gz = 0.0
     for a in range(4):
         ia = min(max(i - 1 + a, 0), nx - 1)
@@ -196,4 +196,4 @@ def sample_cubic(values, offset, nx, ny, nz, ox, oy, oz, spacing, x, y, z):
             gx += wx[4 + a] * wy[b] * pz
             gy += wx[a] * wy[4 + b] * pz
             gz += wx[a] * wy[b] * dz
-    return True, phi, gx / spacing, gy / spacing, gz / spacing
+    return True, phi, (gx / spacing, gy / spacing, gz / spacing)

@@ -556,8 +556,9 @@ def _node_hit(k, m, overflow, nodes, node_normals, frames, x_n, grid, bound2, ba
             return m, overflow
         # the node's depth and force direction from the tricubic phi (smooth, no interpolation
         # bias); trilinear phi only chose it, and the window stays WINDOW band clear of that choice
-        ok, phi, h0, h1, h2 = levelset.sample_cubic(grid.values, grid.offset, grid.nx, grid.ny, grid.nz,
-                                                    origin[0], origin[1], origin[2], grid.spacing, b0, b1, b2)
+        ok, phi, slope = levelset.sample_cubic(grid.values, grid.offset, grid.nx, grid.ny, grid.nz,
+                                               origin[0], origin[1], origin[2], grid.spacing, b0, b1, b2)
+        h0, h1, h2 = slope
     if m == work.hit_index.shape[0]:
         return m, overflow + 1
     # to the world: the gradient by R_g (|grad phi| ~ 1, unnormalised); the node and minus its
@@ -580,7 +581,7 @@ def _node_hit(k, m, overflow, nodes, node_normals, frames, x_n, grid, bound2, ba
 def _cone(rn, e0, e1, e2, bound):
     """The grid holder's centre in the node holder's frame, c = -R_n^T e with e = x_n - x_g, its distance
     and the half-angle (sin, cos, angle) under which a sphere of radius ``bound`` about it is
-    seen from the node holder's centroid. Returns (cull, c0, c1, c2, distance, sin, cos, beta);
+    seen from the node holder's centroid. Returns (cull, c (3-tuple), distance, (sin, cos, beta));
     cull is False when the centroid is inside that sphere (no direction can be ruled out)."""
     c0 = -(rn[0] * e0 + rn[3] * e1 + rn[6] * e2)
     c1 = -(rn[1] * e0 + rn[4] * e1 + rn[7] * e2)
@@ -590,14 +591,16 @@ def _cone(rn, e0, e1, e2, bound):
     sin_beta = bound / distance if cull else 1.0
     cos_beta = np.sqrt(max(0.0, 1.0 - sin_beta * sin_beta))
     beta = np.arcsin(min(sin_beta, 1.0))
-    return cull, c0, c1, c2, distance, sin_beta, cos_beta, beta
+    return cull, (c0, c1, c2), distance, (sin_beta, cos_beta, beta)
 
 
 @inline_kernel
 def _facing(bb, bin_axis, bin_angle, cone):
     """Whether bin bb may face the sphere of ``_cone`` (a bin whose nodes are within alpha of
     its axis u cannot when angle(u, c) > alpha + beta)."""
-    cull, c0, c1, c2, distance, sin_beta, cos_beta, beta = cone
+    cull, centre, distance, angle = cone
+    c0, c1, c2 = centre
+    sin_beta, cos_beta, beta = angle
     if cull and bin_angle[bb, 0] + beta < np.pi:
         cos_limit = bin_angle[bb, 1] * cos_beta - bin_angle[bb, 2] * sin_beta
         facing = bin_axis[bb, 0] * c0 + bin_axis[bb, 1] * c1 + bin_axis[bb, 2] * c2

@@ -212,7 +212,7 @@ def test_sample_matches_numpy_interpolation_and_naive(table, rng):
     points = grid.origin + rng.uniform(0, 1, (300, 3)) * (np.array(grid.shape) - 1) * grid.spacing
     phi, grad = grid.interpolate(points)
     for p, f, g in zip(points, phi, grad):
-        ok, f_k, *g_k = ls_kernel.sample(tab.grid_values, tab.grid_offset[1], *(int(d) for d in tab.grid_dims[1]),
+        ok, f_k, g_k = ls_kernel.sample(tab.grid_values, tab.grid_offset[1], *(int(d) for d in tab.grid_dims[1]),
                                          *tab.grid_origin[1], tab.grid_spacing[1], *p)
         f_n, g_n = naive.trilinear(grid.values, grid.origin, grid.spacing, p)
         assert ok
