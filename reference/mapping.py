@@ -54,6 +54,37 @@ equal spheres; at a facet R_mean = (2r + r)/2 = 1.5 r, so the cap there is 1.5
 times lsdem's (a single ``eta`` per Ip2 functor cannot fix it; noted in the deck).
 
 Friction: LIGGGHTS ``coefficientFriction`` mu_s, YADE ``frictionAngle`` atan(mu_s).
+
+The linear law (``[material] law = "linear"``, YADE only)
+--------------------------------------------------------
+lsdem's linear spring-dashpot (lsdem/kernels/linear_law.py) maps onto YADE's
+``ViscElMat`` with ``Ip2_ViscElMat_ViscElMat_ViscElPhys`` + ``Law2_ScGeom_ViscElPhys_Basic``
+(:func:`yade_linear_mapping`): F_n = k_n d + c_n d' clipped at zero, an incremental shear
+spring k_s with a dashpot c_s while it sticks, Coulomb's cap. At zeta = zeta_t = 0 that is
+``FrictPhys`` + ``Law2_ScGeom_FrictPhys_CundallStrack``; ViscElPhys carries the dashpots
+CundallStrack lacks (NewtonIntegrator's damping, its only damping, acts on every body's motion,
+not on contacts), so the decks write ViscElPhys for every zeta.
+
+Stiffness and damping are given per material (ViscElMat kn, ks, cn, cs; YADE then reads
+neither young nor the contact radii, and no masses): the contact's value is the series sum
+x_1 x_2 / (x_1 + x_2) of the two materials' (ViscoelasticPM.cpp, contactParameterCalculation).
+So the particles' material carries twice lsdem's pair values, and a wall's material the value
+whose series sum with the particles' is lsdem's wall value (:func:`series_partner`):
+
+* k_n, k_s: lsdem's, given (normal_stiffness, shear_stiffness or stiffness_ratio) or derived
+  from E and the volume-equivalent radii (LinearLaw.stiffness: E r for a pair of equal spheres
+  and at a wall). YADE's own derivation from young would use its refR radii (centre to contact
+  node for level-set bodies), which the explicit values leave out;
+* c_n = 2 zeta sqrt(k_n m*), c_s = 2 zeta_t sqrt(k_s m*): m* = m/2 for a pair of equal masses,
+  m at a wall (lsdem's; YADE's own en mode would take a wall's mass as the particle's, m/2).
+
+Per-material constants hold one value per contact type, so the map needs one particle mass (and
+one radius where k_n is derived): monodisperse beds. What differs and stays: ViscElPhys caps
+the shear force at tan(phi) |F_n| with F_n the total (damped, clipped) normal force where lsdem
+caps at mu k_n d (CundallStrack's); its dashpot force is added without a second cap, and
+ViscElPhys's rolling resistance (mR: -mR |F_n| times the relative angular velocity, not a unit
+vector) is not lsdem's constant torque, so the deck writes mR = 0 and warns when
+rolling_friction > 0.
 """
 
 import math
@@ -299,4 +330,70 @@ def yade_mapping(case, dt, wall_kind="facet", inertia=None):
         mapping.add("rolling stiffness", "(none: constant torque)", "Ip2 krot", krot,
                     "N m/rad, 0.05 I/dt^2: stiff (the cap is reached within ~1e-6 rad), stable")
     mapping.values.update(values)
+    return mapping
+
+
+# ----------------------------------------------------------------------------- the linear law (YADE)
+def series_partner(total, own):
+    """The value x of a second material whose series sum own x / (own + x) with ``own`` is
+    ``total`` (YADE's contactParameterCalculation, where a 0 counts as absent: own = 0 gives
+    total itself). ReferenceError when none exists (total >= own > 0, or total 0 with own > 0)."""
+    if own == 0.0:
+        return float(total)
+    if not 0.0 < total < own:
+        raise ReferenceError(f"no YADE ViscElMat value puts {total:.6g} in series with {own:.6g}: the series sum "
+                             f"is below both (a wall's value must be below twice the pair's)")
+    return 1.0 / (1.0 / total - 1.0 / own)
+
+
+def yade_linear_mapping(case, dt, mass, radius):
+    """The YADE ViscElMat values of ``case``'s linear law at ``dt`` (s) for particles of one
+    ``mass`` (kg) and one volume-equivalent ``radius`` (m): ``values`` has ``particle_material``
+    and ``wall_material`` (kn, ks N/m; cn, cs N s/m), ``density``, ``friction_angle`` and lsdem's
+    contact values (``pair``, ``wall``: k_n, k_s, c_n, c_s, m*)."""
+    m = case.material
+    law = m.contact_law()
+    mapping = Mapping("yade")
+    mapping.add("density", m.density, "density", m.density, "kg/m^3")
+    mapping.add("time step", dt, "timestep", dt, "s, lsdem's dt for the case")
+    mapping.add("contact law", law.name, "Ip2, Law2",
+                "Ip2_ViscElMat_ViscElMat_ViscElPhys, Law2_ScGeom_ViscElPhys_Basic",
+                "linear spring-dashpot, clipped at 0; CundallStrack's law at zeta = 0")
+    contacts = {}
+    for kind, m_star, radii in (("pair", 0.5 * mass, (radius, radius)), ("wall", mass, (radius,))):
+        k_n, k_s = law.stiffness(*radii)
+        contacts[kind] = {"k_n": float(k_n), "k_s": float(k_s), "m_star": float(m_star),
+                          "c_n": 2.0 * law.damping_ratio * math.sqrt(k_n * m_star),
+                          "c_s": 2.0 * law.damping_ratio_tangential * math.sqrt(k_s * m_star)}
+    pair, wall = contacts["pair"], contacts["wall"]
+    particle = {"kn": 2.0 * pair["k_n"], "ks": 2.0 * pair["k_s"], "cn": 2.0 * pair["c_n"], "cs": 2.0 * pair["c_s"]}
+    walls = {key: series_partner(wall[name], particle[key])
+             for key, name in (("kn", "k_n"), ("ks", "k_s"), ("cn", "c_n"), ("cs", "c_s"))}
+    source = ("given" if law.normal_stiffness is not None else
+              f"2 E R_a R_b / (R_a + R_b) = E r, E = {law.youngs_modulus:.4g} Pa, r = {radius:.6g} m")
+    mapping.add("normal stiffness k_n", pair["k_n"], "ViscElMat.kn (particles)", particle["kn"],
+                f"N/m ({source}); a contact's kn is kn_1 kn_2 / (kn_1 + kn_2): twice lsdem's on each side")
+    mapping.add("shear stiffness k_s", pair["k_s"], "ViscElMat.ks (particles)", particle["ks"],
+                "N/m" + (f", stiffness_ratio {law.stiffness_ratio} k_n" if law.shear_stiffness is None else "")
+                + "; twice lsdem's, as kn")
+    mapping.add("normal damping ratio zeta", law.damping_ratio, "ViscElMat.cn (particles)", particle["cn"],
+                f"N s/m, twice c_n = 2 zeta sqrt(k_n m*), m* = m/2 = {pair['m_star']:.6g} kg; clipped at 0: "
+                f"restitution {law.restitution:.4f}")
+    mapping.add("tangential damping ratio zeta_t", law.damping_ratio_tangential, "ViscElMat.cs (particles)",
+                particle["cs"], "N s/m, twice c_s = 2 zeta_t sqrt(k_s m*), while the contact sticks")
+    mapping.add("wall material", f"k_n = {wall['k_n']:.6g}, k_s = {wall['k_s']:.6g}, m* = m = {mass:.6g}",
+                "Wall ViscElMat kn, ks, cn, cs", [walls["kn"], walls["ks"], walls["cn"], walls["cs"]],
+                f"in series with the particles' they give lsdem's wall k_n, k_s and c_n = {wall['c_n']:.6g}, "
+                f"c_s = {wall['c_s']:.6g} N s/m (m* = m)")
+    mapping.add("sliding friction mu", law.friction, "ViscElMat.frictionAngle", math.atan(law.friction),
+                "rad, atan(mu); YADE caps at tan(phi) times the total normal force, lsdem at mu k_n d")
+    mapping.add("rolling friction mu_r", law.rolling_friction, "ViscElMat.mR", 0.0,
+                "ViscElPhys's mR torque is not lsdem's constant torque: left out")
+    if law.rolling_friction > 0:
+        mapping.warnings.append(f"rolling_friction = {law.rolling_friction} is not written: YADE's ViscElPhys "
+                                "rolling resistance (mR) scales with the relative angular velocity, lsdem's torque "
+                                "mu_r R |F_n| does not (mR = 0)")
+    mapping.values.update(dt=dt, law=law.name, density=m.density, friction_angle=math.atan(law.friction),
+                          restitution_clipped=law.restitution, pair=pair, wall=wall,
+                          particle_material=particle, wall_material=walls)
     return mapping

@@ -61,6 +61,7 @@ shares with the sphere deck (engines, frame writer, run protocol).
 """
 
 from pathlib import Path
+from string import Template
 
 import numpy as np
 from shtools import atomic
@@ -127,17 +128,51 @@ def _check_grid(k, template):
                              "centred on the body")
 
 
+def linear_particle(packing):
+    """(mass kg, radius m) of the particles of a linear-law deck, which must all have one of each:
+    ViscElMat's kn, ks, cn, cs are per material, and c = 2 zeta sqrt(k m*) needs one m* per
+    contact type (reference.mapping.yade_linear_mapping). ReferenceError (one line) otherwise."""
+    mass, radius = np.asarray(packing.mass, float), np.asarray(packing.radius, float)
+    for name, values in (("mass", mass), ("volume-equivalent radius", radius)):
+        if float(np.ptp(values)) > 1e-12 * float(np.max(values)):
+            raise ReferenceError(f'--engine yade --model levelset with [material] law = "linear": the particles\' '
+                                 f"{name} ranges over {values.min():.6g}..{values.max():.6g}; the deck's ViscElMat "
+                                 "stiffness and dashpots are per material, so it needs one particle size")
+    return float(mass[0]), float(radius[0])
+
+
+def _linear_materials(mapping):
+    """The particles' and the walls' ViscElMat keywords of a linear-law mapping."""
+    v = mapping.values
+    common = {"density": v["density"], "frictionAngle": v["friction_angle"]}
+    return {**v["particle_material"], **common}, {**v["wall_material"], **common}
+
+
 def write(case, out, packing, records, command_line=""):
     """Write the YADE level-set deck for ``case`` into ``out`` (a prepared folder); returns deck.json's dict."""
     check(case, packing)
     out = Path(out)
     dt = packing.dt
     steps = schedule(case, dt)
-    mapping = maps.yade_mapping(case, dt, wall_kind="wall", inertia=float(packing.inertia.min()))
+    linear = case.material.law == "linear"
+    pieces.law_functors(case.material.law)
+    if linear:
+        mass, radius = linear_particle(packing)
+        mapping = maps.yade_linear_mapping(case, dt, mass, radius)
+    else:
+        mapping = maps.yade_mapping(case, dt, wall_kind="wall", inertia=float(packing.inertia.min()))
     v = mapping.values
     planes = [axis_plane(w, k) for k, w in enumerate(case.walls)]
     drum = drum_grid(case.drum) if case.drum is not None else None
-    if drum is not None:
+    if linear:
+        particle_material, wall_material = _linear_materials(mapping)
+        drum_material = None if drum is None else wall_material
+        law_constants = {}
+        if drum is not None:
+            mapping.add("drum material (level-set body)", "a wall: k_n, k_s, c_n, c_s of the wall row",
+                        "drum ViscElMat kn, ks, cn, cs", [wall_material[k] for k in ("kn", "ks", "cn", "cs")],
+                        "the Wall material: YADE reads no radius or mass for these contacts")
+    elif drum is not None:
         r_mean = float(np.mean(packing.radius))
         drum_young, drum_poisson = maps.yade_wall_material(case.material.youngs_modulus, case.material.poisson_ratio,
                                                           case.drum.radius / (case.drum.radius + r_mean))
@@ -145,6 +180,14 @@ def write(case, out, packing, records, command_line=""):
                     f"nu = {case.material.poisson_ratio}", "drum FrictMat young, poisson", [drum_young, drum_poisson],
                     f"YADE's R* = R r / (R + r) at the drum (r = {r_mean:.4g} m, R = {case.drum.radius} m); "
                     "k_no and k_so match lsdem's R* = r")
+    if not linear:
+        particle_material = {"young": v["youngs_modulus"], "poisson": v["poisson_ratio"], "density": v["density"],
+                             "frictionAngle": v["friction_angle"]}
+        wall_material = {"young": v["wall_young"], "poisson": v["wall_poisson"], "density": v["density"],
+                         "frictionAngle": v["friction_angle"]}
+        drum_material = None if drum is None else {"young": drum_young, "poisson": drum_poisson,
+                                                   "density": v["density"], "frictionAngle": v["friction_angle"]}
+        law_constants = {"BETAN": v["betan"], "BETAS": v["betas"], "ETA": v["eta"], "KROT": v.get("krot", 0.0)}
     exact = [bool(t.is_sphere) for t in packing.templates]
     kinds = [body_kind(t) for t in packing.templates]
     used = sorted({int(t) for t in packing.template})
@@ -161,14 +204,9 @@ def write(case, out, packing, records, command_line=""):
         "GRAVITY": list(case.time.gravity), "PLANES": planes,
         "DRUM": None if drum is None else {"radius": case.drum.radius, "length": case.drum.length,
                                            "omega": case.drum.omega},
-        "DRUM_MATERIAL": None if drum is None else {"young": drum_young, "poisson": drum_poisson,
-                                                    "density": v["density"], "frictionAngle": v["friction_angle"]},
+        "DRUM_MATERIAL": drum_material,
         "NODES": nodes, "CELLS_PER_DIAMETER": cells, "NODES_PATH": NODES_PATH, "KINDS": kinds,
-        "PARTICLE_MATERIAL": {"young": v["youngs_modulus"], "poisson": v["poisson_ratio"], "density": v["density"],
-                              "frictionAngle": v["friction_angle"]},
-        "WALL_MATERIAL": {"young": v["wall_young"], "poisson": v["wall_poisson"], "density": v["density"],
-                          "frictionAngle": v["friction_angle"]},
-        "BETAN": v["betan"], "BETAS": v["betas"], "ETA": v["eta"], "KROT": v.get("krot", 0.0),
+        "PARTICLE_MATERIAL": particle_material, "WALL_MATERIAL": wall_material, **law_constants,
         "TEMPLATES": FILES["templates"], "FRAMES": FILES["frames"], "START": FILES["start"],
         "SHAPES": FILES["shapes"], "MAGIC": YADE_MAGIC,
     }
@@ -190,8 +228,9 @@ def write(case, out, packing, records, command_line=""):
               "# lsdem runs these particles " + ("as exact spheres (shape = \"sphere\")" if all(exact) else
                                                  "on its level-set path" if not any(exact) else
                                                  "partly as exact spheres, partly on its level-set path"),
-              f"# time step {dt:.6g} s = {dt / packing.t_rayleigh:.3f} Rayleigh time, 1/{packing.t_hertz / dt:.1f} "
-              "Hertz time (lsdem's choice for the case)",
+              f"# time step {dt:.6g} s = {dt / packing.t_rayleigh:.3f} Rayleigh time, "
+              + (f"1/{_linear_contact_time(case, v) / dt:.1f} of the linear law's pair contact time"
+                 if linear else f"1/{packing.t_hertz / dt:.1f} Hertz time") + " (lsdem's choice for the case)",
               f"# protocol: settle {steps['settle_steps']} steps ({case.time.settle_mode} mode), then "
               f"{steps['rotation_steps']} steps more; a frame every {steps['frame_every']} steps", "#"]
     if drum is not None:
@@ -202,10 +241,17 @@ def write(case, out, packing, records, command_line=""):
         lines.append(f"# cost: every particle's nodes are tested against the drum grid each step "
                      f"({packing.count} x {nodes} nodes)")
     lines += mapping.header("#")
-    lines += ["# Walls: axis-aligned `Wall` bodies; a level-set body at a Wall has R* = rho/2, rho its centre-to-"
-              "contact-node distance (r for a sphere, as a sphere has), hence the Wall material above.",
-              "# Normal law: Hertz with viscous damping, clipped at zero (Law2_ScGeom_MindlinPhys_Mindlin)."]
-    geometry.atomic_write(out / FILES["input"], pieces.script_text(lines, constants, SCRIPT))
+    if linear:
+        lines += ["# Walls: axis-aligned `Wall` bodies of the Wall material above: its kn, ks, cn, cs in series with "
+                  "the particles' are lsdem's wall contact (YADE reads no radius or mass for these contacts).",
+                  "# Normal law: linear spring-dashpot, clipped at zero; Coulomb friction on an incremental shear "
+                  "spring (Law2_ScGeom_ViscElPhys_Basic)."]
+    else:
+        lines += ["# Walls: axis-aligned `Wall` bodies; a level-set body at a Wall has R* = rho/2, rho its centre-to-"
+                  "contact-node distance (r for a sphere, as a sphere has), hence the Wall material above.",
+                  "# Normal law: Hertz with viscous damping, clipped at zero (Law2_ScGeom_MindlinPhys_Mindlin)."]
+    body = script_body(case.material.law) if linear else SCRIPT
+    geometry.atomic_write(out / FILES["input"], pieces.script_text(lines, constants, body))
     record = {"engine": "yade", "model": "levelset", "case": "case.toml", "case_source": str(case.source),
               "n_particles": packing.count, "dt": dt, **steps, "settle_mode": case.time.settle_mode,
               "settle_energy": case.time.settle_energy, "planes": planes, "files": FILES,
@@ -222,6 +268,14 @@ def write(case, out, packing, records, command_line=""):
     write_particles(out / "particles.npz", packing, records)
     write_deck_json(out, record)
     return record
+
+
+def _linear_contact_time(case, values):
+    """Duration (s) of a head-on pair impact under the case's linear law (lsdem.laws' clipped closed form)."""
+    from lsdem.laws import linear_contact_time_clipped
+
+    pair = values["pair"]
+    return linear_contact_time_clipped(pair["k_n"], pair["m_star"], case.material.contact_law().damping_ratio)
 
 
 def probe_points(template, count=PROBE_POINTS, seed=0):
@@ -303,7 +357,7 @@ def _write_particles_txt(path, packing):
     geometry.atomic_write(path, "\n".join(rows) + "\n")
 
 
-_SETUP = r'''# ---- the simulation ----
+_SETUP = Template(r'''# ---- the simulation ----
 import json
 import math
 import time
@@ -311,9 +365,9 @@ import time
 import numpy as np
 from yade import O, utils
 from yade.minieigenHP import Quaternion, Vector3, Vector3i
-from yade.wrapper import (Body, FrictMat, ForceResetter, InsertionSortCollider, Bo1_LevelSet_Aabb, Bo1_Wall_Aabb,
+from yade.wrapper import (Body, $material, ForceResetter, InsertionSortCollider, Bo1_LevelSet_Aabb, Bo1_Wall_Aabb,
                           InteractionLoop, Ig2_LevelSet_LevelSet_ScGeom, Ig2_Wall_LevelSet_ScGeom, LevelSet,
-                          Ip2_FrictMat_FrictMat_MindlinPhys, Law2_ScGeom_MindlinPhys_Mindlin, NewtonIntegrator,
+                          $physics_class, $law_class, NewtonIntegrator,
                           PyRunner, RegularGrid, RotationEngine)
 
 data = np.loadtxt("particles.txt", ndmin=2)
@@ -321,8 +375,8 @@ assert data.shape == (N, 18), f"particles.txt holds {data.shape}, expected ({N},
 tables = np.load(TEMPLATES)
 template_of = tables["template"]
 assert template_of.shape == (N,), f"{TEMPLATES} holds {template_of.shape} template indices, expected {N}"
-particle_mat = O.materials.append(FrictMat(label="particles", **PARTICLE_MATERIAL))
-wall_mat = O.materials.append(FrictMat(label="walls", **WALL_MATERIAL))
+particle_mat = O.materials.append($material(label="particles", **PARTICLE_MATERIAL))
+wall_mat = O.materials.append($material(label="walls", **WALL_MATERIAL))
 GRIDS = {}  # template -> (distField as nested lists, RegularGrid arguments, surfNodes), built once
 
 
@@ -368,7 +422,7 @@ for k, row in enumerate(data):
 WALL_ID = {}  # YADE body id -> lsdem wall id (-1 the drum, -10-k plane k)
 TURN_IDS = []
 if DRUM is not None:
-    drum_mat = O.materials.append(FrictMat(label="drum", **DRUM_MATERIAL))
+    drum_mat = O.materials.append($material(label="drum", **DRUM_MATERIAL))
     field = tables["drum_values"]
     shape = LevelSet(lsGrid=RegularGrid(min=Vector3(*tables["drum_origin"]), spacing=float(tables["drum_spacing"]),
                                         nGP=Vector3i(*field.shape)),
@@ -417,7 +471,7 @@ def write_shapes():
 write_shapes()
 OWNER = {k: k for k in range(N)}  # YADE body id -> lsdem's particle index (YADE id k is lsdem's particle k)
 OMEGA = DRUM["omega"] if DRUM is not None else 0.0  # rad/s about +z, from the start of rotation
-'''
+''')
 
 _KINETIC_ENERGY = r'''def kinetic_energy():
     total = 0.0
@@ -432,12 +486,22 @@ _KINETIC_ENERGY = r'''def kinetic_energy():
 _BANNER = r'''print("yade: %d level-set bodies (%d from lsdem's grids), dt = %.4g s, %d + %d steps"
       % (N, sum(KINDS[int(t)] == "grid" for t in template_of), DT, SETTLE_STEPS, ROTATION_STEPS), flush=True)'''
 
-SCRIPT = (_SETUP
-          + pieces.ENGINES.substitute(
-              bounds="Bo1_LevelSet_Aabb(), Bo1_Wall_Aabb()", collider_options=", verletDist=0",
-              geometries="Ig2_LevelSet_LevelSet_ScGeom(), Ig2_Wall_LevelSet_ScGeom()", turned="TURN_IDS",
-              turned_note="the drum and its end plates turn about +z (the sign of OMEGA gives the sense) from the "
-                          "start of rotation")
-          + "\n\n" + pieces.FRAME_WRITER.substitute(body="k", pose="")
-          + "\n\n" + _KINETIC_ENERGY
-          + "\n\n" + pieces.PROTOCOL.substitute(banner=_BANNER))
+
+
+def script_body(law):
+    """The script after its constants, with the material and functors of lsdem's ``law``
+    (reference.yade.pieces.LAW_FUNCTORS)."""
+    functors = pieces.law_functors(law)
+    return (_SETUP.substitute(material=functors["material"], physics_class=functors["physics_class"],
+                              law_class=functors["law_class"])
+            + pieces.engines(law).substitute(
+                bounds="Bo1_LevelSet_Aabb(), Bo1_Wall_Aabb()", collider_options=", verletDist=0",
+                geometries="Ig2_LevelSet_LevelSet_ScGeom(), Ig2_Wall_LevelSet_ScGeom()", turned="TURN_IDS",
+                turned_note="the drum and its end plates turn about +z (the sign of OMEGA gives the sense) from the "
+                            "start of rotation")
+            + "\n\n" + pieces.FRAME_WRITER.substitute(body="k", pose="")
+            + "\n\n" + _KINETIC_ENERGY
+            + "\n\n" + pieces.PROTOCOL.substitute(banner=_BANNER))
+
+
+SCRIPT = script_body("hertz-mindlin")  # the default law's

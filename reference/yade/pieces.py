@@ -8,7 +8,9 @@ frame writer and run protocol, filled in here with what differs:
   Hertz-Mindlin law of reference.mapping), the ``RotationEngine`` that turns the drum from the
   start of rotation, ``O.dt`` and ``quaternion(body)``. Fields: ``bounds`` (the Bo1 functors),
   ``collider_options``, ``geometries`` (the Ig2 functors), ``turned`` (the script's list of
-  turned body ids) and ``turned_note`` (its comment).
+  turned body ids) and ``turned_note`` (its comment). :func:`engines` gives the same text
+  with another law's Ip2 and Law2 functors (:data:`LAW_FUNCTORS`; ``ENGINES`` is
+  ``engines("hertz-mindlin")``).
 * :data:`FRAME_WRITER`: ``write_frame(handle, step)``, one frame in the format
   reference.dumps.read_yade reads. Fields: ``body`` (the YADE body id of lsdem's particle k)
   and ``pose`` (lines that turn YADE's pose into lsdem's; empty where they are the same:
@@ -21,9 +23,19 @@ frame writer and run protocol, filled in here with what differs:
 
 Each is a :class:`string.Template` (the scripts use no ``$`` of their own); :func:`script_text`
 puts a deck's header, its mapped constants and the body together.
+
+:data:`LAW_FUNCTORS` names, per lsdem law (``[material] law``), the YADE material class and
+the Ip2/Law2 functors a deck writes (reference.mapping says why each matches):
+
+* ``"hertz-mindlin"``: ``FrictMat`` with ``Ip2_FrictMat_FrictMat_MindlinPhys`` (betan, betas,
+  eta, krot from the script's BETAN, BETAS, ETA, KROT) and ``Law2_ScGeom_MindlinPhys_Mindlin``;
+* ``"linear"``: ``ViscElMat`` with its stiffnesses and dashpots given per material (kn, ks,
+  cn, cs), ``Ip2_ViscElMat_ViscElMat_ViscElPhys()`` and ``Law2_ScGeom_ViscElPhys_Basic()``.
 """
 
 from string import Template
+
+from ..errors import ReferenceError
 
 
 def script_text(header, constants, body):
@@ -35,7 +47,29 @@ def script_text(header, constants, body):
     return "\n".join(lines + ["", body]) + "\n"
 
 
-ENGINES = Template(r'''for k, (axis, offset, sense) in enumerate(PLANES):
+LAW_FUNCTORS = {
+    "hertz-mindlin": {"material": "FrictMat", "physics_class": "Ip2_FrictMat_FrictMat_MindlinPhys",
+                      "law_class": "Law2_ScGeom_MindlinPhys_Mindlin",
+                      "physics": "Ip2_FrictMat_FrictMat_MindlinPhys(betan=BETAN, betas=BETAS, eta=ETA, krot=KROT)",
+                      "law": "Law2_ScGeom_MindlinPhys_Mindlin(includeMoment=ETA > 0)"},
+    "linear": {"material": "ViscElMat", "physics_class": "Ip2_ViscElMat_ViscElMat_ViscElPhys",
+               "law_class": "Law2_ScGeom_ViscElPhys_Basic",
+               "physics": "Ip2_ViscElMat_ViscElMat_ViscElPhys()", "law": "Law2_ScGeom_ViscElPhys_Basic()"},
+}
+"""Per lsdem law: the YADE material class, the Ip2 and Law2 class names (for imports) and the
+functors as written in ``O.engines``."""
+
+
+def law_functors(law):
+    """LAW_FUNCTORS[law], or ReferenceError naming the laws a YADE deck writes."""
+    try:
+        return LAW_FUNCTORS[law]
+    except KeyError:
+        raise ReferenceError(f"[material] law = {law!r}: the YADE decks write "
+                             + " | ".join(f'"{name}"' for name in LAW_FUNCTORS)) from None
+
+
+_ENGINES = Template(r'''for k, (axis, offset, sense) in enumerate(PLANES):
     WALL_ID[O.bodies.append(utils.wall(offset, axis, sense=sense, material=wall_mat))] = -10 - k
 
 O.engines = [
@@ -43,8 +77,8 @@ O.engines = [
     InsertionSortCollider([$bounds]$collider_options),
     InteractionLoop(
         [$geometries],
-        [Ip2_FrictMat_FrictMat_MindlinPhys(betan=BETAN, betas=BETAS, eta=ETA, krot=KROT)],
-        [Law2_ScGeom_MindlinPhys_Mindlin(includeMoment=ETA > 0)],
+        [$physics],
+        [$law],
     ),
     NewtonIntegrator(damping=0.0, gravity=tuple(GRAVITY)),
 ]
@@ -61,6 +95,16 @@ def quaternion(body):
     s = math.sin(0.5 * angle)
     return (math.cos(0.5 * angle), axis[0] * s, axis[1] * s, axis[2] * s)
 ''')
+
+
+def engines(law):
+    """ENGINES with the Ip2 and Law2 functors of lsdem's ``law`` (LAW_FUNCTORS); the other
+    fields are left for the deck to fill in."""
+    functors = law_functors(law)
+    return Template(_ENGINES.safe_substitute(physics=functors["physics"], law=functors["law"]))
+
+
+ENGINES = engines("hertz-mindlin")
 
 FRAME_WRITER = Template(r'''def write_frame(handle, step):
     rows = []
