@@ -22,6 +22,7 @@ from), where the causes named are the initial positions and velocities.
 import numpy as np
 
 from . import drum as drums
+from .physics import effective_modulus, sphere_mass
 from .setup import RunError, case_source
 
 OVERLAP_LIMIT = 0.10
@@ -56,7 +57,16 @@ def overlap_limit(case):
         speed += drums.fall_speed_bound(case.drum.radius, case.drum.omega, g)
     if speed == 0.0:
         return OVERLAP_LIMIT, 0.0
-    ratio = OVERLAP_MARGIN * drums.hertz_wall_overlap_ratio(m.density, m.youngs_modulus, m.poisson_ratio, speed)
+    if m.law == "linear":
+        # the undamped linear wall impact: delta = v sqrt(m / k_n), over R. With k_n = E R that is
+        # v sqrt(4 pi rho / (3 E)) for every radius; a given k_n presses the smallest body deepest
+        # relative to its radius (a group without a diameter keeps its file's size: 1 mm stands in)
+        diameters = [g.equivalent_diameter for g in case.particles if g.equivalent_diameter]
+        radius = 0.5 * min(diameters) if diameters else 1e-3
+        k_n = float(linear_normal_stiffness(case, radius, np.inf))
+        ratio = OVERLAP_MARGIN * speed * np.sqrt(sphere_mass(radius, m.density) / k_n) / radius
+    else:
+        ratio = OVERLAP_MARGIN * drums.hertz_wall_overlap_ratio(m.density, m.youngs_modulus, m.poisson_ratio, speed)
     return min(max(OVERLAP_LIMIT, ratio), OVERLAP_CEILING), speed
 
 
@@ -167,8 +177,9 @@ class Health:
         m = self.case.material
         chosen = "the time step" if self.case.time.auto_dt else "the time step (time.dt)"
         ratio = self.t_hertz / self.dt
-        share = (f"1/{ratio:.3g} of the Hertz collision time" if ratio >= 1 else
-                 f"{1 / ratio:.3g} times the Hertz collision time")
+        law = "Hertz" if m.law == "hertz-mindlin" else "linear-law"
+        share = (f"1/{ratio:.3g} of the {law} collision time" if ratio >= 1 else
+                 f"{1 / ratio:.3g} times the {law} collision time")
         text = (f"{chosen} {self.dt:.3g} s ({share} {self.t_hertz:.3g} s, {self.dt / self.t_rayleigh:.3g} of the "
                 f"Rayleigh time) is probably too large for {what} (E = {m.youngs_modulus:.3g} Pa){more}")
         if not self.case.time.auto_dt:
@@ -213,17 +224,31 @@ def mechanical_energy(case, sim, state, particles, contacts):
 
 
 def elastic_energy(case, particles, contacts):
-    """Hertz elastic energy of the contacts, J (a wall as a sphere of infinite radius)."""
+    """Elastic energy of the contacts' normal springs, J (a wall as a sphere of infinite radius):
+    Table 1's Hertz potential 8/15 E* sqrt(R*) delta^2.5, or the linear law's 1/2 k_n delta^2."""
     if not len(contacts["i"]):
         return 0.0
     p = particles
     i, j = contacts["i"], contacts["j"]
     ri = p.radius[i]
     rj = p.radius[np.maximum(j, 0)]
-    reduced = np.where(j >= 0, ri * rj / (ri + rj), ri)  # a wall: infinite radius
     delta = np.maximum(contacts["overlap"], 0.0)
-    e_star = case.material.youngs_modulus / (2.0 * (1.0 - case.material.poisson_ratio ** 2))
+    if case.material.law == "linear":
+        return float(np.sum(0.5 * linear_normal_stiffness(case, ri, np.where(j >= 0, rj, np.inf)) * delta ** 2))
+    reduced = np.where(j >= 0, ri * rj / (ri + rj), ri)  # a wall: infinite radius
+    e_star = effective_modulus(case.material.youngs_modulus, case.material.poisson_ratio)
     return float(np.sum(8.0 / 15.0 * e_star * np.sqrt(reduced) * delta ** 2.5))
+
+
+def linear_normal_stiffness(case, radius_a, radius_b):
+    """k_n (N/m) of the linear law's contacts between radii radius_a and radius_b (arrays, m; a
+    wall inf), as kernels.linear_law.stiffness derives it (or the given normal_stiffness)."""
+    law = case.material.contact_law()
+    radius_a = np.asarray(radius_a, float)
+    if law.normal_stiffness is not None:
+        return np.full(radius_a.shape, law.normal_stiffness)
+    radius_b = np.where(np.isinf(radius_b), radius_a, radius_b)  # YADE's wall: the particle's radius
+    return 2.0 * law.youngs_modulus * radius_a * radius_b / (radius_a + radius_b)
 
 
 def energy_scale(case, sim, particles, contacts, omega_target):

@@ -171,8 +171,39 @@ class LinearLaw:
         """Normal restitution coefficient of a head-on impact (the clipped closed form)."""
         return linear_restitution_clipped(self.damping_ratio)
 
+    def vector(self):
+        """The kernels' material vector of this law (``material_vector``). The narrow phase's
+        Hertz scale is E / 2 (E* at nu = 0): the equivalent overlap it finds does not depend on
+        it, and the law scales the contact's force to its own."""
+        return material_vector(0.5 * self.youngs_modulus, 0.0, self.friction, self.rolling_friction, 0.0, 0.0,
+                               linear=self)
+
 
 LAWS = {HertzMindlinLaw.name: HertzMindlinLaw, LinearLaw.name: LinearLaw}
+
+
+def material_vector(effective_modulus, poisson_ratio, friction, rolling_friction, damping_normal,
+                    damping_tangential, linear=None):
+    """The kernels' material vector (kernels.contact_law.MATERIAL_COLUMNS,): Table 1's columns,
+    then the law. ``linear`` (a LinearLaw) chooses the linear law; its Table 1 columns then serve
+    only friction, rolling friction and the narrow phase's Hertz scale E* (Pa)."""
+    from .kernels import contact_law as columns  # here: lsdem.case reads this module without numba
+
+    vector = np.zeros(columns.MATERIAL_COLUMNS)
+    vector[[columns.E_STAR, columns.POISSON, columns.FRICTION, columns.ROLLING, columns.DAMP_N,
+            columns.DAMP_T]] = (effective_modulus, poisson_ratio, friction, rolling_friction, damping_normal,
+                                damping_tangential)
+    vector[columns.LAW] = columns.HERTZ_MINDLIN
+    if linear is not None:
+        vector[columns.LAW] = columns.LINEAR
+        if linear.normal_stiffness is not None:
+            k_n, k_s = linear.stiffness(1.0)  # given directly: the same for every radius
+            vector[columns.NORMAL_STIFFNESS], vector[columns.SHEAR_STIFFNESS] = k_n, k_s
+        vector[columns.YOUNGS_MODULUS] = linear.youngs_modulus
+        vector[columns.STIFFNESS_RATIO] = linear.stiffness_ratio if linear.stiffness_ratio is not None else 0.0
+        vector[columns.DAMPING_RATIO] = linear.damping_ratio
+        vector[columns.DAMPING_RATIO_TANGENTIAL] = linear.damping_ratio_tangential
+    return vector
 
 
 def law_keys(name):

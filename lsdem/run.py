@@ -151,11 +151,14 @@ class Run:
         if self.quiet:
             return
         radius = min(t.equivalent_radius for t in self.templates)
+        hertz = self.case.material.law == "hertz-mindlin"
+        law = "Hertz" if hertz else "linear-law"
         lines = [f"lsdem: {self.case.n_particles} particles, {len(self.templates)} template(s), "
                  f"nodes {[len(t.nodes) for t in self.templates]}, grids {[t.grid.shape for t in self.templates]}",
                  f"  time step {self.dt:.3e} s = {self.dt / self.t_rayleigh:.3f} of the Rayleigh time "
-                 f"{self.t_rayleigh:.3e} s and 1/{self.t_hertz / self.dt:.1f} of the Hertz collision time "
-                 f"{self.t_hertz:.3e} s (at {self.impact_speed:.2f} m/s, R = {radius:.3e} m)"]
+                 f"{self.t_rayleigh:.3e} s and 1/{self.t_hertz / self.dt:.1f} of the {law} collision time "
+                 f"{self.t_hertz:.3e} s (" + (f"at {self.impact_speed:.2f} m/s, " if hertz else "") +
+                 f"R = {radius:.3e} m)"]
         if self.case.drum:
             g = float(np.linalg.norm(self.case.time.gravity)) or 9.81
             lines.append(f"  drum R = {self.case.drum.radius} m, L = {self.case.drum.length} m, "
@@ -163,7 +166,7 @@ class Run:
         s = self.schedule
         if self.speed_bound:
             lines.append(f"  health: overlaps up to {100 * self.overlap_limit:.3g}% of the smaller radius "
-                         f"({OVERLAP_MARGIN:g} x a Hertz wall impact at {self.speed_bound:.3g} m/s, the speed bound)")
+                         f"({OVERLAP_MARGIN:g} x a {law} wall impact at {self.speed_bound:.3g} m/s, the speed bound)")
         lines.append(f"  steps: {s.settle_steps} settling + {s.rotation_steps} turning, a frame every {s.frame_every}")
         print("\n".join(lines), file=sys.stderr, flush=True)
 

@@ -24,6 +24,8 @@ from pathlib import Path
 import numpy as np
 
 from . import drum as drums, fill
+from .laws import DEFAULT_LAW
+from .physics import sphere_mass
 from .progress import LiveLine
 from .simulation import MaterialLaw, Walls
 from .state import Particles, State
@@ -164,6 +166,11 @@ def time_step(case, templates):
     omega = case.drum.omega if case.drum else 0.0
     speed = drums.expected_impact_speed(case.drum.radius, omega) if case.drum else 1.0
     dt, t_r, t_c = drums.auto_time_step(radius, m.density, m.youngs_modulus, m.poisson_ratio, speed)
+    if m.law != DEFAULT_LAW:
+        # the linear law's contact time (two of the smallest bodies, speed-independent) in place
+        # of Hertz's, with the same fraction
+        t_c = m.contact_law().contact_time(0.5 * sphere_mass(radius, m.density), radius, radius)
+        dt = min(drums.RAYLEIGH_FRACTION * t_r, drums.HERTZ_FRACTION * t_c)
     if not case.time.auto_dt:
         dt = float(case.time.dt)
     return dt, t_r, t_c, speed
@@ -178,7 +185,10 @@ def body_moments(template):
 
 
 def material_law(case):
-    """MaterialLaw (Table 1's Hertz-Mindlin parameters) of the case's [material]."""
+    """The contact law of the case's [material]: MaterialLaw (Table 1's Hertz-Mindlin) or
+    lsdem.laws.LinearLaw; each gives the kernels' material vector (``vector()``)."""
     m = case.material
+    if m.law != DEFAULT_LAW:
+        return m.contact_law()
     return MaterialLaw(m.youngs_modulus, m.poisson_ratio, m.friction, m.rolling_friction,
                        m.damping_normal, m.damping_tangential)

@@ -17,6 +17,8 @@ from .contacts import ContactStore
 from .kernels import cells, narrowphase, step
 from .kernels.bundles import Bodies, ParticleTable, Scratch, Templates, World
 from .state import DRUM_CYLINDER, Particles, State
+from .laws import material_vector
+from .physics import effective_modulus
 from .templates import TemplateTable
 
 PENETRATION_CAPACITY = 512
@@ -38,11 +40,12 @@ class MaterialLaw:
 
     @property
     def effective_modulus(self):
-        return self.youngs_modulus / (2.0 * (1.0 - self.poisson_ratio ** 2))
+        return effective_modulus(self.youngs_modulus, self.poisson_ratio)
 
     def vector(self):
-        return np.array([self.effective_modulus, self.poisson_ratio, self.friction, self.rolling_friction,
-                         self.damping_normal, self.damping_tangential])
+        """The kernels' material vector (kernels.contact_law's columns) of Table 1's law."""
+        return material_vector(self.effective_modulus, self.poisson_ratio, self.friction, self.rolling_friction,
+                               self.damping_normal, self.damping_tangential)
 
 
 @dataclass

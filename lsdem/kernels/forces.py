@@ -8,11 +8,10 @@ wall's) new contacts.
 
 import numpy as np
 
-from . import laws, quaternion
+from . import contact_law, laws, quaternion
 from ._jit import inline_kernel, kernel
+from .contact_law import DAMP_N, DAMP_T, E_STAR, FRICTION, POISSON, ROLLING  # noqa: F401  (the material vector's columns)
 from .contacts import ANCHOR, GEOMETRY, NORMAL, NORMAL_FORCE, OVERLAP, SPRING, anchor_gap2  # noqa: F401
-# material parameter vector
-E_STAR, POISSON, FRICTION, ROLLING, DAMP_N, DAMP_T = 0, 1, 2, 3, 4, 5
 
 
 @inline_kernel
@@ -111,14 +110,13 @@ def respond(count, found, body_n, body_g, g_is_wall, q_anchor, slots, old, pair,
         vr1 = v_n[1] + u1 - g1
         vr2 = v_n[2] + u2 - g2
         vn = vr0 * n0 + vr1 * n1 + vr2 * n2
-        elastic, fn = laws.normal_force(delta, vn, material[E_STAR], r_star, m_star, material[DAMP_N])
-        # elastic equals |c_force| by the definition of the equivalent overlap
-        scale = fn / elastic if elastic > 0.0 else 0.0
+        # c_force's magnitude is Hertz's elastic force at delta (the definition of the equivalent
+        # overlap): scale turns it into the law's total normal force
+        elastic, fn, scale = contact_law.normal_force(delta, vn, (radius_n, radius_g), r_star, m_star, material)
         e0, e1, e2 = scale * c_force[c, 0], scale * c_force[c, 1], scale * c_force[c, 2]
         q0, q1, q2 = scale * c_torque[c, 0], scale * c_torque[c, 1], scale * c_torque[c, 2]
-        f0, f1, f2, s0, s1, s2, sliding = laws.tangential_force(
-            elastic, delta, (s0, s1, s2), (vr0, vr1, vr2), (n0, n1, n2), dt, material[POISSON], m_star,
-            material[FRICTION], material[DAMP_T])
+        f0, f1, f2, s0, s1, s2, sliding = contact_law.tangential_force(
+            elastic, delta, (s0, s1, s2), (vr0, vr1, vr2), (n0, n1, n2), dt, (radius_n, radius_g), m_star, material)
         out[0, 0] += e0 + f0
         out[0, 1] += e1 + f1
         out[0, 2] += e2 + f2

@@ -43,29 +43,22 @@ def normal_force(delta, v_n, e_star, r_star, m_star, damping_normal):
 
 
 @inline_kernel
-def tangential_force(elastic_normal, delta, spring, velocity, normal, dt, poisson_ratio, m_star, friction,
-                     damping_tangential):
-    """Table 1 tangential force with its spring history.
+def carried_spring(spring, velocity, normal, dt):
+    """A contact's tangential spring carried over one step, and the tangential velocity.
 
-    elastic_normal : F_n^e (N); delta : overlap (m);
-    spring = (s0, s1, s2) : tangential spring (displacement, m) from the last step;
-    velocity = (v0, v1, v2) : relative velocity of the node-holder at the contact (m/s);
-    normal = (n0, n1, n2) : unit normal.
-    Returns (f0, f1, f2, s0', s1', s2', sliding): the force on the node-holder
-    and the updated spring. The old spring is first turned onto the current
-    tangent plane keeping its length, then grows by v_t dt; beyond
-    delta_t,max = mu_s (2 - nu) / (2 (1 - nu)) delta the contact slides with
-    |F_t| = mu_s F_n^e and the spring is held at delta_t,max.
+    spring (m), velocity (m/s, the node-holder's relative velocity at the contact) and the
+    unit normal are 3-tuples. The old spring is turned onto the current tangent plane keeping
+    its length (the normal turns with the bodies; the stored elastic energy should not change
+    with it), then grows by v_t dt. Returns (v_t, spring'), each a 3-tuple. Every law's
+    tangential force starts from it.
     """
     s0, s1, s2 = spring
     v0, v1, v2 = velocity
     n0, n1, n2 = normal
-    # tangential relative velocity
     vn = v0 * n0 + v1 * n1 + v2 * n2
     t0 = v0 - vn * n0
     t1 = v1 - vn * n1
     t2 = v2 - vn * n2
-    # rotate the spring onto the tangent plane, keeping its magnitude
     old = np.sqrt(s0 * s0 + s1 * s1 + s2 * s2)
     sn = s0 * n0 + s1 * n1 + s2 * n2
     s0 -= sn * n0
@@ -80,6 +73,25 @@ def tangential_force(elastic_normal, delta, spring, velocity, normal, dt, poisso
     s0 += t0 * dt
     s1 += t1 * dt
     s2 += t2 * dt
+    return (t0, t1, t2), (s0, s1, s2)
+
+
+@inline_kernel
+def tangential_force(elastic_normal, delta, spring, velocity, normal, dt, poisson_ratio, m_star, friction,
+                     damping_tangential):
+    """Table 1 tangential force with its spring history.
+
+    elastic_normal : F_n^e (N); delta : overlap (m);
+    spring = (s0, s1, s2) : tangential spring (displacement, m) from the last step;
+    velocity = (v0, v1, v2) : relative velocity of the node-holder at the contact (m/s);
+    normal = (n0, n1, n2) : unit normal.
+    Returns (f0, f1, f2, s0', s1', s2', sliding): the force on the node-holder
+    and the updated spring. The old spring is first turned onto the current
+    tangent plane keeping its length, then grows by v_t dt; beyond
+    delta_t,max = mu_s (2 - nu) / (2 (1 - nu)) delta the contact slides with
+    |F_t| = mu_s F_n^e and the spring is held at delta_t,max.
+    """
+    (t0, t1, t2), (s0, s1, s2) = carried_spring(spring, velocity, normal, dt)
     if elastic_normal <= 0.0 or friction <= 0.0 or delta <= 0.0:
         return 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, False
     limit = friction * (2.0 - poisson_ratio) / (2.0 * (1.0 - poisson_ratio)) * delta

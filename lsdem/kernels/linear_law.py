@@ -45,6 +45,7 @@ keeps the node distance of the step the interaction was made.
 import numpy as np
 
 from ._jit import inline_kernel
+from .laws import carried_spring
 
 
 @inline_kernel
@@ -91,22 +92,21 @@ def normal_force(delta, v_n, k_n, m_star, damping_ratio):
 
 
 @inline_kernel
-def tangential_force(elastic_normal, s0, s1, s2, v0, v1, v2, n0, n1, n2, dt, k_s, m_star, friction,
-                     damping_ratio_t):
+def tangential_force(elastic_normal, spring, velocity, normal, dt, k_s, m_star, friction, damping_ratio_t):
     """Tangential force of the linear law with its spring history.
 
     elastic_normal : F_n^e = k_n delta (N), the elastic part of the normal force: the
     Coulomb limit is mu F_n^e, as in laws.py and YADE's CundallStrack (whose normal force
     is elastic only);
-    (s0, s1, s2) : tangential spring (displacement, m) from the last step;
-    (v0, v1, v2) : relative velocity of the node-holder at the contact (m/s);
-    (n0, n1, n2) : unit normal; dt : time step (s); k_s : shear stiffness (N/m);
+    spring : tangential spring (displacement, m) from the last step, a 3-tuple;
+    velocity : relative velocity of the node-holder at the contact (m/s), a 3-tuple;
+    normal : unit normal, a 3-tuple; dt : time step (s); k_s : shear stiffness (N/m);
     m_star : m* (kg); friction : mu; damping_ratio_t : zeta_t (dimensionless).
 
     Returns (f0, f1, f2, s0', s1', s2', sliding): the force on the node-holder (N) and
-    the updated spring (m). The old spring is turned onto the current tangent plane
-    keeping its length (YADE's small-angle rotation changes it slightly), then grows by
-    v_t dt. With F_t = -k_s s - 2 zeta_t sqrt(k_s m*) v_t:
+    the updated spring (m), carried over the step as every law does (laws.carried_spring:
+    turned onto the tangent plane keeping its length, where YADE's small-angle rotation
+    changes it slightly, then grown by v_t dt). With F_t = -k_s s - 2 zeta_t sqrt(k_s m*) v_t:
 
     * |k_s s| >= mu F_n^e: the contact slides; the spring is held at the cap,
       s = (mu F_n^e / k_s) s / |s|, and F_t = -mu F_n^e s / |s| (the dashpot is
@@ -117,27 +117,7 @@ def tangential_force(elastic_normal, s0, s1, s2, v0, v1, v2, n0, n1, n2, dt, k_s
 
     Without a normal force (or without friction) the force and the spring are zero.
     """
-    # tangential relative velocity
-    vn = v0 * n0 + v1 * n1 + v2 * n2
-    t0 = v0 - vn * n0
-    t1 = v1 - vn * n1
-    t2 = v2 - vn * n2
-    # turn the spring onto the tangent plane, keeping its length: the normal turns with the
-    # bodies, and the stored elastic energy should not change with it
-    old = np.sqrt(s0 * s0 + s1 * s1 + s2 * s2)
-    sn = s0 * n0 + s1 * n1 + s2 * n2
-    s0 -= sn * n0
-    s1 -= sn * n1
-    s2 -= sn * n2
-    projected = np.sqrt(s0 * s0 + s1 * s1 + s2 * s2)
-    if projected > 0.0:
-        scale = old / projected
-        s0 *= scale
-        s1 *= scale
-        s2 *= scale
-    s0 += t0 * dt
-    s1 += t1 * dt
-    s2 += t2 * dt
+    (t0, t1, t2), (s0, s1, s2) = carried_spring(spring, velocity, normal, dt)
     coulomb = friction * elastic_normal
     if coulomb <= 0.0 or k_s <= 0.0:
         return 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, False

@@ -15,10 +15,10 @@ like every contact (forces' module docstring), so both paths keep the same physi
 
 import numpy as np
 
-from . import laws, quaternion, walls as wallkernels
+from . import contact_law, laws, quaternion, walls as wallkernels
 from ._jit import inline_kernel
 from .contacts import ANCHOR, HOLDER, NORMAL, NORMAL_FORCE, OVERLAP, anchor_gap2
-from .forces import DAMP_N, DAMP_T, E_STAR, FRICTION, POISSON, ROLLING, cross, harmonic, least_moment
+from .forces import E_STAR, ROLLING, cross, harmonic, least_moment
 
 
 @inline_kernel
@@ -44,17 +44,16 @@ def _elastic_at(delta, e_star, r_star, n0, n1, n2, p0, p1, p2, x0, x1, x2):
 
 
 @inline_kernel
-def _law(delta, normal, velocity, spring, r_star, m_star, material, dt):
-    """Table 1 at one point (unit normal, relative velocity and old spring: 3-tuples):
-    (F_n, scale of the elastic force, tangential force (3), spring (3))."""
+def _law(delta, normal, velocity, spring, radii, r_star, m_star, material, dt):
+    """The case's law (contact_law) at one point (unit normal, relative velocity and old spring:
+    3-tuples; radii (r_n, r_g), a wall's inf): (F_n, scale of the elastic force, tangential
+    force (3), spring (3))."""
     n0, n1, n2 = normal
     vr0, vr1, vr2 = velocity
     vn = vr0 * n0 + vr1 * n1 + vr2 * n2
-    elastic, fn = laws.normal_force(delta, vn, material[E_STAR], r_star, m_star, material[DAMP_N])
-    scale = fn / elastic if elastic > 0.0 else 0.0
-    f0, f1, f2, s0, s1, s2, sliding = laws.tangential_force(
-        elastic, delta, spring, velocity, normal, dt, material[POISSON], m_star, material[FRICTION],
-        material[DAMP_T])
+    elastic, fn, scale = contact_law.normal_force(delta, vn, radii, r_star, m_star, material)
+    f0, f1, f2, s0, s1, s2, sliding = contact_law.tangential_force(elastic, delta, spring, velocity, normal, dt,
+                                                                   radii, m_star, material)
     return fn, scale, f0, f1, f2, s0, s1, s2
 
 
@@ -127,8 +126,8 @@ def sphere_pair(k, world, bodies, particles, contacts):
     vr0 = v[i, 0] + u0 - g0
     vr1 = v[i, 1] + u1 - g1
     vr2 = v[i, 2] + u2 - g2
-    fn, scale, f0, f1, f2, s0, s1, s2 = _law(delta, (n0, n1, n2), (vr0, vr1, vr2), (s0, s1, s2), r_star, m_star,
-                                             material, dt)
+    fn, scale, f0, f1, f2, s0, s1, s2 = _law(delta, (n0, n1, n2), (vr0, vr1, vr2), (s0, s1, s2), (r_n, r_g),
+                                             r_star, m_star, material, dt)
     e0, e1, e2 = scale * c0, scale * c1, scale * c2
     q0, q1, q2 = scale * ct0, scale * ct1, scale * ct2
     # the sums start at zero as forces.respond's accumulator does (0.0 + -0.0 is +0.0)
@@ -209,8 +208,8 @@ def sphere_wall(p, w, world, bodies, particles, contacts):
     vr0 = v[p, 0] + u0 - g0
     vr1 = v[p, 1] + u1 - g1
     vr2 = v[p, 2] + u2 - g2
-    fn, scale, f0, f1, f2, s0, s1, s2 = _law(delta, (c0, c1, c2), (vr0, vr1, vr2), (s0, s1, s2), r, mass[p],
-                                             material, dt)
+    fn, scale, f0, f1, f2, s0, s1, s2 = _law(delta, (c0, c1, c2), (vr0, vr1, vr2), (s0, s1, s2), (r, np.inf), r,
+                                             mass[p], material, dt)
     force0 = 0.0 + (scale * e0 + f0)
     force1 = 0.0 + (scale * e1 + f1)
     force2 = 0.0 + (scale * e2 + f2)

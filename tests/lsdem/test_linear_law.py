@@ -25,7 +25,7 @@ def plain(kernel):
 
 
 def tangential(fe, spring, v, n, dt=DT, k_s=K, m_star=M_STAR, mu=MU, zeta_t=0.0):
-    out = linear_law.tangential_force(fe, *spring, *v, *n, dt, k_s, m_star, mu, zeta_t)
+    out = linear_law.tangential_force(fe, tuple(spring), tuple(v), tuple(n), dt, k_s, m_star, mu, zeta_t)
     return np.array(out[:3]), np.array(out[3:6]), out[6]
 
 
@@ -119,7 +119,7 @@ def test_no_tangential_force_or_spring_without_normal_force_or_friction():
 
 
 def test_compiled_kernels_match_their_python():
-    args = (0.7, 1e-4, 2e-5, 3e-6, 0.02, -0.01, 0.003, 0.0, 0.6, 0.8, 1e-4, 3e3, 2e-4, 0.4, 0.2)
+    args = (0.7, (1e-4, 2e-5, 3e-6), (0.02, -0.01, 0.003), (0.0, 0.6, 0.8), 1e-4, 3e3, 2e-4, 0.4, 0.2)
     assert linear_law.tangential_force(*args) == plain(linear_law.tangential_force)(*args)
     args = (2e-5, -0.03, K, M_STAR, 0.4)
     assert linear_law.normal_force(*args) == plain(linear_law.normal_force)(*args)
