@@ -56,3 +56,45 @@ def test_lsdem_reference_reaches_the_reference_cli():
     refused = lsdem("reference", "deck", "x.toml", "--engine", "abaqus", "--out", "d")
     assert refused.returncode == 2
     assert refused.stderr.startswith("lsdem reference deck: error: argument --engine: invalid choice"), refused.stderr
+
+
+def test_reference_imports_the_set_up_not_the_run_loop():
+    found = [f"{path.relative_to(REPO)}:{line}: {module}"
+             for path in sorted((REPO / "reference").rglob("*.py"))
+             for line, module in imports(path) if module == "lsdem.run"
+             or (module == "lsdem" and "import run" in path.read_text().splitlines()[line - 1])]
+    assert not found, "\n".join(found)
+
+
+KERNEL_IMPORTS = {"numpy", "numba", "numba.experimental", "collections", "hashlib", "os", "pathlib", "math"}
+
+
+def test_kernels_import_only_numpy_numba_and_the_standard_library():
+    found = [f"{path.name}:{line}: {module}" for path in sorted((REPO / "lsdem" / "kernels").glob("*.py"))
+             for line, module in imports(path)
+             if not module.startswith(".") and module.split(".")[0] not in {m.split(".")[0] for m in KERNEL_IMPORTS}]
+    assert not found, "\n".join(found)
+
+
+def test_no_kernel_takes_more_than_twelve_parameters():
+    wide = []
+    for path in sorted((REPO / "lsdem" / "kernels").glob("*.py")):
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.FunctionDef):
+                count = len(node.args.args) + len(node.args.kwonlyargs)
+                if count > 12:
+                    wide.append(f"{path.name}: {node.name} takes {count}")
+    assert not wide, "\n".join(wide)
+
+
+def test_the_architecture_names_modules_that_exist():
+    """docs/ARCHITECTURE.md is the layout of record: every module path it names exists."""
+    import re
+
+    text = (REPO / "docs" / "ARCHITECTURE.md").read_text()
+    named = set(re.findall(r"`((?:lsdem|shtools|reference|tests)/[\w/]+\.py)`", text))
+    named |= {f"lsdem/kernels/{m}.py" for m in re.findall(r"^- `(\w+)`", text.split("**lsdem.kernels**")[1]
+                                                          .split("**reference**")[0], re.M)}
+    assert len(named) > 10
+    missing = sorted(p for p in named if not (REPO / p).exists() and "<law>" not in p)
+    assert not missing, missing

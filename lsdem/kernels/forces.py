@@ -1,9 +1,9 @@
-"""From detected contacts to forces: history matching and the Table 1 law.
+"""From detected contacts to forces: history matching and the case's contact law.
 
 The slot layout (GEOMETRY columns: OVERLAP, NORMAL_FORCE, NORMAL, ANCHOR, HOLDER) and the
 matching of a new contact to an old slot by its anchor are the contact store's
-(``kernels.contacts``); ``respond`` applies them and the law to one pair's (or particle and
-wall's) new contacts.
+(``kernels.contacts``); ``respond`` applies them and the law (``kernels.contact_law``: Table 1's
+Hertz-Mindlin or the linear law) to one pair's (or particle and wall's) new contacts.
 """
 
 import numpy as np
