@@ -16,6 +16,7 @@ import time
 import numpy as np
 
 from .progress import seconds_text
+from .state import rotation_matrices
 
 
 class FillError(ValueError):
@@ -74,16 +75,6 @@ def random_orientations(count, rng):
     q /= np.linalg.norm(q, axis=1, keepdims=True)
     q[q[:, 0] < 0] *= -1.0
     return q
-
-
-def _rotation_matrices(q):
-    """(n, 3, 3) body -> world rotations of unit quaternions (n, 4) (w, x, y, z)."""
-    w, x, y, z = q[:, 0], q[:, 1], q[:, 2], q[:, 3]
-    return np.stack([
-        np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], axis=-1),
-        np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], axis=-1),
-        np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], axis=-1),
-    ], axis=-2)
 
 
 def _clear_of(grid, nodes_world, centre, rotation, margin):
@@ -146,14 +137,14 @@ def shape_fill(templates, template_of, drum_radius, drum_length, rng, gap=0.05, 
             gap_to = np.sqrt(np.sum((centres[:k] - centre) ** 2, axis=1)) - bound[:k]
             near = np.flatnonzero(gap_to < bound[k] + margin)
             for q in random_orientations(tries, rng):
-                rotation = _rotation_matrices(q[None])[0]
+                rotation = rotation_matrices(q[None])[0]
                 nodes = template.nodes @ rotation.T + centre
                 if (np.any(np.hypot(nodes[:, 0], nodes[:, 1]) > drum_radius - margin)
                         or np.any(np.abs(nodes[:, 2]) > 0.5 * drum_length - margin)):
                     continue
                 ok = True
                 for j in near:
-                    rj = _rotation_matrices(orientations[j][None])[0]
+                    rj = rotation_matrices(orientations[j][None])[0]
                     if not (_clear_of(templates[template_of[j]].grid, nodes, centres[j], rj, margin)
                             and _clear_of(template.grid, world_nodes[j], centre, rotation, margin)):
                         ok = False

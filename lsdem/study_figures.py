@@ -9,8 +9,6 @@ versions).
 """
 
 import json
-import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -37,15 +35,12 @@ def _pyplot():
 
 
 def _save(fig, path):
+    """Write ``fig`` to ``path`` (PNG) atomically (shtools.atomic), close it, return the path."""
+    from shtools import atomic  # here: the study reads its tables without the shape package's import
+
     path = Path(path)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=".png")
-    os.close(fd)
-    try:
-        fig.savefig(tmp, dpi=120, bbox_inches="tight")
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
+    with atomic.replacing(path, prefix=f".{path.stem}.", suffix=".png") as tmp:
+        fig.savefig(tmp, dpi=120, bbox_inches="tight", format="png")
     _pyplot().close(fig)
     return path
 

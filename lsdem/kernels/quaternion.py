@@ -25,7 +25,10 @@ def multiply(a, b):
 
 
 @kernel
-def _rotate(w, x, y, z, v0, v1, v2):
+def rotate_components(w, x, y, z, v0, v1, v2):
+    """The vector (v0, v1, v2) rotated by the unit quaternion (w, x, y, z), as scalars: the one
+    rotation every kernel uses (rotate, rotate_inverse with the vector part negated, and the
+    sphere fast path, which holds a quaternion's components in registers)."""
     # t = 2 u x v; v' = v + w t + u x t
     t0 = 2.0 * (y * v2 - z * v1)
     t1 = 2.0 * (z * v0 - x * v2)
@@ -38,7 +41,7 @@ def _rotate(w, x, y, z, v0, v1, v2):
 @kernel
 def rotate(q, v0, v1, v2):
     """Rotate the body-frame vector (v0, v1, v2) to the world frame; returns a tuple."""
-    return _rotate(q[0], q[1], q[2], q[3], v0, v1, v2)
+    return rotate_components(q[0], q[1], q[2], q[3], v0, v1, v2)
 
 
 @kernel
@@ -53,7 +56,7 @@ def matrix(q):
 @kernel
 def rotate_inverse(q, v0, v1, v2):
     """Rotate the world-frame vector (v0, v1, v2) into the body frame (by the conjugate)."""
-    return _rotate(q[0], -q[1], -q[2], -q[3], v0, v1, v2)
+    return rotate_components(q[0], -q[1], -q[2], -q[3], v0, v1, v2)
 
 
 @kernel

@@ -114,7 +114,7 @@ def sphere_pair(k, world, bodies, particles, contacts):
     rg0 = p0 - x[j, 0]
     rg1 = p1 - x[j, 1]
     rg2 = p2 - x[j, 2]
-    a0, a1, a2 = quaternion._rotate(q[j, 0], -q[j, 1], -q[j, 2], -q[j, 3], rg0, rg1, rg2)
+    a0, a1, a2 = quaternion.rotate_components(q[j, 0], -q[j, 1], -q[j, 2], -q[j, 3], rg0, rg1, rg2)
     s0 = s1 = s2 = 0.0
     if _matches(old_count, a0, a1, a2, p_geometry[k, 0], 0.5 * min(r_n, r_g)):
         s0, s1, s2 = p_spring[k, 0, 0], p_spring[k, 0, 1], p_spring[k, 0, 2]
@@ -199,7 +199,7 @@ def sphere_wall(p, w, world, bodies, particles, contacts):
     e0, e1, e2, rn0, rn1, rn2, ct0, ct1, ct2 = _elastic_at(delta, material[E_STAR], r, c0, c1, c2, p0, p1, p2,
                                                            x[p, 0], x[p, 1], x[p, 2])
     # the anchor in the particle's frame, about its own centre
-    a0, a1, a2 = quaternion._rotate(q[p, 0], -q[p, 1], -q[p, 2], -q[p, 3], rn0, rn1, rn2)
+    a0, a1, a2 = quaternion.rotate_components(q[p, 0], -q[p, 1], -q[p, 2], -q[p, 3], rn0, rn1, rn2)
     s0 = s1 = s2 = 0.0
     if _matches(old_count, a0, a1, a2, w_geometry[p, w, 0], 0.5 * r):
         s0, s1, s2 = w_spring[p, w, 0, 0], w_spring[p, w, 0, 1], w_spring[p, w, 0, 2]
