@@ -98,3 +98,21 @@ def test_the_architecture_names_modules_that_exist():
     assert len(named) > 10
     missing = sorted(p for p in named if not (REPO / p).exists() and "<law>" not in p)
     assert not missing, missing
+
+
+def test_no_kernel_returns_a_flat_tuple_of_more_than_four():
+    """Results travel in small groups (force, spring, sliding), not as long flat tuples whose
+    order a caller must remember. The longer ones left are one value each (a 3x3 matrix, a grid
+    cell's corner indices and weights, a Catmull-Rom stencil) or, in step._found, the thread's
+    five scratch views of a contact search handed whole to forces.respond."""
+    allowed = {("quaternion.py", "matrix"), ("levelset.py", "_cell"), ("levelset.py", "_catmull_rom"),
+               ("step.py", "_found")}
+    long = []
+    for path in sorted((REPO / "lsdem" / "kernels").glob("*.py")):
+        for function in ast.walk(ast.parse(path.read_text())):
+            if not isinstance(function, ast.FunctionDef) or (path.name, function.name) in allowed:
+                continue
+            for node in ast.walk(function):
+                if isinstance(node, ast.Return) and isinstance(node.value, ast.Tuple) and len(node.value.elts) > 4:
+                    long.append(f"{path.name}: {function.name} returns {len(node.value.elts)}")
+    assert not long, "\n".join(sorted(set(long)))

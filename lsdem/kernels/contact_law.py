@@ -62,7 +62,7 @@ def normal_force(delta, v_n, radii, r_star, m_star, material):
 
 @inline_kernel
 def tangential_force(elastic_normal, delta, spring, velocity, normal, dt, radii, m_star, material):
-    """The law's tangential force and spring: (f0, f1, f2, s0', s1', s2', sliding).
+    """The law's tangential force and spring: (force, spring', sliding), force and spring' 3-tuples.
 
     elastic_normal (N) from normal_force; delta (m); spring (m), velocity (m/s) and the unit
     normal as 3-tuples; dt (s); radii (r_n, r_g) (m); m_star (kg); material (M,).

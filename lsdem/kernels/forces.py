@@ -115,8 +115,10 @@ def respond(count, found, body_n, body_g, g_is_wall, q_anchor, slots, old, pair,
         elastic, fn, scale = contact_law.normal_force(delta, vn, (radius_n, radius_g), r_star, m_star, material)
         e0, e1, e2 = scale * c_force[c, 0], scale * c_force[c, 1], scale * c_force[c, 2]
         q0, q1, q2 = scale * c_torque[c, 0], scale * c_torque[c, 1], scale * c_torque[c, 2]
-        f0, f1, f2, s0, s1, s2, sliding = contact_law.tangential_force(
+        tangential, spring, sliding = contact_law.tangential_force(
             elastic, delta, (s0, s1, s2), (vr0, vr1, vr2), (n0, n1, n2), dt, (radius_n, radius_g), m_star, material)
+        f0, f1, f2 = tangential
+        s0, s1, s2 = spring
         out[0, 0] += e0 + f0
         out[0, 1] += e1 + f1
         out[0, 2] += e2 + f2

@@ -85,25 +85,25 @@ def tangential_force(elastic_normal, delta, spring, velocity, normal, dt, poisso
     spring = (s0, s1, s2) : tangential spring (displacement, m) from the last step;
     velocity = (v0, v1, v2) : relative velocity of the node-holder at the contact (m/s);
     normal = (n0, n1, n2) : unit normal.
-    Returns (f0, f1, f2, s0', s1', s2', sliding): the force on the node-holder
-    and the updated spring. The old spring is first turned onto the current
+    Returns (force, spring', sliding), force and spring' 3-tuples: the force on the
+    node-holder and the updated spring. The old spring is first turned onto the current
     tangent plane keeping its length, then grows by v_t dt; beyond
     delta_t,max = mu_s (2 - nu) / (2 (1 - nu)) delta the contact slides with
     |F_t| = mu_s F_n^e and the spring is held at delta_t,max.
     """
     (t0, t1, t2), (s0, s1, s2) = carried_spring(spring, velocity, normal, dt)
     if elastic_normal <= 0.0 or friction <= 0.0 or delta <= 0.0:
-        return 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, False
+        return (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), False
     limit = friction * (2.0 - poisson_ratio) / (2.0 * (1.0 - poisson_ratio)) * delta
     magnitude = np.sqrt(s0 * s0 + s1 * s1 + s2 * s2)
     coulomb = friction * elastic_normal
     if magnitude <= 0.0:
-        return 0.0, 0.0, 0.0, s0, s1, s2, False
+        return (0.0, 0.0, 0.0), (s0, s1, s2), False
     u0 = s0 / magnitude
     u1 = s1 / magnitude
     u2 = s2 / magnitude
     if magnitude >= limit:
-        return -coulomb * u0, -coulomb * u1, -coulomb * u2, limit * u0, limit * u1, limit * u2, True
+        return (-coulomb * u0, -coulomb * u1, -coulomb * u2), (limit * u0, limit * u1, limit * u2), True
     xi = 1.0 - magnitude / limit
     elastic = coulomb * (1.0 - xi * np.sqrt(xi))
     damping = damping_tangential * np.sqrt(6.0 * m_star * coulomb * np.sqrt(xi) / limit)
@@ -115,8 +115,8 @@ def tangential_force(elastic_normal, delta, spring, velocity, normal, dt, poisso
         f0 *= coulomb / total
         f1 *= coulomb / total
         f2 *= coulomb / total
-        return f0, f1, f2, s0, s1, s2, True
-    return f0, f1, f2, s0, s1, s2, False
+        return (f0, f1, f2), (s0, s1, s2), True
+    return (f0, f1, f2), (s0, s1, s2), False
 
 
 @inline_kernel

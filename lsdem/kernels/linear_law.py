@@ -103,7 +103,7 @@ def tangential_force(elastic_normal, spring, velocity, normal, dt, k_s, m_star, 
     normal : unit normal, a 3-tuple; dt : time step (s); k_s : shear stiffness (N/m);
     m_star : m* (kg); friction : mu; damping_ratio_t : zeta_t (dimensionless).
 
-    Returns (f0, f1, f2, s0', s1', s2', sliding): the force on the node-holder (N) and
+    Returns (force, spring', sliding), force and spring' 3-tuples: the force on the node-holder (N) and
     the updated spring (m), carried over the step as every law does (laws.carried_spring:
     turned onto the tangent plane keeping its length, where YADE's small-angle rotation
     changes it slightly, then grown by v_t dt). With F_t = -k_s s - 2 zeta_t sqrt(k_s m*) v_t:
@@ -120,14 +120,14 @@ def tangential_force(elastic_normal, spring, velocity, normal, dt, k_s, m_star, 
     (t0, t1, t2), (s0, s1, s2) = carried_spring(spring, velocity, normal, dt)
     coulomb = friction * elastic_normal
     if coulomb <= 0.0 or k_s <= 0.0:
-        return 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, False
+        return (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), False
     magnitude = np.sqrt(s0 * s0 + s1 * s1 + s2 * s2)
     if k_s * magnitude >= coulomb:
         u0 = s0 / magnitude
         u1 = s1 / magnitude
         u2 = s2 / magnitude
         held = coulomb / k_s
-        return -coulomb * u0, -coulomb * u1, -coulomb * u2, held * u0, held * u1, held * u2, True
+        return (-coulomb * u0, -coulomb * u1, -coulomb * u2), (held * u0, held * u1, held * u2), True
     damping = 2.0 * damping_ratio_t * np.sqrt(k_s * m_star)
     f0 = -k_s * s0 - damping * t0
     f1 = -k_s * s1 - damping * t1
@@ -137,5 +137,5 @@ def tangential_force(elastic_normal, spring, velocity, normal, dt, k_s, m_star, 
         f0 *= coulomb / total
         f1 *= coulomb / total
         f2 *= coulomb / total
-        return f0, f1, f2, s0, s1, s2, True
-    return f0, f1, f2, s0, s1, s2, False
+        return (f0, f1, f2), (s0, s1, s2), True
+    return (f0, f1, f2), (s0, s1, s2), False

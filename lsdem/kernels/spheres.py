@@ -40,21 +40,21 @@ def _elastic_at(delta, e_star, r_star, n0, n1, n2, p0, p1, p2, x0, x1, x2):
     r0 = p0 - x0
     r1 = p1 - x1
     r2 = p2 - x2
-    return c0, c1, c2, r0, r1, r2, r1 * c2 - r2 * c1, r2 * c0 - r0 * c2, r0 * c1 - r1 * c0
+    return (c0, c1, c2), (r0, r1, r2), (r1 * c2 - r2 * c1, r2 * c0 - r0 * c2, r0 * c1 - r1 * c0)
 
 
 @inline_kernel
 def _law(delta, normal, velocity, spring, radii, r_star, m_star, material, dt):
     """The case's law (contact_law) at one point (unit normal, relative velocity and old spring:
     3-tuples; radii (r_n, r_g), a wall's inf): (F_n, scale of the elastic force, tangential
-    force (3), spring (3))."""
+    force, spring), the last two 3-tuples."""
     n0, n1, n2 = normal
     vr0, vr1, vr2 = velocity
     vn = vr0 * n0 + vr1 * n1 + vr2 * n2
     elastic, fn, scale = contact_law.normal_force(delta, vn, radii, r_star, m_star, material)
-    f0, f1, f2, s0, s1, s2, sliding = contact_law.tangential_force(elastic, delta, spring, velocity, normal, dt,
-                                                                   radii, m_star, material)
-    return fn, scale, f0, f1, f2, s0, s1, s2
+    tangential, spring, sliding = contact_law.tangential_force(elastic, delta, spring, velocity, normal, dt, radii,
+                                                              m_star, material)
+    return fn, scale, tangential, spring
 
 
 @inline_kernel
@@ -109,8 +109,8 @@ def sphere_pair(k, world, bodies, particles, contacts):
     p0 = x[j, 0] + reach * n0
     p1 = x[j, 1] + reach * n1
     p2 = x[j, 2] + reach * n2
-    c0, c1, c2, rn0, rn1, rn2, ct0, ct1, ct2 = _elastic_at(delta, material[E_STAR], r_star, n0, n1, n2, p0, p1, p2,
-                                                           x[i, 0], x[i, 1], x[i, 2])
+    (c0, c1, c2), (rn0, rn1, rn2), (ct0, ct1, ct2) = _elastic_at(delta, material[E_STAR], r_star, n0, n1, n2,
+                                                                 p0, p1, p2, x[i, 0], x[i, 1], x[i, 2])
     rg0 = p0 - x[j, 0]
     rg1 = p1 - x[j, 1]
     rg2 = p2 - x[j, 2]
@@ -126,8 +126,8 @@ def sphere_pair(k, world, bodies, particles, contacts):
     vr0 = v[i, 0] + u0 - g0
     vr1 = v[i, 1] + u1 - g1
     vr2 = v[i, 2] + u2 - g2
-    fn, scale, f0, f1, f2, s0, s1, s2 = _law(delta, (n0, n1, n2), (vr0, vr1, vr2), (s0, s1, s2), (r_n, r_g),
-                                             r_star, m_star, material, dt)
+    fn, scale, (f0, f1, f2), (s0, s1, s2) = _law(delta, (n0, n1, n2), (vr0, vr1, vr2), (s0, s1, s2), (r_n, r_g),
+                                                 r_star, m_star, material, dt)
     e0, e1, e2 = scale * c0, scale * c1, scale * c2
     q0, q1, q2 = scale * ct0, scale * ct1, scale * ct2
     # the sums start at zero as forces.respond's accumulator does (0.0 + -0.0 is +0.0)
@@ -176,7 +176,7 @@ def sphere_pair(k, world, bodies, particles, contacts):
 @inline_kernel
 def sphere_wall(p, w, world, bodies, particles, contacts):
     """Exact sphere p against wall w: contact, law and history (slot (p, w) of ``contacts``,
-    bundles.WallContacts). Returns the force and torque on p (6 scalars)."""
+    bundles.WallContacts). Returns the force and torque on p, two 3-tuples."""
     x, v, q, omega = bodies.x, bodies.v, bodies.q, bodies.omega
     mass, inertia, radius = particles.mass, particles.inertia, particles.radius
     walls, omega_drum, material, dt = world.walls, world.omega_drum, world.material, world.dt
@@ -189,15 +189,15 @@ def sphere_wall(p, w, world, bodies, particles, contacts):
     if delta <= 0.0:
         if old_count != 0:
             w_count[p, w] = 0
-        return 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
+        return (0.0, 0.0, 0.0), (0.0, 0.0, 0.0)
     turning = int(walls[w, 0]) != wallkernels.STATIC_PLANE
     wz = omega_drum if turning else 0.0
     reach = r - 0.5 * delta
     p0 = x[p, 0] - reach * c0
     p1 = x[p, 1] - reach * c1
     p2 = x[p, 2] - reach * c2
-    e0, e1, e2, rn0, rn1, rn2, ct0, ct1, ct2 = _elastic_at(delta, material[E_STAR], r, c0, c1, c2, p0, p1, p2,
-                                                           x[p, 0], x[p, 1], x[p, 2])
+    (e0, e1, e2), (rn0, rn1, rn2), (ct0, ct1, ct2) = _elastic_at(delta, material[E_STAR], r, c0, c1, c2,
+                                                                 p0, p1, p2, x[p, 0], x[p, 1], x[p, 2])
     # the anchor in the particle's frame, about its own centre
     a0, a1, a2 = quaternion.rotate_components(q[p, 0], -q[p, 1], -q[p, 2], -q[p, 3], rn0, rn1, rn2)
     s0 = s1 = s2 = 0.0
@@ -208,8 +208,8 @@ def sphere_wall(p, w, world, bodies, particles, contacts):
     vr0 = v[p, 0] + u0 - g0
     vr1 = v[p, 1] + u1 - g1
     vr2 = v[p, 2] + u2 - g2
-    fn, scale, f0, f1, f2, s0, s1, s2 = _law(delta, (c0, c1, c2), (vr0, vr1, vr2), (s0, s1, s2), (r, np.inf), r,
-                                             mass[p], material, dt)
+    fn, scale, (f0, f1, f2), (s0, s1, s2) = _law(delta, (c0, c1, c2), (vr0, vr1, vr2), (s0, s1, s2), (r, np.inf),
+                                                 r, mass[p], material, dt)
     force0 = 0.0 + (scale * e0 + f0)
     force1 = 0.0 + (scale * e1 + f1)
     force2 = 0.0 + (scale * e2 + f2)
@@ -231,4 +231,4 @@ def sphere_wall(p, w, world, bodies, particles, contacts):
     w_spring[p, w, 0, 1] = s1
     w_spring[p, w, 0, 2] = s2
     w_count[p, w] = 1
-    return force0, force1, force2, torque0, torque1, torque2
+    return (force0, force1, force2), (torque0, torque1, torque2)

@@ -362,7 +362,7 @@ def _particle_lane(lane, world, bodies, particles, shapes, pair_contacts, wall_c
                     w_count[p, w] = 0  # what a call would leave: no contact, no history
                 continue
             if t_sphere[tp]:
-                w0, w1, w2, m0, m1, m2 = spheres.sphere_wall(p, w, world, bodies, particles, wall_contacts)
+                (w0, w1, w2), (m0, m1, m2) = spheres.sphere_wall(p, w, world, bodies, particles, wall_contacts)
                 f0 += w0
                 f1 += w1
                 f2 += w2

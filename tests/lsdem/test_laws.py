@@ -25,7 +25,7 @@ MU = 0.3
 def tangential(fe, delta, spring, v, n, dt=0.0, nu=NU, m_star=M_STAR, mu=MU, c_t=0.0):
     out = laws.tangential_force(fe, delta, tuple(map(float, spring)), tuple(map(float, v)), tuple(map(float, n)), dt,
                                 nu, m_star, mu, c_t)
-    return np.array(out[:3]), np.array(out[3:6]), out[6]
+    return np.array(out[0]), np.array(out[1]), out[2]
 
 
 # ---------------------------------------------------------------------------------------------

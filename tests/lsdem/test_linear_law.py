@@ -26,7 +26,7 @@ def plain(kernel):
 
 def tangential(fe, spring, v, n, dt=DT, k_s=K, m_star=M_STAR, mu=MU, zeta_t=0.0):
     out = linear_law.tangential_force(fe, tuple(spring), tuple(v), tuple(n), dt, k_s, m_star, mu, zeta_t)
-    return np.array(out[:3]), np.array(out[3:6]), out[6]
+    return np.array(out[0]), np.array(out[1]), out[2]
 
 
 # ---------------------------------------------------------------------------------------------

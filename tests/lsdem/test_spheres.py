@@ -176,7 +176,7 @@ def _fast_wall(b, rows, w, omega_drum, old_count, old_geometry, old_spring, mate
               np.zeros((1, len(rows)), np.int64))
     f = spheres.sphere_wall(0, w, *_kernel_bundles(b, material, rows, omega_drum),
                             WallContacts(count, geometry, spring, *caches))
-    return int(count[0, w]), geometry[0, w], spring[0, w], np.array(f[:3]), np.array(f[3:])
+    return int(count[0, w]), geometry[0, w], spring[0, w], np.array(f[0]), np.array(f[1])
 
 
 @pytest.mark.parametrize("history", [False, True])
