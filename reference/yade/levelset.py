@@ -25,8 +25,8 @@ Every body gets lsdem's mass and principal inertia. Contacts (ENGINES.md):
 against the larger's grid -- one direction, as lsdem does by bounding radius -- and makes one
 contact point, the deepest node, where lsdem fits the overlap of the surfaces over the patch,
 lsdem.kernels.narrowphase) and
-``Ig2_Wall_LevelSet_ScGeom`` against ``Wall`` bodies, with the Hertz-Mindlin law and the sphere
-decks' material mapping (reference.mapping.yade_mapping). A level-set body at a ``Wall`` has
+``Ig2_Wall_LevelSet_ScGeom`` against ``Wall`` bodies; under Table 1's law (the default) with the
+Hertz-Mindlin law and the sphere decks' material mapping (reference.mapping.yade_mapping). A level-set body at a ``Wall`` has
 refR1 = refR2 = rho, rho the distance from its centre to the contact node (R* = rho/2; for a
 sphere rho = r, measured), so the ``Wall`` material of the mapping restores lsdem's wall stiffness
 for spheres; for other shapes YADE's R* follows rho where lsdem's is the equivalent radius
@@ -45,6 +45,28 @@ that costs ~0.4 us per node per step, so keep such decks to a few hundred nodes 
 YADE's R* at the drum is rho rho_d / (rho + rho_d), rho_d ~ R the distance from the drum's centre to
 the contact; the drum's material (reference.mapping.yade_wall_material with R* / r = R / (R + r),
 r the mean equivalent radius) restores lsdem's drum stiffness (R* = r) for spheres.
+
+**The contact law** follows the case's ``[material] law`` (reference.yade.pieces.LAW_FUNCTORS):
+
+* ``"hertz-mindlin"`` (Table 1, the default): ``FrictMat`` with ``Ip2_FrictMat_FrictMat_MindlinPhys``
+  and ``Law2_ScGeom_MindlinPhys_Mindlin``, as above; these decks are what they were before the
+  law became a choice, byte for byte.
+* ``"linear"``: ``ViscElMat`` with ``Ip2_ViscElMat_ViscElMat_ViscElPhys`` and
+  ``Law2_ScGeom_ViscElPhys_Basic`` (reference.mapping.yade_linear_mapping). ViscElPhys, not
+  ``FrictPhys`` + ``Law2_ScGeom_FrictPhys_CundallStrack``, because lsdem's linear law has a
+  viscous dashpot (damping_ratio) in each direction and CundallStrack has none (YADE damps
+  CundallStrack only through NewtonIntegrator's non-viscous damping of every body's motion, which
+  is not a contact law); at zeta = zeta_t = 0 the two are the same law. The stiffness and the
+  dashpots are given per material (kn, ks, cn, cs, N/m and N s/m), so that YADE derives nothing:
+  its own k_n from young would use its refR radii (for level-set bodies the distance from the
+  centre to the contact node, at a Wall that length twice) where lsdem uses the volume-equivalent
+  radii, and its en mode takes a Wall's mass as the particle's (m* = m/2 where lsdem has m). A
+  contact's value is the series sum of its two materials', so the particles carry twice lsdem's
+  pair values and the walls (and the drum) the value that puts lsdem's wall contact in series
+  with them. That needs one particle mass (c = 2 zeta sqrt(k m*)): the deck refuses a linear-law
+  case of several sizes. Left different: ViscElPhys's Coulomb cap is tan(phi) times the total
+  (damped) normal force, lsdem's mu k_n d; YADE has no constant rolling torque for this law
+  (mR = 0, a warning when rolling_friction > 0).
 
 Not written: walls that are not axis-aligned planes.
 

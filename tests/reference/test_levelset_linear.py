@@ -22,9 +22,32 @@ nodes that lengthened the contact by 1.5 %, with 4000 (nodes ~1.6 degrees apart)
 Measured 2026-12, YADE: wall e = 0.4202 (-0.70 %), t_c = 0.946 ms (-0.19 %); pair (4000
 nodes) e = 0.4211 (-0.49 %), t_c = 0.669 ms (-0.18 %); pair at 1000 nodes t_c +1.47 %.
 
-The settling bed (slow): cases/reference/levelset_bed_linear.toml, levelset_bed.toml's 12 spheres
-under the linear law, run in lsdem and YADE, each with twins (time steps 1 % and 2 % shorter) for
-the scatter of the chaotic seating; the measures of the Table 1 bed test.
+The settling bed: cases/reference/levelset_bed_linear.toml, levelset_bed.toml's 12 spheres under
+the linear law, run in lsdem and YADE, each with two twins (time steps 1 % and 2 % shorter) for
+the scatter of the chaotic seating (slow: six runs, ~40 s with YADE's on the second core, which
+with the impacts' ~1.5 min takes the module past 2 min); the measures of the Table 1 bed test,
+and the kinetic energy's decay.
+Measured 2026-12 (lsdem at 2d9692f; YADE, then lsdem's first run and its twins):
+
+* mean centre height 5.184, 5.279, 5.143 mm against 5.385, 5.117, 5.370 mm (0.09 mm apart on
+  average, 0.02 d; nothing beyond the scatter); 4 spheres on the floor in every run, YADE's
+  ~30 um lower (one node each, 200 nodes), lsdem's at r;
+* touching-pair coordination 2.83, 2.33, 2.67 against 2.67, 2.17, 2.67 (nothing beyond);
+* energy dissipated by 30 ms 1.794, 1.823, 1.794 against 1.806, 1.806, 1.802 uJ per particle
+  (0.3 % apart); at rest from 0.23, 0.23, 0.16 s against 0.15, 0.14, 0.21 s (0.024 s beyond the
+  scatter, within the 0.070 s of one layer's fall and bounces).
+
+What does not agree: mid-way through the first impacts (20 ms) YADE has dissipated 15 % less
+(0.393 against 0.459 uJ, twins within 1 %), and four of the six spheres in contact spin 2-6
+times faster (the floor sphere under a stack 14.9 against 2.4 rad/s; two spin alike). With zeta = 0 (ViscElPhys is then
+CundallStrack, whose Coulomb cap is lsdem's) the spins are alike in size; with the dashpot,
+ViscElPhys caps the shear force at tan(phi) times the total normal force, which early in an
+impact (elastic force small, dashpot large) allows more tangential force than lsdem's
+mu k_n d. YADE's pair normal (the small body's grid gradient at its deepest node) is also a few
+degrees off the line of centres. By 30 ms the impacts are over and the dissipation agrees.
+lsdem leaves 1 of its 3 runs here (2 of 5 over five time steps) with a pair of spheres
+overlapping by 12 um (and 44 um) at rest without a contact (or with ~1 mN where k_n d is 44 mN),
+which Table 1's bed never does (0 of 5 at the same time steps): the xfail below.
 """
 
 import math
@@ -202,14 +225,235 @@ def closed_form(kind):
     return laws.linear_restitution_clipped(ZETA), laws.linear_contact_time_clipped(K_N, m_star, ZETA)
 
 
-@pytest.mark.parametrize("kind", ["wall", "pair"])
-def test_yade_linear_impact_matches_the_closed_form(kind, tmp_path, yade_installed):
+_impacts = {}
+
+
+def impact(engine, kind, tmp_path_factory):
+    """measure_impact of the wall or pair impact run by ``engine`` (once per module)."""
     from reference.impact import measure_impact
 
-    case, overrides = impact_case(kind, tmp_path)
-    got = measure_impact(run_engine(case, "yade", tmp_path / "yade", model="levelset", overrides=overrides)[1])
-    e, t_c = closed_form(kind)
+    if (engine, kind) not in _impacts:
+        out = tmp_path_factory.mktemp(f"linear_{kind}_{engine}")
+        case, overrides = impact_case(kind, out)
+        if engine == "lsdem":
+            run = run_lsdem(case, out / "run", overrides=overrides)
+        else:
+            run = run_engine(case, "yade", out, model="levelset", overrides=overrides)[1]
+        _impacts[engine, kind] = measure_impact(run)
+    return _impacts[engine, kind]
+
+
+@pytest.mark.parametrize("kind", ["wall", "pair"])
+def test_yade_linear_impact_matches_the_closed_form(kind, tmp_path_factory, yade_installed):
+    got, (e, t_c) = impact("yade", kind, tmp_path_factory), closed_form(kind)
     print(f"\nlinear law, level-set {kind} impact, YADE: e = {got['e']:.5f} (closed form {e:.5f}, "
           f"{got['e'] / e - 1:+.2%}), t_c = {got['duration']:.4e} s ({t_c:.4e}, {got['duration'] / t_c - 1:+.2%})")
     assert got["e"] == pytest.approx(e, rel=0.01)
     assert got["duration"] == pytest.approx(t_c, rel=0.01)
+
+
+@pytest.mark.parametrize("kind", ["wall", "pair"])
+def test_lsdem_linear_impact_matches_the_closed_form(kind, tmp_path_factory):
+    got, (e, t_c) = impact("lsdem", kind, tmp_path_factory), closed_form(kind)
+    print(f"\nlinear law, level-set {kind} impact, lsdem: e = {got['e']:.5f} (closed form {e:.5f}, "
+          f"{got['e'] / e - 1:+.2%}), t_c = {got['duration']:.4e} s ({t_c:.4e}, {got['duration'] / t_c - 1:+.2%})")
+    assert got["e"] == pytest.approx(e, rel=0.01)
+    assert got["duration"] == pytest.approx(t_c, rel=0.01)
+
+
+@pytest.mark.parametrize("kind", ["wall", "pair"])
+def test_yade_and_lsdem_linear_impacts_agree(kind, tmp_path_factory, yade_installed):
+    """Each within 1 % of the closed form, so within 2 % of each other."""
+    ours, theirs = impact("lsdem", kind, tmp_path_factory), impact("yade", kind, tmp_path_factory)
+    assert theirs["e"] == pytest.approx(ours["e"], rel=0.02)
+    assert theirs["duration"] == pytest.approx(ours["duration"], rel=0.02)
+
+
+# ---------------------------------------------------------------------------------------------
+# the settling bed (slow): lsdem against YADE under the linear law
+# ---------------------------------------------------------------------------------------------
+
+BED_D = 4e-3
+TWINS = (0.99, 0.98)  # each engine's twins of the bed: its time step 1 % and 2 % shorter
+
+
+def ke_history(run_dir):
+    """(time s, kinetic energy per particle J) of every frame (translation and spin; the spheres'
+    principal moments are equal, so |w|^2 I / 2 is their spin energy)."""
+    from pathlib import Path
+
+    import numpy as np
+
+    from lsdem.write.trajectory import read_trajectory
+
+    data = read_trajectory(Path(run_dir) / "trajectory.h5")
+    v, w = data["frames/velocity"], data["frames/angular_velocity"]
+    mass, inertia = data["particles/mass"], data["particles/inertia"]
+    energy = 0.5 * (np.sum(mass[:, None] * v * v, axis=(1, 2)) + np.sum(inertia * w * w, axis=(1, 2)))
+    return data["frames/time"], energy / v.shape[1]
+
+
+def potential_history(run_dir):
+    """Gravitational energy per particle (J) of every frame, m g y (gravity -y, g = 9.81 m/s^2)."""
+    from pathlib import Path
+
+    from lsdem.write.trajectory import read_trajectory
+
+    data = read_trajectory(Path(run_dir) / "trajectory.h5")
+    y, mass = data["frames/position"][:, :, 1], data["particles/mass"]
+    return 9.81 * (y * mass).sum(axis=1) / y.shape[1]
+
+
+def settle_time(time, energy, level=1e-9):
+    """The first frame time after which the kinetic energy per particle stays below ``level`` (J)."""
+    import numpy as np
+
+    above = np.flatnonzero(np.asarray(energy) >= level)
+    if not len(above):
+        return float(time[0])
+    return float(time[above[-1] + 1]) if above[-1] + 1 < len(time) else math.inf
+
+
+@pytest.fixture(scope="module")
+def linear_bed(tmp_path_factory, yade_installed):
+    """The linear bed and its twins in both engines (YADE's in a thread, on the second core,
+    while lsdem runs here); per run: bed_measures, the touching pairs and the energy history."""
+    import json
+    import time
+
+    from test_levelset import bed_measures, touching_pairs
+
+    out = tmp_path_factory.mktemp("levelset_bed_linear")
+    began = time.perf_counter()
+    ours = run_lsdem(BED, out / "lsdem")
+    dt = json.loads((ours / "provenance.json").read_text())["dt"]
+    twin = [f"time.dt={f * dt!r}" for f in TWINS]
+
+    def yade_runs():
+        return [run_engine(BED, "yade", out / name, model="levelset", overrides=over)[1]
+                for name, over in (("yade", ()), *((f"yade_twin{k}", (t,)) for k, t in enumerate(twin, 1)))]
+
+    theirs = in_background(yade_runs)
+    folders = {"lsdem": ours}
+    folders.update({f"lsdem_twin{k}": run_lsdem(BED, out / f"lsdem_twin{k}", overrides=(t,))
+                    for k, t in enumerate(twin, 1)})
+    folders.update(zip(("yade", "yade_twin1", "yade_twin2"), theirs.result()))
+    print(f"\nlinear bed: 3 lsdem and 3 YADE runs in {time.perf_counter() - began:.0f} s")
+    got = {}
+    for name, folder in folders.items():
+        measures = bed_measures(folder)
+        measures["touching"], measures["near"] = touching_pairs(folder), touching_pairs(folder, slack=1e-6)
+        measures["time"], measures["energy"] = ke_history(folder)
+        measures["potential"] = potential_history(folder)
+        measures["dissipated"] = dissipated(measures)
+        measures["settled_at"] = settle_time(measures["time"], measures["energy"])
+        unlisted = sorted(round(v * 1e6, 1) for k, v in measures["touching"].items() if k not in measures["pairs"])
+        print(f"linear bed {name:10s}: mean centre height {measures['mean_height'] * 1e3:.3f} mm, coordination "
+              f"{measures['coordination']:.3f} ({len(measures['pairs'])} pairs listed, {len(measures['touching'])} "
+              f"touching, unlisted overlaps {unlisted} um), wall contacts {measures['wall_contacts']}, final KE "
+              f"{measures['kinetic']:.3g} J/particle, below 1e-9 J from {measures['settled_at']:.2f} s")
+        got[name] = measures
+    return got
+
+
+def _engine(got, engine):
+    return [m for name, m in got.items() if name.split("_")[0] == engine]
+
+
+def _beyond(got, value):
+    """(YADE's runs, lsdem's runs, the difference beyond the scatter of twins) of value(measures)."""
+    from itertools import combinations
+
+    from reference.compare import systematic_difference
+
+    ours, theirs = [value(m) for m in _engine(got, "lsdem")], [value(m) for m in _engine(got, "yade")]
+    cross = [a - b for a in theirs for b in ours]
+    within = [a - b for group in (ours, theirs) for a, b in combinations(group, 2)]
+    return theirs, ours, systematic_difference(cross, within)
+
+
+@pytest.mark.slow
+def test_linear_bed_settles_alike_in_yade_and_lsdem(linear_bed):
+    """Both engines settle the bed, 4 spheres on the floor, at one mean centre height.
+
+    As for Table 1's bed (tests/reference/test_levelset.py): the 2 x 2 floor layer puts 4 centres
+    within 5 % of r of the floor (YADE rests its spheres on one node each, ~30 um lower than
+    lsdem's fitted surfaces, 1.5 % of r); every run ends at rest (kinetic energy below lsdem's
+    default settle_energy, 1e-9 J per particle); the 8 upper spheres seat by a chaotic path, so the
+    mean centre height is held to 0.1 d (one sphere seated a diameter lower moves it by d / 12),
+    between the two engines' first runs and beyond the scatter of all six. A pair YADE lists
+    must touch (centres within 2 r + 1 um).
+    """
+    for name, got in linear_bed.items():
+        assert got["kinetic"] < 1e-9, name
+        assert sum(abs(h - BED_D / 2) < 0.05 * BED_D / 2 for h in got["heights"]) == 4, name
+    assert linear_bed["yade"]["mean_height"] == pytest.approx(linear_bed["lsdem"]["mean_height"], abs=0.1 * BED_D)
+    theirs, ours, beyond = _beyond(linear_bed, lambda m: m["mean_height"])
+    print(f"\nmean centre height (mm): YADE {', '.join(f'{h * 1e3:.3f}' for h in theirs)}; lsdem "
+          f"{', '.join(f'{h * 1e3:.3f}' for h in ours)}; beyond the scatter {beyond * 1e3:.3f} mm")
+    assert beyond <= 0.1 * BED_D
+    for got in _engine(linear_bed, "yade"):
+        assert got["pairs"] <= set(got["near"])
+
+
+@pytest.mark.slow
+def test_linear_bed_coordination_alike_in_yade_and_lsdem(linear_bed):
+    """The coordination number of the touching pairs (centres closer than 2 r, counted alike for
+    both engines, since YADE's deepest-node contact misses overlaps between its nodes) within 0.5
+    (3 of ~15 contacts) beyond the scatter of the twins, as for Table 1's bed."""
+    from test_levelset import geometric_coordination
+
+    theirs, ours, beyond = _beyond(linear_bed, geometric_coordination)
+    print(f"\ntouching-pair coordination: YADE {', '.join(f'{z:.3f}' for z in theirs)}; lsdem "
+          f"{', '.join(f'{z:.3f}' for z in ours)}; beyond the scatter {beyond:.3f}")
+    assert beyond <= 0.5
+
+
+E_LAW = 0.4231  # the bed law's restitution (clipped closed form of zeta = 0.3286)
+FIRST_IMPACTS = 0.03  # s: by then the floor layer has landed (0.5 and 2.8 mm falls: 10.1 and 23.9 ms)
+LAYER_TIME = math.sqrt(2.0 * BED_D / 9.81) * (1.0 + E_LAW) / (1.0 - E_LAW)  # 0.070 s
+
+
+def dissipated(measures):
+    """Mechanical energy lost per particle (J) by each frame: E(0) - E(t), E = kinetic + m g y."""
+    return measures["energy"][0] + measures["potential"][0] - (measures["energy"] + measures["potential"])
+
+
+@pytest.mark.slow
+def test_linear_bed_energy_decays_alike_in_yade_and_lsdem(linear_bed):
+    """The kinetic energy's decay: what the first impacts dissipate, and when the bed comes to rest.
+
+    * Energy dissipated by 30 ms (kinetic plus potential lost, per particle): the floor layer has
+      landed from its free falls and the stacks above it have hit it, nearly head-on; what these
+      impacts dissipate is the law's (1 - e^2 per head-on impact), and each engine's e is within
+      1 % of the closed form (the impact tests above), so within 2 % of each other (beyond the
+      twins' scatter), which bounds the dissipation more than enough (1 % of e is 0.45 % of 1 - e^2).
+    * The time the kinetic energy falls below 1e-9 J per particle for good: set by the last sphere
+      to seat, chaotic; held beyond the twins' scatter to one layer's fall and bounces,
+      sqrt(2 d / g) (1 + e) / (1 - e) = 0.070 s (a sphere seated one layer lower or later).
+    """
+    import numpy as np
+
+    def lost_by(m):
+        return float(np.interp(FIRST_IMPACTS, m["time"], m["dissipated"]))
+
+    theirs, ours, beyond = _beyond(linear_bed, lost_by)
+    print(f"\nenergy dissipated by {FIRST_IMPACTS * 1e3:.0f} ms (uJ per particle): YADE "
+          f"{', '.join(f'{x * 1e6:.4f}' for x in theirs)}; lsdem {', '.join(f'{x * 1e6:.4f}' for x in ours)}; "
+          f"beyond the scatter {beyond / np.mean(ours):.2%}")
+    assert beyond <= 0.02 * float(np.mean(ours))
+    theirs, ours, beyond = _beyond(linear_bed, lambda m: m["settled_at"])
+    print(f"at rest (KE < 1e-9 J) from (s): YADE {', '.join(f'{t:.2f}' for t in theirs)}; lsdem "
+          f"{', '.join(f'{t:.2f}' for t in ours)}; beyond the scatter {beyond:.3f} s (tolerance {LAYER_TIME:.3f} s)")
+    assert beyond <= LAYER_TIME
+
+
+@pytest.mark.slow
+@pytest.mark.xfail(reason="lsdem under the linear law leaves some bed runs with a pair of level-set spheres "
+                          "overlapping by 12-44 um (centre distance) with no contact or a contact of ~1 mN "
+                          "(k_n d would be 12-44 mN); Table 1's bed lists every touching pair", strict=False)
+def test_lsdem_lists_every_touching_pair_of_the_linear_bed(linear_bed):
+    """As Table 1's bed: every lsdem run lists the pairs whose centres are closer than 2 r - 1 um
+    (the grid's error of the sphere), and no pair farther than 2 r + 1 um."""
+    for got in _engine(linear_bed, "lsdem"):
+        assert {k for k, v in got["touching"].items() if v > 1e-6} <= got["pairs"] <= set(got["near"])
