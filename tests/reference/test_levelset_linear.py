@@ -183,41 +183,27 @@ def test_default_law_deck_keeps_mindlin(tmp_path):
 # impacts: the law in YADE against its closed forms
 # ---------------------------------------------------------------------------------------------
 
-PAIR_CASE = f'''# two level-set spheres (d = 4 mm, 4000 nodes, 30 cells per d) head-on at 0.5 m/s each, the linear bed's law
-seed = 1
-[[particles]]
-shape = "{SHAPE}"
-equivalent_diameter = 0.004
-positions = [[-0.00201, 0.0, 0.0], [0.00201, 0.0, 0.0]]
-velocities = [[0.5, 0.0, 0.0], [-0.5, 0.0, 0.0]]
-[material]
-law = "linear"
-normal_stiffness = {K_N!r}
-shear_stiffness = {K_S!r}
-damping_ratio = {ZETA!r}
-friction = 0.0
-rolling_friction = 0.0
-[levelset]
-nodes = 4000
-cells_per_diameter = 30
-[time]
-dt = 1e-6
-gravity = [0.0, 0.0, 0.0]
-settle = 0.0
-duration = 0.0011
-[output]
-frame_interval = 1e-6
-checkpoint_interval = 0.0
-'''
+
+
+PAIR_EDITS = (  # levelset_wall.toml's sphere made two, head-on at 0.5 m/s each, 3 mm clear of its wall
+    ('shape = "levelset_sphere_2mm.toml"', f'shape = "{SHAPE}"'),
+    ("positions = [[0.0, 0.00201, 0.0]]", "positions = [[-0.00201, 0.005, 0.0], [0.00201, 0.005, 0.0]]"),
+    ("velocities = [[0.0, -1.0, 0.0]]", "velocities = [[0.5, 0.0, 0.0], [-0.5, 0.0, 0.0]]"),
+)
 
 
 def impact_case(kind, folder):
-    """(case path, overrides) of the wall or the pair impact under the bed's law."""
+    """(case path, overrides) of the wall or the pair impact under the bed's law: the pair is
+    levelset_wall.toml's sphere twice (PAIR_EDITS) with 4000 nodes."""
     if kind == "wall":
         return WALL, LAW + ("time.duration=0.0015",)
+    text = WALL.read_text()
+    for old, new in PAIR_EDITS:
+        assert text.count(old) == 1, old
+        text = text.replace(old, new)
     path = folder / "pair.toml"
-    path.write_text(PAIR_CASE)
-    return path, ()
+    path.write_text(text)
+    return path, LAW + ("levelset.nodes=4000", "time.duration=0.0011")
 
 
 def closed_form(kind):
