@@ -107,16 +107,23 @@ def tangential_force(elastic_normal, delta, spring, velocity, normal, dt, poisso
     xi = 1.0 - magnitude / limit
     elastic = coulomb * (1.0 - xi * np.sqrt(xi))
     damping = damping_tangential * np.sqrt(6.0 * m_star * coulomb * np.sqrt(xi) / limit)
-    f0 = -elastic * u0 - damping * t0
-    f1 = -elastic * u1 - damping * t1
-    f2 = -elastic * u2 - damping * t2
+    force = (-elastic * u0 - damping * t0, -elastic * u1 - damping * t1, -elastic * u2 - damping * t2)
+    return capped_at_coulomb(force, (s0, s1, s2), coulomb)
+
+
+@inline_kernel
+def capped_at_coulomb(force, spring, coulomb):
+    """A sticking contact's tangential force (3-tuple, N) scaled back to the Coulomb limit
+    ``coulomb`` (N) when the dashpot takes it beyond, the spring (3-tuple, m) kept: (force,
+    spring, sliding), as every law's tangential force returns it."""
+    f0, f1, f2 = force
     total = np.sqrt(f0 * f0 + f1 * f1 + f2 * f2)
     if total > coulomb:
         f0 *= coulomb / total
         f1 *= coulomb / total
         f2 *= coulomb / total
-        return (f0, f1, f2), (s0, s1, s2), True
-    return (f0, f1, f2), (s0, s1, s2), False
+        return (f0, f1, f2), spring, True
+    return (f0, f1, f2), spring, False
 
 
 @inline_kernel

@@ -45,7 +45,7 @@ keeps the node distance of the step the interaction was made.
 import numpy as np
 
 from ._jit import inline_kernel
-from .laws import carried_spring
+from .laws import capped_at_coulomb, carried_spring
 
 
 @inline_kernel
@@ -129,13 +129,5 @@ def tangential_force(elastic_normal, spring, velocity, normal, dt, k_s, m_star, 
         held = coulomb / k_s
         return (-coulomb * u0, -coulomb * u1, -coulomb * u2), (held * u0, held * u1, held * u2), True
     damping = 2.0 * damping_ratio_t * np.sqrt(k_s * m_star)
-    f0 = -k_s * s0 - damping * t0
-    f1 = -k_s * s1 - damping * t1
-    f2 = -k_s * s2 - damping * t2
-    total = np.sqrt(f0 * f0 + f1 * f1 + f2 * f2)
-    if total > coulomb:
-        f0 *= coulomb / total
-        f1 *= coulomb / total
-        f2 *= coulomb / total
-        return (f0, f1, f2), (s0, s1, s2), True
-    return (f0, f1, f2), (s0, s1, s2), False
+    force = (-k_s * s0 - damping * t0, -k_s * s1 - damping * t1, -k_s * s2 - damping * t2)
+    return capped_at_coulomb(force, (s0, s1, s2), coulomb)

@@ -34,6 +34,8 @@ from pathlib import Path
 
 import numpy as np
 
+from shtools import atomic
+
 from ..contacts import ContactStore
 from ..state import Clock, State
 from . import faults
@@ -202,26 +204,13 @@ def save_checkpoint(run_dir, clock, state, contacts, extra=None, keep=3):
         os.chmod(tmp, 0o644)
         faults.point("checkpoint.tmp", tmp)
         os.replace(tmp, path)
-        _fsync_dir(folder)
+        atomic.fsync_folder(folder)
     finally:
         if os.path.exists(tmp):
             os.unlink(tmp)
     faults.point("checkpoint.renamed", path)
     _prune(run_dir, step, keep)
     return path
-
-
-def _fsync_dir(folder):
-    try:
-        fd = os.open(folder, os.O_RDONLY)
-    except OSError:
-        return
-    try:
-        os.fsync(fd)
-    except OSError:
-        pass
-    finally:
-        os.close(fd)
 
 
 def _prune(run_dir, step, keep):
