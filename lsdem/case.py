@@ -93,7 +93,7 @@ try:
 except ImportError:  # Python < 3.11
     import tomli as tomllib
 
-from .laws import DEFAULT_LAW, LAWS, LawError, law_keys, make_law
+from .laws import DEFAULT_LAW, LAWS, HertzMindlinLaw, LawError, law_keys, make_law
 from .physics import effective_modulus, froude_number, shear_modulus
 
 __all__ = [
@@ -185,12 +185,13 @@ class Material:
     """
 
     density: float = 2500.0
-    youngs_modulus: float = 1e7
-    poisson_ratio: float = 0.3
-    damping_normal: float = 0.3
-    damping_tangential: float = 0.3
-    friction: float = 0.3
-    rolling_friction: float = 0.002
+    # Table 2's values, as the default law holds them
+    youngs_modulus: float = HertzMindlinLaw.youngs_modulus
+    poisson_ratio: float = HertzMindlinLaw.poisson_ratio
+    damping_normal: float = HertzMindlinLaw.damping_normal
+    damping_tangential: float = HertzMindlinLaw.damping_tangential
+    friction: float = HertzMindlinLaw.friction
+    rolling_friction: float = HertzMindlinLaw.rolling_friction
     law: str = DEFAULT_LAW
     normal_stiffness: float | None = None
     shear_stiffness: float | None = None

@@ -1,4 +1,5 @@
-"""Case texts shared by several test modules (importable as ``tinycases``: tests/ is on sys.path)."""
+"""Case texts and tiny set-ups shared by several test modules (importable as ``tinycases``: tests/
+is on sys.path)."""
 
 STUDY_DRUM = """seed = 3
 [run]
@@ -20,3 +21,17 @@ frame_interval = 0.02
 checkpoint_interval = 0.1
 """
 """The tiny drum of the study tests: 40 spheres of 4 mm in a 30 x 12 mm drum at 60 rpm, 0.4 s in all."""
+
+
+def particles_of(template, n, density):
+    """lsdem.state.Particles of n bodies of one template (index 0) and density (kg/m^3),
+    species alternating 0, 1: the impact tests' pairs and single bodies."""
+    import numpy as np
+
+    from lsdem.state import Particles
+
+    return Particles(template=np.zeros(n, np.int64), species=np.arange(n) % 2,
+                     mass=np.full(n, density * template.volume),
+                     inertia=np.tile(density * template.principal_moments, (n, 1)),
+                     radius=np.full(n, template.equivalent_radius),
+                     bounding_radius=np.full(n, template.bounding_radius))

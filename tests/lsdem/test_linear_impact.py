@@ -17,8 +17,9 @@ import pytest
 
 from lsdem.laws import LinearLaw, linear_impact
 from lsdem.simulation import Simulation, Walls
-from lsdem.state import Particles, State
+from lsdem.state import State
 from shtools import shape as S
+from tinycases import particles_of
 from shtools import template as T
 
 R = 2e-3
@@ -45,10 +46,7 @@ def _law(zeta, friction=0.0):
 
 
 def _particles(template, n):
-    return Particles(template=np.zeros(n, np.int64), species=np.arange(n) % 2,
-                     mass=np.full(n, RHO * template.volume), inertia=np.tile(RHO * template.principal_moments, (n, 1)),
-                     radius=np.full(n, template.equivalent_radius),
-                     bounding_radius=np.full(n, template.bounding_radius))
+    return particles_of(template, n, RHO)
 
 
 def _watch(sim, limit=40000):
