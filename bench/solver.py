@@ -21,6 +21,7 @@ from lsdem's), in a box of five planes since YADE's level-set bodies have no dru
 """
 
 import argparse
+import dataclasses
 import os
 import platform
 import sys
@@ -79,24 +80,29 @@ def stage_shares(sim, steps, rebuild_rate, repeats=200):
         return (time.perf_counter() - start) / repeats
 
     with_walls = per_call(sim.evaluate_forces)
-    walls = sim.walls
-    sim.walls = Walls()
+    walls, store = sim.walls, sim.contact_store
+    sim.walls = Walls()  # and a store with no wall slots, as Simulation checks
+    sim.contact_store = dataclasses.replace(
+        store, wall_count=np.ascontiguousarray(store.wall_count[:, :0]),
+        wall_geometry=np.ascontiguousarray(store.wall_geometry[:, :0]),
+        wall_spring=np.ascontiguousarray(store.wall_spring[:, :0]),
+        wall_cache=tuple(np.ascontiguousarray(c[:, :0]) for c in store.wall_cache))
     try:
         without_walls = per_call(sim.evaluate_forces)
     finally:
-        sim.walls = walls
+        sim.walls, sim.contact_store = walls, store
     x, p = sim.state.position, sim.particles
-    lanes = sim._lanes()
+    lanes = sim.lanes
     broad = per_call(lambda: cells.pair_incidence(cells.build_pairs(x, p.bounding_radius + 0.5 * sim.skin, lanes),
                                                   len(x)))
     s = sim.state
     no_force, no_torque = np.zeros_like(s.force), np.zeros_like(s.torque)
 
     def integrate():  # the same kernels as a step, with no force and no time passing, so the state stays put
-        step._kick(sim.dt, s.position, s.velocity, s.quaternion, s.angular_momentum, no_force, no_torque, p.mass)
-        step._drift(0.0, s.position, s.velocity, s.quaternion, s.angular_momentum, p.inertia)
+        step.kick(sim.dt, s.position, s.velocity, s.quaternion, s.angular_momentum, no_force, no_torque, p.mass)
+        step.drift(0.0, s.position, s.velocity, s.quaternion, s.angular_momentum, p.inertia)
         step.update_angular_velocity(s.quaternion, s.angular_momentum, p.inertia, sim.omega)
-        step._kick(sim.dt, s.position, s.velocity, s.quaternion, s.angular_momentum, no_force, no_torque, p.mass)
+        step.kick(sim.dt, s.position, s.velocity, s.quaternion, s.angular_momentum, no_force, no_torque, p.mass)
 
     integration = per_call(integrate)
     return {"pair contacts": without_walls, "walls": max(with_walls - without_walls, 0.0),

@@ -173,14 +173,15 @@ class Simulation:
     def _build_pairs(self):
         """A new Verlet list at the current positions, with a fresh (empty) contact store."""
         x = self.state.position
-        pairs = cells.build_pairs(x, self.particles.bounding_radius + 0.5 * self.skin, self._lanes())
+        pairs = cells.build_pairs(x, self.particles.bounding_radius + 0.5 * self.skin, self.lanes)
         self.contact_store = ContactStore.empty(pairs, x, len(self.walls.rows), self._node_caches())
 
     def _node_caches(self):
         """Whether the pair list keeps node caches: not when every template is an exact sphere."""
         return not bool(np.all(self.table.is_sphere))
 
-    def _lanes(self):
+    @property
+    def lanes(self):
         """Blocks of the force pass: one per scratch block (thread)."""
         return self._scratch.hit_index.shape[0]
 
@@ -261,7 +262,7 @@ class Simulation:
         world, bodies, particles, shapes = self._bundles()
         step.update_angular_velocity(s.quaternion, s.angular_momentum, p.inertia, self.omega)
         store = self.contact_store
-        lanes = step.lane_splits(self._lanes(), world, bodies, particles, shapes, store.pair_bundle(),
+        lanes = step.lane_splits(self.lanes, world, bodies, particles, shapes, store.pair_bundle(),
                                  store.wall_bundle())
 
         def call():

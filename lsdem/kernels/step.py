@@ -472,20 +472,23 @@ def update_angular_velocity(q, L, inertia, omega):
 
 
 @parallel_kernel
-def _kick(dt, x, v, q, L, F, T, mass):
+def kick(dt, x, v, q, L, F, T, mass):
+    """Every particle's half kick by dt / 2 (stage 1 or 6 alone): bench/solver.py's timing of the
+    integration's share of a step."""
     for p in prange(x.shape[0]):
         _half_kick(p, 0.5 * dt, v, q, L, F, T, mass)
 
 
 @parallel_kernel
-def _drift(dt, x, v, q, L, inertia):
+def drift(dt, x, v, q, L, inertia):
+    """Every particle's drift by dt (stage 2 alone): bench/solver.py's timing, as ``kick``."""
     for p in prange(x.shape[0]):
         _drift_one(p, dt, x, v, q, L, inertia)
 
 
 @parallel_kernel
 def _kick_drift(dt, bodies, particles):
-    """Stages 1-2 of the loop in one parallel region: _kick, _drift and update_angular_velocity
+    """Stages 1-2 of the loop in one parallel region: kick, drift and update_angular_velocity
     one after the other, particle by particle (the same arithmetic), with two fewer regions to
     start each step (~3 us each on 2 threads here, 1-2 % of a 300-sphere step). The arrays are
     taken from the bundles before the loop (reads inside it would count references)."""
