@@ -42,6 +42,10 @@ def write_deck(case_path, engine, model, out, overrides=(), command_line="", sph
         case = load_case(case_path, overrides=overrides)
     except CaseError as error:
         raise ReferenceError(str(error)) from None
+    if case.material.law != "hertz-mindlin" and not (engine == "yade" and model == "levelset"):
+        # the other decks write Table 1's law only: a deck of another law would run a different case
+        raise ReferenceError(f"{case_path}: [material] law = {case.material.law!r} has a deck for "
+                             f"--engine yade --model levelset only, not --engine {engine} --model {model}")
     out = prepare_folder(out)
     packing = initial_packing(case)
     records = [template_record(t, file="") for t in packing.templates]

@@ -435,3 +435,14 @@ def test_linear_bed_energy_decays_alike_in_yade_and_lsdem(linear_bed):
     print(f"at rest (KE < 1e-9 J) from (s): YADE {', '.join(f'{t:.2f}' for t in theirs)}; lsdem "
           f"{', '.join(f'{t:.2f}' for t in ours)}; beyond the scatter {beyond:.3f} s (tolerance {LAYER_TIME:.3f} s)")
     assert beyond <= LAYER_TIME
+
+
+@pytest.mark.parametrize("engine, model", [("liggghts", "sphere"), ("yade", "sphere"), ("yade", "multisphere")])
+def test_the_decks_without_the_linear_law_refuse_it(tmp_path, engine, model):
+    """Only YADE's level-set deck writes the linear law: the others say so, and write nothing."""
+    from reference.engines import write_deck
+    from reference.errors import ReferenceError
+
+    with pytest.raises(ReferenceError, match=f"--engine yade --model levelset only, not --engine {engine}"):
+        write_deck(BED, engine, model, tmp_path / "deck")
+    assert not (tmp_path / "deck").exists()
