@@ -223,10 +223,10 @@ def main():
     if args.record:
         import json
 
-        from shtools.io import atomic_write_text
+        from shtools import atomic
 
         record["note"] = "seconds per particle-step by node count (level set) and thread count"
-        atomic_write_text(args.record, json.dumps(record, indent=1) + "\n")
+        atomic.write_text(args.record, json.dumps(record, indent=1) + "\n")
         print(f"recorded in {args.record}")
 
 

@@ -233,7 +233,7 @@ class Run:
         if not restart:
             self._take_lock()
             check_new_run_folder(self.dir)  # again: another run may have taken the folder since the first check
-        from shtools.io import atomic_write_text
+        from shtools import atomic
         from shtools.template import save
 
         if restart:
@@ -241,7 +241,7 @@ class Run:
                 path.unlink()
             (self.dir / "thermo.csv").unlink(missing_ok=True)  # ThermoWriter would continue it
         else:
-            atomic_write_text(self.dir / "case.toml", case_to_toml(self.case))
+            atomic.write_text(self.dir / "case.toml", case_to_toml(self.case))
         for k, template in enumerate(self.templates):
             save(template, self.dir / f"template_{k}.h5")
         faults.point("run.start", self.dir)

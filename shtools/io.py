@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from .atomic import read_or_raise
-from .atomic import write_text as atomic_write_text  # the name lsdem's run set-up and bench/ import
+from .atomic import write_text as atomic_write_text
 from .errors import ShapeError, ShapeFileError
 from .shape import Ellipsoid, SHShape, sphere
 

@@ -33,7 +33,6 @@ DAMPING_RATIO, DAMPING_RATIO_TANGENTIAL = 11, 12
 MATERIAL_COLUMNS = 13
 
 
-
 @inline_kernel
 def _linear_stiffness(radii, material):
     """(k_n, k_s) (N/m) of a linear-law contact between bodies of radii (r_n, r_g) (m; a wall inf)."""
