@@ -217,9 +217,10 @@ def main():
 
         print("\nreference engines on the same machine (bench/reference.py):", flush=True)
         engines.main(["--suites", "spheres", "--particles", str(args.particles), "--threads", args.threads])
-        for nodes in args.nodes.split(","):
-            engines.main(["--suites", "levelset", "--ls-particles", str(args.particles), "--nodes", nodes,
-                          "--threads", args.threads])
+        for nodes in (v.strip() for v in args.nodes.split(",") if v.strip()):
+            # the falling start (few contacts) and the settled bed (lsdem's settle, both engines timed on it)
+            engines.main(["--suites", "levelset,levelset-settled", "--ls-particles", str(args.particles),
+                          "--nodes", nodes, "--threads", args.threads])
     if args.record:
         import json
 
