@@ -12,6 +12,7 @@ generator passed in (seeded by the case).
 
 import math
 import time
+from collections import namedtuple
 
 import numpy as np
 
@@ -85,24 +86,11 @@ def _clear_of(grid, nodes_world, centre, rotation, margin):
     return not np.any(phi[inside_grid] < margin)
 
 
-def shape_fill(templates, template_of, drum_radius, drum_length, rng, gap=0.05, tries=30, progress=None):
-    """Random positions and orientations of non-spherical bodies, checked shape against shape.
-
-    A bounding-sphere lattice wastes most of the drum on bodies whose bounding
-    radius is well above their equivalent radius (1.46 for the S_r = 0.8
-    particle: the paper's 10,000-particle bed would not fit). Here the
-    lattice pitch is set by the largest *equivalent* radius; each particle,
-    in turn, takes the highest free site and draws random orientations
-    (up to `tries`) until its surface nodes are clear of every neighbour's
-    level set and every neighbour's nodes clear of its own (by gap times the
-    equivalent radius), and all its nodes are inside the drum. A site no
-    orientation fits is skipped.
-
-    templates : the ParticleTemplate objects; template_of : (n,) template index per particle.
-    progress : a lsdem.progress.LiveLine that shows the bodies placed so far and an ETA
-        (it only reads the counts and the wall clock: the result is the same without it).
-    Returns centres (n, 3) m and orientations (n, 4) (w, x, y, z), in particle order.
-    """
+def _shape_fill_numpy(templates, template_of, drum_radius, drum_length, rng, gap=0.05, tries=30, progress=None):
+    """The numpy reference of :func:`shape_fill` (a Python loop per body, per site and per
+    orientation, every placed body scanned for neighbours): the same arguments, random draws,
+    placements and errors, some hundred times slower (58 s for 1,000 of the paper's S_r = 0.80
+    bodies). Kept for the tests that check the kernel's placements against it."""
     template_of = np.asarray(template_of, dtype=np.int64)
     count = len(template_of)
     r_eq = max(templates[t].equivalent_radius for t in set(template_of.tolist()))
@@ -157,3 +145,156 @@ def shape_fill(templates, template_of, drum_radius, drum_length, rng, gap=0.05, 
         progress.close(f"lsdem: fill: {count} bodies placed in {time.perf_counter() - began:.1f} s "
                        f"({site} of {len(sites)} sites tried)")
     return centres, orientations
+
+
+FillShapes = namedtuple("FillShapes", "grid_offset grid_dims grid_origin grid_spacing grid_values lipschitz "
+                                      "node_offset nodes reach bound bins bin_nodes bin_centre bin_radius")
+FillShapes.__doc__ = """The templates' level sets and nodes as flat arrays for ``kernels.fill`` (its docstring)."""
+
+FillBed = namedtuple("FillBed", "template centre orientation bound head link low size dims")
+FillBed.__doc__ = """The bodies of a fill and the cell grid of those placed, for ``kernels.fill``."""
+
+FillCandidates = namedtuple("FillCandidates", "centre turn")
+
+FILL_CHUNK = 256
+"""Most bodies per kernel call of the fill: the progress line is updated between calls."""
+
+FILL_UPDATES = 64
+"""Fewest kernel calls of a fill of many bodies (a call per body below FILL_UPDATES bodies), so
+that the progress line moves on a small bed too."""
+
+
+FILL_NODES_PER_BIN = 12
+"""Nodes per direction bin of the fill's templates (at least 8 bins): a bin far from the other body
+is cleared by one sample at its centre."""
+
+
+def _fill_shapes(templates):
+    """FillShapes of a template list (every template, used or not: the kernel indexes by template).
+    Each template's nodes are grouped by direction bin (``lsdem.templates.direction_bins``), and
+    each bin has its centre and the radius that holds its nodes, a hair wider."""
+    from .templates import direction_bins, lipschitz_bound
+
+    grids = [t.grid for t in templates]
+    sizes = [g.values.size for g in grids]
+    nodes, bins, bin_nodes, centres, radii = [], [0], [0], [], []
+    for template in templates:
+        points = np.asarray(template.nodes, dtype=float)
+        order, _, _, counts = direction_bins(points, max(8, len(points) // FILL_NODES_PER_BIN))
+        grouped = points[order]
+        for members in np.split(grouped, np.cumsum(counts)[:-1]):
+            centre = members.mean(axis=0)
+            centres.append(centre)
+            radii.append(np.linalg.norm(members - centre, axis=1).max() * (1.0 + 1e-9) + 1e-15)
+        nodes.append(grouped)
+        bins.append(bins[-1] + len(counts))
+        bin_nodes.extend(bin_nodes[-1] + np.cumsum(counts))
+    return FillShapes(
+        grid_offset=np.concatenate([[0], np.cumsum(sizes)[:-1]]).astype(np.int64),
+        grid_dims=np.array([g.shape for g in grids], dtype=np.int64),
+        grid_origin=np.array([g.origin for g in grids], dtype=float),
+        grid_spacing=np.array([g.spacing for g in grids], dtype=float),
+        grid_values=np.ascontiguousarray(np.concatenate([g.values.ravel(order="C") for g in grids])),
+        # a hair above the bound: a bin is skipped only when its nodes surely clear
+        lipschitz=np.array([lipschitz_bound(g.values, g.spacing) * (1.0 + 1e-9) for g in grids]),
+        node_offset=np.concatenate([[0], np.cumsum([len(t.nodes) for t in templates])]).astype(np.int64),
+        nodes=np.ascontiguousarray(np.concatenate(nodes)),
+        reach=np.array([np.linalg.norm(t.nodes, axis=1).max() * (1.0 + 1e-9) for t in templates]),
+        bound=np.array([t.bounding_radius for t in templates], dtype=float),
+        bins=np.array(bins, dtype=np.int64),
+        bin_nodes=np.array(bin_nodes, dtype=np.int64),
+        bin_centre=np.ascontiguousarray(np.array(centres, dtype=float).reshape(-1, 3)),
+        bin_radius=np.array(radii, dtype=float))
+
+
+def _candidates(rng, sites, first, count, step, tries):
+    """The next `count` candidate sites from `first` on: each its jittered centre and its `tries`
+    orientations, drawn from `rng` site by site in the order of the numpy reference (a jitter,
+    then random_orientations(tries)); the orientations are normalised together, as
+    random_orientations does row by row."""
+    jitter = np.empty((count, 3))
+    turn = np.empty((count, tries, 4))
+    uniform, normal = rng.uniform, rng.normal
+    for s in range(count):
+        jitter[s] = uniform(-0.5, 0.5, 3)
+        turn[s] = normal(size=(tries, 4))
+    turn /= np.linalg.norm(turn, axis=2, keepdims=True)
+    turn[turn[:, :, 0] < 0] *= -1.0
+    return FillCandidates(sites[first:first + count] + jitter * step, turn)
+
+
+def shape_fill(templates, template_of, drum_radius, drum_length, rng, gap=0.05, tries=30, progress=None):
+    """Random positions and orientations of non-spherical bodies, checked shape against shape.
+
+    A bounding-sphere lattice wastes most of the drum on bodies whose bounding
+    radius is well above their equivalent radius (1.46 for the S_r = 0.8
+    particle: the paper's 10,000-particle bed would not fit). Here the
+    lattice pitch is set by the largest *equivalent* radius; each particle,
+    in turn, takes the highest free site and draws random orientations
+    (up to `tries`) until its surface nodes are clear of every neighbour's
+    level set and every neighbour's nodes clear of its own (by gap times the
+    equivalent radius), and all its nodes are inside the drum. A site no
+    orientation fits is skipped.
+
+    The per-body work is the numba kernel ``lsdem.kernels.fill.place`` (a cell grid of the
+    placed bodies finds the neighbours), called for up to FILL_CHUNK bodies at a time; the random
+    numbers are drawn here, from `rng`, site by site in the order of the numpy reference
+    ``_shape_fill_numpy`` and only for sites it would visit, so the placements, the errors and
+    the state `rng` is left in are the reference's.
+
+    templates : the ParticleTemplate objects; template_of : (n,) template index per particle.
+    progress : a lsdem.progress.LiveLine that shows the bodies placed so far and an ETA, updated
+        between kernel calls (it only reads the counts and the wall clock: the result is the same
+        without it).
+    Returns centres (n, 3) m and orientations (n, 4) (w, x, y, z), in particle order.
+    """
+    from .kernels import fill as kernels
+
+    template_of = np.asarray(template_of, dtype=np.int64)
+    count = len(template_of)
+    used = sorted(set(template_of.tolist()))
+    r_eq = max(templates[t].equivalent_radius for t in used)
+    pitch = 2.0 * r_eq * (1.0 + gap)
+    margin = gap * r_eq
+    inner = drum_radius - r_eq
+    half = 0.5 * drum_length - r_eq
+    if inner <= 0 or half < 0:
+        raise FillError(f"particles of equivalent radius {r_eq:.3g} m do not fit in the drum")
+    sites = _drum_sites(inner, half, pitch)
+    sites = sites[np.lexsort((rng.random(len(sites)), -sites[:, 1]))]
+    shapes = _fill_shapes(templates)
+    # cells as wide as the farthest reach of a near pair (two bounding radii and the margin), a hair wider
+    size = (2.0 * max(templates[t].bounding_radius for t in used) + margin) * (1.0 + 1e-6)
+    low = np.array([-drum_radius, -drum_radius, -0.5 * drum_length])
+    dims = (np.ceil(-2.0 * low / size).astype(np.int64) + 1)
+    bed = FillBed(template=template_of, centre=np.zeros((count, 3)), orientation=np.zeros((count, 4)),
+                  bound=shapes.bound[template_of], head=np.full(int(np.prod(dims)), -1, dtype=np.int64),
+                  link=np.full(count, -1, dtype=np.int64), low=low, size=float(size), dims=dims)
+    near = np.zeros(max(count, 1), dtype=np.int64)  # the kernel's list of a site's near bodies
+    chunk = max(1, min(FILL_CHUNK, count // FILL_UPDATES))
+    step = pitch - 2.0 * r_eq
+    site = 0
+    k = 0
+    began = time.perf_counter()
+    while k < count:
+        if progress is not None and progress.due():
+            elapsed = time.perf_counter() - began
+            eta = seconds_text(elapsed * (count - k) / k if k else math.nan)
+            progress.update(f"lsdem: fill: {k}/{count} bodies placed ({site} of {len(sites)} sites tried), "
+                            f"{elapsed:.0f} s, ETA {eta}")
+        last = min(count, k + chunk)
+        while k < last:
+            # each body takes at least one site: drawing one site per body left never draws a
+            # site the reference would not visit, so rng ends where the reference leaves it
+            want = min(last - k, len(sites) - site)
+            if want <= 0:
+                raise FillError(f"only {k} of {count} particles fit in the drum (R = {drum_radius} m, "
+                                f"L = {drum_length} m) without touching; use a larger drum or fewer particles")
+            candidates = _candidates(rng, sites, site, want, step, tries)
+            k, taken = kernels.place(shapes, bed, candidates, near, k, last, margin, drum_radius,
+                                     0.5 * drum_length)
+            site += taken
+    if progress is not None:
+        progress.close(f"lsdem: fill: {count} bodies placed in {time.perf_counter() - began:.1f} s "
+                       f"({site} of {len(sites)} sites tried)")
+    return bed.centre, bed.orientation

@@ -62,3 +62,86 @@ def test_shape_fill_packs_more_than_bounding_spheres_and_is_seeded(sh_template):
 def test_shape_fill_reports_how_many_fit(sh_template):
     with pytest.raises(fill.FillError, match=r"only \d+ of 5000 particles fit"):
         fill.shape_fill([sh_template], np.zeros(5000, np.int64), 0.02, 0.012, np.random.default_rng(0))
+
+
+# -- the kernel fill against the numpy reference ------------------------------------------------
+
+def _small_template(name, diameter, nodes, cells):
+    from pathlib import Path
+
+    from shtools import template as templates
+    from shtools.io import read_anm
+
+    path = Path(__file__).resolve().parents[2] / "cases" / "shapes" / "sphericity" / f"{name}.anm"
+    return templates.build_template(read_anm(path), diameter=diameter, node_count=nodes, cells_per_diameter=cells)
+
+
+@pytest.fixture(scope="module")
+def small_s080():
+    return _small_template("S0.80_N10", 0.004, 100, 14)
+
+
+@pytest.fixture(scope="module")
+def filled_both_ways(small_s080):
+    """200 S0.80 bodies (100 nodes) in a drum where some sites are skipped: (kernel result, numpy
+    reference result, and the state each leaves its generator in)."""
+    count, radius, length = 200, 0.03, 0.016
+    kernel_rng, numpy_rng = np.random.default_rng(11), np.random.default_rng(11)
+    placed = fill.shape_fill([small_s080], np.zeros(count, np.int64), radius, length, kernel_rng)
+    reference = fill._shape_fill_numpy([small_s080], np.zeros(count, np.int64), radius, length, numpy_rng)
+    return placed, reference, (kernel_rng.bit_generator.state, numpy_rng.bit_generator.state)
+
+
+def test_the_kernel_fill_places_what_the_numpy_reference_places(filled_both_ways, small_s080, monkeypatch):
+    (x, q), (x_ref, q_ref), (state, state_ref) = filled_both_ways
+    assert np.array_equal(x, x_ref) and np.array_equal(q, q_ref)
+    # the generator ends where the reference leaves it: what the set-up draws next (and the run's
+    # checkpointed generator state) is unchanged
+    assert state == state_ref
+    # the same in one kernel call of 200 bodies (the sites drawn as the bodies left need them)
+    # as in the default calls of a few bodies each
+    monkeypatch.setattr(fill, "FILL_UPDATES", 1)
+    rng = np.random.default_rng(11)
+    x1, q1 = fill.shape_fill([small_s080], np.zeros(len(x), np.int64), 0.03, 0.016, rng)
+    assert np.array_equal(x1, x) and np.array_equal(q1, q)
+    assert rng.bit_generator.state == state_ref
+
+
+def test_the_kernel_fill_leaves_no_two_bodies_within_the_clearance(filled_both_ways, small_s080):
+    """Nodes of a body against the level set of its neighbours (numpy's interpolation), on the
+    closest pairs."""
+    (x, q), _, _ = filled_both_ways
+    template = small_s080
+    clearance = 0.05 * template.equivalent_radius
+    distance = np.linalg.norm(x[:, None] - x[None], axis=2)
+    a, b = np.nonzero((distance < 2 * template.bounding_radius + clearance) & ~np.eye(len(x), dtype=bool))
+    closest = np.argsort(distance[a, b])[:120]
+    assert len(closest) >= 100
+    worst = np.inf
+    for i, j in zip(a[closest], b[closest]):
+        world = rotate(np.tile(q[i], (len(template.nodes), 1)), template.nodes) + x[i]
+        conj = np.tile(q[j] * [1, -1, -1, -1], (len(world), 1))
+        phi, _ = template.grid.interpolate(rotate(conj, world - x[j]))
+        if np.isfinite(phi).any():
+            worst = min(worst, np.nanmin(phi))
+    assert clearance * (1 - 1e-9) <= worst < 2 * clearance
+
+
+def test_the_kernel_fill_matches_the_reference_with_two_templates_and_when_full(small_s080):
+    small = _small_template("S0.90_N10", 0.003, 100, 14)
+    owner = np.random.default_rng(0).integers(0, 2, 90)
+    cases = [([small_s080, small], owner, 0.025, 0.012), ([small_s080], np.zeros(90, np.int64), 0.014, 0.012)]
+    for templates, template_of, radius, length in cases:
+        results = []
+        for shape_fill in (fill.shape_fill, fill._shape_fill_numpy):
+            rng = np.random.default_rng(4)
+            try:
+                results.append((shape_fill(templates, template_of, radius, length, rng), rng.bit_generator.state))
+            except fill.FillError as error:
+                results.append((str(error), rng.bit_generator.state))
+        (got, got_state), (want, want_state) = results
+        if isinstance(want, str):
+            assert got == want and want.startswith("only ")
+        else:
+            assert np.array_equal(got[0], want[0]) and np.array_equal(got[1], want[1])
+        assert got_state == want_state
