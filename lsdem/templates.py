@@ -64,9 +64,12 @@ def direction_bins(nodes, count=DIRECTION_BINS):
     directions = nodes / np.linalg.norm(nodes, axis=1, keepdims=True)
     owner = np.argmax(directions @ axes.T, axis=1)
     order = np.argsort(owner, kind="stable")
-    used = np.unique(owner)
-    counts = np.array([np.count_nonzero(owner == b) for b in used], dtype=np.int64)
-    alpha = np.array([np.arccos(np.clip(directions[owner == b] @ axes[b], -1.0, 1.0)).max() for b in used])
+    used, counts = np.unique(owner, return_counts=True)
+    counts = counts.astype(np.int64)
+    # each bin's rows in index order (a stable sort), as directions[owner == b] picks them, without
+    # a pass over every node per bin (K x B: seconds at 34,000 nodes)
+    members = np.split(directions[order], np.cumsum(counts)[:-1])
+    alpha = np.array([np.arccos(np.clip(rows @ axes[b], -1.0, 1.0)).max() for rows, b in zip(members, used)])
     alpha = np.minimum(alpha + 1e-9, np.pi)  # a hair wider: the test in the kernel must never drop a node
     return order, axes[used], np.stack([alpha, np.cos(alpha), np.sin(alpha)], axis=1), counts
 
