@@ -102,7 +102,7 @@ def _scratch(threads, capacity):
         label=_per_thread(threads, (capacity,), np.int64),
         patch=_per_thread(threads, (capacity,), np.int64),
         deepest=_per_thread(threads, (patches,), np.int64),
-        fit=_per_thread(threads, (narrowphase.FIT_WORK + capacity,)),  # the fit's work space, then d delta / d d_a
+        fit=_per_thread(threads, (narrowphase.fit_scratch(capacity),)),  # the fit's work space and rows
         contact_delta=_per_thread(threads, (patches,)),
         contact_normal=_per_thread(threads, (patches, 3)),
         contact_point=_per_thread(threads, (patches, 3)),

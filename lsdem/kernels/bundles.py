@@ -84,7 +84,7 @@ Scratch.__doc__ = """Per-thread contact scratch, a block of R rows (the contact 
 along the first axis (H, ...): the recorded nodes of one contact search hit_index (H, R) int64,
 hit_depth (H, R) phi, hit_gradient (H, R, 6) the partner's grad(phi) and minus the node's normal,
 hit_point (H, R, 3); patch grouping parent, label, patch (H, R) int64, deepest (H, MAX) int64;
-fit (H, narrowphase.FIT_WORK + R) the fit's work space, then d delta / d d_a; the contacts found
+fit (H, narrowphase.fit_scratch(R)) the fit's work space, d delta / d d_a and the window's rows; the contacts found
 contact_delta (H, MAX), contact_normal, contact_point, contact_force, contact_torque (H, MAX, 3);
 the law's copies of the old slots old_anchor, old_spring (H, MAX, 3), used (H, MAX) bool;
 accumulate (H, 3, 3) a contact's force on n and torques on n and g; wall_axis (H, 3) a wall's
@@ -94,7 +94,7 @@ Work = namedtuple("Work", "hit_index hit_depth hit_gradient hit_point parent lab
                           "contact_delta contact_normal contact_point contact_force contact_torque")
 Work.__doc__ = """One thread's block of the contact scratch that a contact search uses (the first fields
 of Scratch, one row of each: R rows of recorded nodes hit_index (R,) ... hit_point (R, 3); the
-grouping's parent, label, patch (R,), deepest (MAX,); fit (FIT_WORK + R,); the contacts found
+grouping's parent, label, patch (R,), deepest (MAX,); fit (narrowphase.fit_scratch(R),); the contacts found
 contact_delta (MAX,), contact_normal ... contact_torque (MAX, 3))."""
 
 Grid = namedtuple("Grid", "is_sphere sphere_radius lipschitz values offset nx ny nz origin spacing bound")

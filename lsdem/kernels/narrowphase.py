@@ -122,6 +122,7 @@ def group_patches(m, points, depth, link, parent, label, patch_deepest, deepest)
     for i in range(1, m):
         a = label[i]
         x0, x1, x2 = points[a, 0], points[a, 1], points[a, 2]
+        inside = depth[a] < 0.0
         joined = False
         for j in range(i):
             b = label[j]
@@ -134,9 +135,11 @@ def group_patches(m, points, depth, link, parent, label, patch_deepest, deepest)
             if not joined:
                 parent[a] = rb
                 joined = True
+                if not inside:
+                    break  # only a node inside the partner merges patches: its first link is all
                 continue
             ra = _find(parent, a)
-            if ra != rb and depth[a] < 0.0:  # the deeper root (lower rank) stays the root
+            if ra != rb:  # (a is inside) the deeper root (lower rank) stays the root
                 if patch_deepest[ra] < patch_deepest[rb]:
                     parent[rb] = ra
                 else:
@@ -200,7 +203,16 @@ contacts to the deepest node longer: a pair's contact time fell 1.3 % short of t
 
 
 FIT_WORK = 36 + FIT_MIN_NODES
-"""Floats of scratch ``fitted_contacts`` needs: the 4 x 4 Gram matrix, a 4 x 5 system, the heaviest weights."""
+"""Floats of scratch ``fitted_contacts`` needs besides its rows: the 4 x 4 Gram matrix, a 4 x 5
+system, the heaviest weights."""
+FIT_ROWS = 4
+"""Floats a hit row adds to that scratch (``fit_scratch``): d delta / d d_a, and the window's y,
+q . e and q . f."""
+
+
+def fit_scratch(rows):
+    """Length of the fit's scratch (bundles.Work.fit) for ``rows`` hit rows."""
+    return FIT_WORK + FIT_ROWS * rows
 
 
 @kernel
@@ -246,16 +258,6 @@ def _basis(u, v):
     return 1.0, u, v, -0.5 * (u * u + v * v)
 
 
-@inline_kernel
-def _window_offset(a, c, label, depth, points, reach, top, r0, r1, r2):
-    """Node a in patch c's window (``reach`` = WINDOW band above ``top``): (y, its offset from the
-    window's centre r (3)), y > 0 the weight variable; (0, 0, 0, 0) for a node outside it."""
-    y = reach - (depth[a] - top)
-    if label[a] != c or y <= 0.0:
-        return 0.0, 0.0, 0.0, 0.0
-    return y, points[a, 0] - r0, points[a, 1] - r1, points[a, 2] - r2
-
-
 @kernel
 def fitted_contacts(m, count, band, spacing, x_n, e_star, r_star, work):
     """One contact per patch whose fitted overlap is positive (the law of the module docstring),
@@ -266,11 +268,19 @@ def fitted_contacts(m, count, band, spacing, x_n, e_star, r_star, work):
     directions, d d_a / dx = -grad phi_a) and the node's contact direction (3:6: minus the node
     holder's world normal, a wall's normal; they set the tangent plane); hit_point (m, 3) world
     node positions; spacing (m) the node spacing h. Scratch (no allocation per call): fit
-    (FIT_WORK + m,) the fit's work space, then d delta / d d_a; patch (>= FIT_MIN_NODES,) int.
+    (``fit_scratch``) the fit's work space, d delta / d d_a and the window's rows; patch (>= FIT_MIN_NODES,)
+    int; parent the window's nodes. deepest[c] is patch c's deepest node (``group_patches``).
     Returns the number of contacts written.
     """
     label, depth, gradients, points = work.label, work.hit_depth, work.hit_gradient, work.hit_point
-    sensitivity = work.fit[FIT_WORK:]
+    rows = work.hit_index.shape[0]
+    sensitivity = work.fit[FIT_WORK:FIT_WORK + rows]
+    # per node of the window, computed once for the fit's three passes: y and the offset from the
+    # centre along the tangent frame (q . e, q . f); window lists the window's nodes in order
+    along_e = work.fit[FIT_WORK + rows:FIT_WORK + 2 * rows]
+    along_f = work.fit[FIT_WORK + 2 * rows:FIT_WORK + 3 * rows]
+    lift_y = work.fit[FIT_WORK + 3 * rows:FIT_WORK + 4 * rows]
+    window = work.parent  # free once the patches are grouped
     holder = work.patch
     out_delta, out_normal, out_point = work.contact_delta, work.contact_normal, work.contact_point
     out_force, out_torque = work.contact_force, work.contact_torque
@@ -281,10 +291,7 @@ def fitted_contacts(m, count, band, spacing, x_n, e_star, r_star, work):
     heaviest = work.fit[36:36 + FIT_MIN_NODES]
     kept = 0
     for c in range(count):
-        deepest = -1
-        for a in range(m):
-            if label[a] == c and (deepest < 0 or depth[a] < depth[deepest]):
-                deepest = a
+        deepest = work.deepest[c]  # group_patches': the first of the patch's deepest nodes
         if depth[deepest] >= between_nodes:
             continue  # delta is at most -d_max + h^2 / (2 R*) (the ceiling below): no contact
         # the window: nodes less than WINDOW band shallower than the deepest (or than phi = 0
@@ -296,10 +303,14 @@ def fitted_contacts(m, count, band, spacing, x_n, e_star, r_star, work):
         for r in range(FIT_MIN_NODES):
             heaviest[r] = 0.0
             holder[r] = -1
+        inside = 0
         for a in range(m):
             y = WINDOW * band - (depth[a] - top)
             if label[a] != c or y <= 0.0:
                 continue
+            window[inside] = a
+            lift_y[inside] = y
+            inside += 1
             w = y * y * y
             weight += w
             n0 += w * gradients[a, 3]
@@ -353,12 +364,14 @@ def fitted_contacts(m, count, band, spacing, x_n, e_star, r_star, work):
                 for e in range(4):
                     gram[r, e] = 0.0
                 system[r, 4] = 0.0
-            for a in range(m):
-                y, q0, q1, q2 = _window_offset(a, c, label, depth, points, WINDOW * band, top, r0, r1, r2)
-                if y == 0.0:
-                    continue
+            for r in range(inside):
+                a = window[r]
+                y = lift_y[r]
+                q0, q1, q2 = points[a, 0] - r0, points[a, 1] - r1, points[a, 2] - r2
+                along_e[r] = q0 * e0 + q1 * e1 + q2 * e2
+                along_f[r] = q0 * f0 + q1 * f1 + q2 * f2
                 w = y * y * y
-                x = _basis((q0 * e0 + q1 * e1 + q2 * e2) / spacing, (q0 * f0 + q1 * f1 + q2 * f2) / spacing)
+                x = _basis(along_e[r] / spacing, along_f[r] / spacing)
                 for r in range(4):
                     for e in range(4):
                         gram[r, e] += w * x[r] * x[e]
@@ -395,12 +408,11 @@ def fitted_contacts(m, count, band, spacing, x_n, e_star, r_star, work):
                     # by beta = w (residual z - (z . x) c) . dx/d(u, v) (envelope of the fit); the centre
                     # shifts them all (sum of beta, 0 for an inner apex), the tilt by -height / h
                     b0 = b1 = s0 = s1 = 0.0
-                    for a in range(m):
-                        y, q0, q1, q2 = _window_offset(a, c, label, depth, points, WINDOW * band, top, r0, r1, r2)
-                        if y == 0.0:
-                            continue
-                        u = (q0 * e0 + q1 * e1 + q2 * e2) / spacing
-                        v = (q0 * f0 + q1 * f1 + q2 * f2) / spacing
+                    for r in range(inside):
+                        a = window[r]
+                        y = lift_y[r]
+                        u = along_e[r] / spacing
+                        v = along_f[r] / spacing
                         x = _basis(u, v)
                         zx = system[0, 4] * x[0] + system[1, 4] * x[1] + system[2, 4] * x[2] + system[3, 4] * x[3]
                         residual = -depth[a] - (c0 * x[0] + c1 * x[1] + c2 * x[2] + c3 * x[3])
@@ -412,21 +424,20 @@ def fitted_contacts(m, count, band, spacing, x_n, e_star, r_star, work):
                         g3 = w * (residual * system[3, 4] - zx * c3)
                         beta_u = g1 - g3 * u
                         beta_v = g2 - g3 * v
-                        height = q0 * n0 + q1 * n1 + q2 * n2
+                        height = ((points[a, 0] - r0) * n0 + (points[a, 1] - r1) * n1
+                                  + (points[a, 2] - r2) * n2)
                         b0 += height * beta_u
                         b1 += height * beta_v
                         s0 += beta_u
                         s1 += beta_v
-                    for a in range(m):
-                        y, q0, q1, q2 = _window_offset(a, c, label, depth, points, WINDOW * band, top, r0, r1, r2)
-                        if y == 0.0:
-                            continue
+                    for r in range(inside):
+                        a = window[r]
+                        y = lift_y[r]
                         ae = gradients[a, 3] * e0 + gradients[a, 4] * e1 + gradients[a, 5] * e2
                         af = gradients[a, 3] * f0 + gradients[a, 4] * f1 + gradients[a, 5] * f2
                         # d delta / d w_a through the plane's tilt and centre
                         dw = (-(b0 * ae + b1 * af) / (spacing * norm)
-                              - (s0 * (q0 * e0 + q1 * e1 + q2 * e2) + s1 * (q0 * f0 + q1 * f1 + q2 * f2))
-                              / (spacing * weight))
+                              - (s0 * along_e[r] + s1 * along_f[r]) / (spacing * weight))
                         sensitivity[a] += share * 3.0 * y * y * dw
                         through_top -= 3.0 * y * y * dw
                     sensitivity[deepest] += 1.0 - share + (share * through_top if touching else 0.0)

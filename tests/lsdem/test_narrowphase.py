@@ -78,7 +78,7 @@ def r_star_of(tab, tn, tg):
 def _scratch():
     return (np.full(CAPACITY, -1, np.int64), np.zeros(CAPACITY), np.zeros((CAPACITY, 6)), np.zeros((CAPACITY, 3)),
             np.zeros(CAPACITY, np.int64), np.zeros(CAPACITY, np.int64), np.zeros(CAPACITY, np.int64),
-            np.zeros(MP, np.int64), np.zeros(narrowphase.FIT_WORK + CAPACITY), np.zeros(MP), np.zeros((MP, 3)),
+            np.zeros(MP, np.int64), np.zeros(narrowphase.fit_scratch(CAPACITY)), np.zeros(MP), np.zeros((MP, 3)),
             np.zeros((MP, 3)), np.zeros((MP, 3)), np.zeros((MP, 3)))
 
 

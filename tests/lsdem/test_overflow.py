@@ -208,7 +208,7 @@ def _uncached(sim, x, q, wall=None):
     tab, capacity, patches = sim.table, sim.node_limit, narrowphase.MAX_PATCHES
     scratch = (np.full(capacity, -1, np.int64), np.zeros(capacity), np.zeros((capacity, 6)), np.zeros((capacity, 3)),
                np.zeros(capacity, np.int64), np.zeros(capacity, np.int64), np.zeros(capacity, np.int64),
-               np.zeros(patches, np.int64), np.zeros(narrowphase.FIT_WORK + capacity), np.zeros(patches),
+               np.zeros(patches, np.int64), np.zeros(narrowphase.fit_scratch(capacity)), np.zeros(patches),
                np.zeros((patches, 3)), np.zeros((patches, 3)), np.zeros((patches, 3)), np.zeros((patches, 3)))
     e_star = sim.material.effective_modulus
     if wall is None:
