@@ -58,7 +58,7 @@ tests ~20,000 nodes a step for ~15,000 in the band, and a pair chooses again eve
 it was the fastest of 0.01, 0.02 and 0.05 there (bench/RESULTS.md)."""
 
 
-@kernel
+@inline_kernel
 def _pair_contact(k, tid, world, bodies, particles, shapes, contacts, scratch):
     """Pair k of ``contacts`` (bundles.PairContacts) with at least one level-set body: narrow
     phase and response, in scratch block tid. Returns (deepest overlap, overflow)."""
@@ -182,7 +182,7 @@ def _clear_of_wall(walls, w, is_sphere, x, p, radius, bound, link):
     return centre >= bound[p] + narrowphase.fit_band(link, radius[p], np.inf)
 
 
-@kernel
+@inline_kernel
 def _wall_force(p, w, tid, world, bodies, particles, shapes, contacts, scratch):
     """Contacts of particle p (a level-set body) with wall w (slots in ``contacts``,
     bundles.WallContacts), their force and torque on p in scratch.accumulate[tid][0:2]
