@@ -7,10 +7,10 @@ On the bench's settled, turning bed (bench/solver.py: S_r 0.80 N10 bodies, 30 rp
 1. The real kernel's cost per level-set pair in reach, cut into cumulative stages
    (bench/roofline_kernels.STAGES: transform, trilinear band test of the cached candidates,
    tricubic phi and gradient of the nodes in the band, their world rows, patches, fit), each
-   stage timed as the narrow phase run up to it over every pair in reach; the law, slots and
-   reduction as the force pass without walls less the whole narrow phase; the walls as the force
-   pass with walls less without; the choice of candidates (select_nodes) times its measured rate;
-   the broad phase and the integration as bench/solver.py's shares give them.
+   stage timed as the narrow phase run up to it over every pair in reach; the choice of
+   candidates (select_nodes) times its measured rate; the walls as the force pass with walls less
+   without and the integration as bench/solver.py's shares time them; the law, slots, reduction,
+   pair loop and rebuilds as what is left of a step of ``Simulation.advance``.
 2. The same contact's essential work on data in cache: the tricubic samples of one contact's
    band nodes and its patches and fit, repeated on the same few grid bricks (L1), and the
    machine's multiply-add rate on the tricubic sum's arithmetic (4 x 64 multiply-adds a point).
@@ -27,6 +27,8 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
+STATE = ("position", "velocity", "quaternion", "angular_momentum", "force", "torque")
+LOOP_STEPS = 100
 sys.path.insert(0, str(ROOT))
 sys.path.insert(1, str(ROOT / "bench"))
 
@@ -103,14 +105,28 @@ def main(argv=None):
                                  cache_count, work)
         timings.append((rk.STAGES[stage], seconds, counts))
     tested, in_band, contacts, _ = timings[-1][2]
-    # the force pass: with and without walls (bench/solver.py's shares), on the same state
-    sim_shares = stage_shares(sim, 1000, sim.rebuilds / max(1, sim.rebuilds), repeats=args.repeats)
-    pairs_pass = sim_shares["pair contacts"]
+    # a whole step, timed by the loop itself (no Python between steps) from this state; the walls
+    # and the integration as bench/solver.py's shares time them (the walls as the difference of
+    # two force passes, so the Python around a pass cancels)
+    saved = {f: getattr(sim.state, f).copy() for f in STATE}
+    saved_contacts = {f: a.copy() for f, a in sim.contact_arrays().items()}
+    angle = sim.drum_angle
+
+    def loop():
+        for f in STATE:
+            getattr(sim.state, f)[:] = saved[f]
+        sim.restore_contacts(saved_contacts)
+        sim.drum_angle = angle
+        sim.advance(LOOP_STEPS)
+
+    step_total = best_time(loop, max(3, args.repeats // 4)) / LOOP_STEPS
+    loop()
+    sim_shares = stage_shares(sim, 1000, 0.0, repeats=args.repeats)
+    pairs_pass = step_total - sim_shares["walls"] - sim_shares["integration"]
     n_reach = len(reach)
     print(f"pairs in reach {n_reach}, candidate nodes tested {tested} ({tested / n_reach:.1f} a pair), in the band "
           f"{in_band} ({in_band / n_reach:.1f}), contacts {contacts}")
     print(f"{'stage':<44} {'us a pair in reach':>18} {'us a contact':>12} {'share':>6}")
-    step_total = pairs_pass + sim_shares["walls"] + sim_shares["integration"]
     previous = 0.0
     rows = []
     for name, seconds, _ in timings:
@@ -119,13 +135,14 @@ def main(argv=None):
     narrow = previous
     changed_share = (changed / steps / n_reach) if same_list else 1 / 40
     rows.append(("choice of candidates (select_nodes x its rate)", select * changed_share))
-    rows.append(("law, slots, reduction, pair loop (pass - narrow)", pairs_pass - narrow))
+    rows.append(("law, slots, reduction, pair loop, rebuilds (rest)", pairs_pass - narrow - select * changed_share))
     rows.append(("walls (pass with walls - without)", sim_shares["walls"]))
     rows.append(("integration", sim_shares["integration"]))
     for name, seconds in rows:
         print(f"{name:<44} {1e6 * seconds / n_reach:18.3f} {1e6 * seconds / max(contacts, 1):12.3f} "
               f"{100 * seconds / step_total:5.0f}%")
-    print(f"{'a step (pairs pass + walls + integration)':<44} {1e6 * step_total / n_reach:18.3f} "
+    label = f"a step (advance, {LOOP_STEPS} steps)"
+    print(f"{label:<44} {1e6 * step_total / n_reach:18.3f} "
           f"{1e6 * step_total / max(contacts, 1):12.3f}")
 
     # 2. one contact's work on data in cache: the pair with the most nodes in the band
