@@ -17,7 +17,10 @@ the engines of the reference harness (bench/reference.py): LIGGGHTS and YADE on
 the same number of plain spheres (and lsdem's fast path beside them), and YADE's
 own level-set DEM on the same SH bodies with the same node count and grid (built
 from lsdem's), in a box of five planes since YADE's level-set bodies have no drum
-(and lsdem on that box beside it).
+(and lsdem on that box beside it): once from the falling start (few contacts: no measure
+of contact cost) and once on the bed lsdem settled in that box (the contacting bed both
+engines time from the same start; bench/reference.py's ``levelset-settled`` suite).
+Where the level-set time goes, stage by stage: bench/roofline.py.
 """
 
 import argparse
