@@ -89,12 +89,11 @@ def main(argv=None):
     if same_list:
         changed = np.any(pose[reach] != pose_before[reach], axis=1).sum()
         print(f"candidate choices: {changed} of {len(reach)} pairs in reach chose again within {steps} steps")
-    select_rate = None
     e_star = float(world.material[0])
     work_all = _scratch(1, 4096)
-    from lsdem.kernels.step import _thread_work  # noqa: the one scratch view a search uses
+    from lsdem.kernels.bundles import Work
 
-    work = _thread_work(work_all, 0)
+    work = Work(*(getattr(work_all, field)[0] for field in Work._fields))  # thread 0's block
     select = best_time(lambda: rk.select_all(reach, pairs, x, q, bound, radius, tmpl, shapes, CACHE_MARGIN,
                                              pose, cache_nodes, cache_count), max(3, args.repeats // 4))
     timings = []
@@ -163,7 +162,6 @@ def main(argv=None):
                               np.array(work.hit_point[:m]))
     i, j = pairs[reach[best_pair]]
     n, g = (i, j) if bound[i] <= bound[j] else (j, i)
-    rn = _matrix(q[n])
     rg = _matrix(q[g])
     body_points = (point - x[g]) @ rg  # world -> the grid holder's frame
     tg = tmpl[g]
@@ -181,7 +179,6 @@ def main(argv=None):
     a = np.random.default_rng(0).random(64)
     flops_reps = 200000
     mac = best_time(lambda: rk.flops_floor(flops_reps, a), 5) / (flops_reps * 256)
-    del rn
     print(f"\none contact on data in cache ({m} nodes in the band):")
     print(f"  tricubic phi + gradient: {1e9 * sample / m:.1f} ns a node, {1e6 * sample:.3f} us the contact; "
           f"arithmetic floor {1e9 * mac * 256:.1f} ns a node (256 multiply-adds at {1e9 * mac:.3f} ns)")

@@ -16,10 +16,21 @@ band; 3 + their world gradient, normal and position written to the hit rows; 4 +
 
 
 @njit(cache=False, error_model="numpy")
-def _holders(i, j, template, t_sphere, bound):
+def _pair(k, pairs, radius, template, shapes, bound):
+    """Pair k's node holder n, grid holder g (kernels/step.py's choice), their templates, R* and
+    the grid holder's bundles.Grid."""
+    i, j = pairs[k, 0], pairs[k, 1]
+    t_sphere = shapes.is_sphere
     if t_sphere[template[j]] or (not t_sphere[template[i]] and bound[i] <= bound[j]):
-        return i, j
-    return j, i
+        n, g = i, j
+    else:
+        n, g = j, i
+    tn, tg = template[n], template[g]
+    r_star = radius[n] * radius[g] / (radius[n] + radius[g])
+    grid = Grid(t_sphere[tg], shapes.radius[tg], shapes.lipschitz[tg], shapes.grid_values, shapes.grid_offset[tg],
+                shapes.grid_dims[tg, 0], shapes.grid_dims[tg, 1], shapes.grid_dims[tg, 2], shapes.grid_origin[tg],
+                shapes.grid_spacing[tg], bound[g])
+    return (n, g), (tn, tg), r_star, grid
 
 
 @njit(cache=False, error_model="numpy")
@@ -31,12 +42,7 @@ def narrow_stage(stage, reach, pairs, x, q, bound, radius, template, shapes, e_s
     checksum = 0.0
     for r in range(reach.shape[0]):
         k = reach[r]
-        n, g = _holders(pairs[k, 0], pairs[k, 1], template, shapes.is_sphere, bound)
-        tn, tg = template[n], template[g]
-        r_star = radius[n] * radius[g] / (radius[n] + radius[g])
-        grid = Grid(shapes.is_sphere[tg], shapes.radius[tg], shapes.lipschitz[tg], shapes.grid_values,
-                    shapes.grid_offset[tg], shapes.grid_dims[tg, 0], shapes.grid_dims[tg, 1], shapes.grid_dims[tg, 2],
-                    shapes.grid_origin[tg], shapes.grid_spacing[tg], bound[g])
+        (n, g), (tn, tg), r_star, grid = _pair(k, pairs, radius, template, shapes, bound)
         frames = narrowphase.relative_transform(x[n], q[n], x[g], q[g])
         transform, rn, rg = frames
         checksum += transform[9]
@@ -101,12 +107,7 @@ def select_all(reach, pairs, x, q, bound, radius, template, shapes, margin_facto
     total = 0
     for r in range(reach.shape[0]):
         k = reach[r]
-        n, g = _holders(pairs[k, 0], pairs[k, 1], template, shapes.is_sphere, bound)
-        tn, tg = template[n], template[g]
-        r_star = radius[n] * radius[g] / (radius[n] + radius[g])
-        grid = Grid(shapes.is_sphere[tg], shapes.radius[tg], shapes.lipschitz[tg], shapes.grid_values,
-                    shapes.grid_offset[tg], shapes.grid_dims[tg, 0], shapes.grid_dims[tg, 1], shapes.grid_dims[tg, 2],
-                    shapes.grid_origin[tg], shapes.grid_spacing[tg], bound[g])
+        (n, g), (tn, tg), r_star, grid = _pair(k, pairs, radius, template, shapes, bound)
         node_set = NodeSet(shapes.nodes, shapes.node_normals, shapes.bins[tn], shapes.bins[tn + 1], shapes.bin_axis,
                            shapes.bin_angle, shapes.bin_nodes, shapes.bin_centre, shapes.bin_radius, shapes.link[tn])
         transform, rn, rg = narrowphase.relative_transform(x[n], q[n], x[g], q[g])
