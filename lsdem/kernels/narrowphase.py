@@ -364,14 +364,14 @@ def fitted_contacts(m, count, band, spacing, x_n, e_star, r_star, work):
                 for e in range(4):
                     gram[r, e] = 0.0
                 system[r, 4] = 0.0
-            for r in range(inside):
-                a = window[r]
-                y = lift_y[r]
+            for row in range(inside):
+                a = window[row]
+                y = lift_y[row]
                 q0, q1, q2 = points[a, 0] - r0, points[a, 1] - r1, points[a, 2] - r2
-                along_e[r] = q0 * e0 + q1 * e1 + q2 * e2
-                along_f[r] = q0 * f0 + q1 * f1 + q2 * f2
+                along_e[row] = q0 * e0 + q1 * e1 + q2 * e2
+                along_f[row] = q0 * f0 + q1 * f1 + q2 * f2
                 w = y * y * y
-                x = _basis(along_e[r] / spacing, along_f[r] / spacing)
+                x = _basis(along_e[row] / spacing, along_f[row] / spacing)
                 for r in range(4):
                     for e in range(4):
                         gram[r, e] += w * x[r] * x[e]
@@ -408,11 +408,11 @@ def fitted_contacts(m, count, band, spacing, x_n, e_star, r_star, work):
                     # by beta = w (residual z - (z . x) c) . dx/d(u, v) (envelope of the fit); the centre
                     # shifts them all (sum of beta, 0 for an inner apex), the tilt by -height / h
                     b0 = b1 = s0 = s1 = 0.0
-                    for r in range(inside):
-                        a = window[r]
-                        y = lift_y[r]
-                        u = along_e[r] / spacing
-                        v = along_f[r] / spacing
+                    for row in range(inside):
+                        a = window[row]
+                        y = lift_y[row]
+                        u = along_e[row] / spacing
+                        v = along_f[row] / spacing
                         x = _basis(u, v)
                         zx = system[0, 4] * x[0] + system[1, 4] * x[1] + system[2, 4] * x[2] + system[3, 4] * x[3]
                         residual = -depth[a] - (c0 * x[0] + c1 * x[1] + c2 * x[2] + c3 * x[3])
@@ -430,14 +430,14 @@ def fitted_contacts(m, count, band, spacing, x_n, e_star, r_star, work):
                         b1 += height * beta_v
                         s0 += beta_u
                         s1 += beta_v
-                    for r in range(inside):
-                        a = window[r]
-                        y = lift_y[r]
+                    for row in range(inside):
+                        a = window[row]
+                        y = lift_y[row]
                         ae = gradients[a, 3] * e0 + gradients[a, 4] * e1 + gradients[a, 5] * e2
                         af = gradients[a, 3] * f0 + gradients[a, 4] * f1 + gradients[a, 5] * f2
                         # d delta / d w_a through the plane's tilt and centre
                         dw = (-(b0 * ae + b1 * af) / (spacing * norm)
-                              - (s0 * along_e[r] + s1 * along_f[r]) / (spacing * weight))
+                              - (s0 * along_e[row] + s1 * along_f[row]) / (spacing * weight))
                         sensitivity[a] += share * 3.0 * y * y * dw
                         through_top -= 3.0 * y * y * dw
                     sensitivity[deepest] += 1.0 - share + (share * through_top if touching else 0.0)
