@@ -56,6 +56,9 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+
+from lsdem.physics import effective_modulus  # noqa: E402  (after the path)
+
 DEMO = ROOT / "cases" / "demo" / "drum.toml"
 PAPER = ROOT / "cases" / "paper" / "drum.toml"
 SHAPE = ROOT / "cases" / "shapes" / "sphericity" / "S0.80_N10.anm"
@@ -65,7 +68,7 @@ RHO = 2500.0
 E = 1e7
 NU = 0.3
 C_N = 0.3
-E_STAR = E / (2 * (1 - NU ** 2))
+E_STAR = effective_modulus(E, NU)
 FINE_DT = 1e-6
 IDENTITY = np.array([1.0, 0.0, 0.0, 0.0])
 SEEDS = (101, 202, 303, 404, 505)  # test_impact.py's turned poses

@@ -33,6 +33,19 @@ def _drum_sites(inner, half, pitch):
     return sites[np.hypot(sites[:, 0], sites[:, 1]) <= inner]
 
 
+def _ordered_sites(templates, template_of, drum_radius, drum_length, gap, rng):
+    """The shape fill's lattice: (largest equivalent radius r_eq m, pitch m, clearance margin m, sites
+    (S, 3) m highest first, ties in a random order drawn from ``rng``)."""
+    r_eq = max(templates[t].equivalent_radius for t in set(template_of.tolist()))
+    pitch = 2.0 * r_eq * (1.0 + gap)
+    inner = drum_radius - r_eq
+    half = 0.5 * drum_length - r_eq
+    if inner <= 0 or half < 0:
+        raise FillError(f"particles of equivalent radius {r_eq:.3g} m do not fit in the drum")
+    sites = _drum_sites(inner, half, pitch)
+    return r_eq, pitch, gap * r_eq, sites[np.lexsort((rng.random(len(sites)), -sites[:, 1]))]
+
+
 def lattice_fill(count, bounding_radius, drum_radius, drum_length, rng, gap=0.05, clearance=None):
     """Centres (count, 3) in the drum z in [-L/2, L/2], r < R, highest sites first.
 
@@ -93,15 +106,7 @@ def _shape_fill_numpy(templates, template_of, drum_radius, drum_length, rng, gap
     bodies). Kept for the tests that check the kernel's placements against it."""
     template_of = np.asarray(template_of, dtype=np.int64)
     count = len(template_of)
-    r_eq = max(templates[t].equivalent_radius for t in set(template_of.tolist()))
-    pitch = 2.0 * r_eq * (1.0 + gap)
-    margin = gap * r_eq
-    inner = drum_radius - r_eq
-    half = 0.5 * drum_length - r_eq
-    if inner <= 0 or half < 0:
-        raise FillError(f"particles of equivalent radius {r_eq:.3g} m do not fit in the drum")
-    sites = _drum_sites(inner, half, pitch)
-    sites = sites[np.lexsort((rng.random(len(sites)), -sites[:, 1]))]
+    r_eq, pitch, margin, sites = _ordered_sites(templates, template_of, drum_radius, drum_length, gap, rng)
     centres = np.zeros((count, 3))
     orientations = np.zeros((count, 4))
     world_nodes = [None] * count
@@ -253,15 +258,7 @@ def shape_fill(templates, template_of, drum_radius, drum_length, rng, gap=0.05, 
     template_of = np.asarray(template_of, dtype=np.int64)
     count = len(template_of)
     used = sorted(set(template_of.tolist()))
-    r_eq = max(templates[t].equivalent_radius for t in used)
-    pitch = 2.0 * r_eq * (1.0 + gap)
-    margin = gap * r_eq
-    inner = drum_radius - r_eq
-    half = 0.5 * drum_length - r_eq
-    if inner <= 0 or half < 0:
-        raise FillError(f"particles of equivalent radius {r_eq:.3g} m do not fit in the drum")
-    sites = _drum_sites(inner, half, pitch)
-    sites = sites[np.lexsort((rng.random(len(sites)), -sites[:, 1]))]
+    r_eq, pitch, margin, sites = _ordered_sites(templates, template_of, drum_radius, drum_length, gap, rng)
     shapes = _fill_shapes(templates)
     # cells as wide as the farthest reach of a near pair (two bounding radii and the margin), a hair wider
     size = (2.0 * max(templates[t].bounding_radius for t in used) + margin) * (1.0 + 1e-6)
