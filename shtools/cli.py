@@ -240,8 +240,16 @@ def cmd_generate(args):
     from .massprops import quadrature_properties
     from .shape import Ellipsoid
 
+    if args.file is not None:
+        return _generate_from(args)
+    if args.truncate is not None:
+        raise UsageError("--truncate N applies to --from FILE only")
+    if args.unit is not None:
+        raise UsageError("--unit applies to --from FILE only")
     if (args.sphericity is None) == (args.ellipsoid is None):
-        raise UsageError("give exactly one of --sphericity S or --ellipsoid A B C")
+        raise UsageError("give exactly one of --sphericity S or --ellipsoid A B C (or --from FILE)")
+    if args.degree is None:
+        raise UsageError("--degree N is required with --sphericity or --ellipsoid")
     _check_output_file(args.out)
     if args.ellipsoid is not None:
         if args.seed is not None:
@@ -258,6 +266,53 @@ def cmd_generate(args):
                    f"--diameter {args.diameter!r}\nunits: metres")
     props = quadrature_properties(shape)
     comment += f"\nsphericity {props.sphericity:.6f}, volume {props.volume:.6e} m^3"
+    write_anm(args.out, shape, comment)
+    print(f"{args.out}: degree {shape.degree}, sphericity {props.sphericity:.6f}, "
+          f"equivalent diameter {props.equivalent_diameter:.6e} m")
+
+
+DEFAULT_FROM_DEGREE = 10  # the degree of the paper's sphericity family (Fig. 4)
+
+
+def _generate_from(args):
+    """``generate --from FILE``: a member of the sphericity (Fig. 4) or degree (Fig. 5) series of a
+    real particle (shtools.families.scaled_to_sphericity / truncated), written atomically."""
+    from . import families
+    from .io import write_anm
+    from .massprops import quadrature_properties
+    from .shape import SHShape
+
+    if (args.sphericity is None) == (args.truncate is None):
+        raise UsageError("--from FILE takes exactly one of --sphericity S or --truncate N")
+    for given, option in ((args.ellipsoid, "--ellipsoid"), (args.seed, "--seed")):
+        if given is not None:
+            raise UsageError(f"{option} does not apply to --from FILE")
+    if args.truncate is not None and args.degree is not None:
+        raise UsageError("--degree applies to --sphericity; --truncate N sets the degree itself")
+    _check_output_file(args.out)
+    unit = 1.0 if args.unit is None else args.unit
+    if Path(args.file).suffix.lower() in (".h5", ".hdf5"):
+        raise UsageError(f"--from {args.file}: give an A_nm file, not a saved template")
+    parent = _load(args.file, unit)
+    if not isinstance(parent, SHShape):
+        raise UsageError(f"--from {args.file}: needs spherical-harmonic coefficients (an A_nm file), "
+                         f"got {parent.describe()}")
+    # the library's messages start with the shape's name: the path, as the user gave it
+    parent = SHShape(parent.coeffs, str(args.file))
+    name = Path(args.out).stem  # not with_suffix: names such as S0.80_N10 contain dots
+    if args.truncate is not None:
+        coeffs = families.truncated(parent, args.truncate, diameter=args.diameter)
+        how = (f"--truncate {args.truncate}: the first {args.truncate} degrees of {args.file} as they are, "
+               "scaled to the diameter")
+    else:
+        degree = DEFAULT_FROM_DEGREE if args.degree is None else args.degree
+        coeffs, factor = families.scaled_to_sphericity(parent, args.sphericity, degree, diameter=args.diameter)
+        how = (f"--sphericity {args.sphericity!r} --degree {degree}: {args.file} cut at N = {degree}, "
+               f"its n >= 1 terms times k = {factor!r}, scaled to the diameter")
+    shape = SHShape(coeffs, name)
+    props = quadrature_properties(shape)
+    comment = (f"shtools generate --from {args.file} --unit {unit!r} --diameter {args.diameter!r}\n{how}\n"
+               f"sphericity {props.sphericity:.6f}, volume {props.volume:.6e} m^3\nunits: metres")
     write_anm(args.out, shape, comment)
     print(f"{args.out}: degree {shape.degree}, sphericity {props.sphericity:.6f}, "
           f"equivalent diameter {props.equivalent_diameter:.6e} m")
@@ -346,11 +401,19 @@ def build_parser():
     generate.add_argument("--sphericity", type=_positive_float, help="target sphericity (0 < S <= 1)")
     generate.add_argument("--ellipsoid", type=_positive_float, nargs=3, metavar=("A", "B", "C"),
                           help="semi-axes (m) of an ellipsoid to fit")
-    generate.add_argument("--degree", type=_degree, required=True, help="maximum degree N")
+    generate.add_argument("--from", dest="file", metavar="FILE",
+                          help="A_nm file of a real particle to derive the shape from: with --sphericity S "
+                               "its n >= 1 terms are scaled by one factor, with --truncate N it is cut at N")
+    generate.add_argument("--truncate", type=_degree, metavar="N",
+                          help="with --from: keep degrees 0..N of the file as they are")
+    generate.add_argument("--unit", type=_positive_float,
+                          help="with --from: metres per file unit, e.g. 1e-5 for 0.01 mm voxels (default 1)")
+    generate.add_argument("--degree", type=_degree,
+                          help=f"maximum degree N (required, except with --from: default {DEFAULT_FROM_DEGREE})")
     generate.add_argument("--seed", type=_non_negative_int, help="random seed (default 0)")
     generate.add_argument("--diameter", type=_positive_float, default=0.004,
                           help="equivalent diameter (m) of a generated shape (default 0.004)")
-    generate.add_argument("--out", required=True, help="output A_nm file")
+    generate.add_argument("-o", "--out", required=True, help="output A_nm file")
     generate.set_defaults(run=cmd_generate)
 
     render = sub.add_parser("render", help="PNG of a shape, its surface nodes and a level-set slice")

@@ -394,3 +394,160 @@ def family_over_sphericity(sphericities, degree, seed, diameter=DEFAULT_DIAMETER
     call = _call_text("family_over_sphericity", sphericities, degree, seed, diameter, slope, min_radius_fraction)
     return _members([(s, degree) for s in sphericities], degree, seed, diameter, tolerance, slope,
                     min_radius_fraction, max_draws, call)
+
+
+# ------------------------------------------------- families of one real particle
+#
+# The paper takes the A_nm of one scanned particle (Garboczi's database) and
+# varies (Fig. 4) its sphericity by changing the coefficients and (Fig. 5) its
+# degree N. These two functions do that to a given parent expansion, without
+# any random draw: ``truncated`` keeps the first N degrees as scanned, and
+# ``scaled_to_sphericity`` multiplies the n >= 1 terms of a truncation by one
+# factor k (k = 0 the sphere, k = 1 the particle as scanned, k > 1 exaggerated)
+# chosen so that the sphericity meets a target. Both rescale the result to a
+# volume-equivalent diameter. The sphericity is the one ``shtools info``
+# reports: ``quadrature_properties`` at its default resolution.
+
+def _parent_coefficients(coeffs, what="parent"):
+    """(N+1, N+1) complex A_nm (m >= 0) of an SHShape or a coefficient array, validated."""
+    if isinstance(coeffs, SHShape):
+        return np.array(coeffs.coeffs), coeffs.name
+    try:
+        shape = SHShape(np.asarray(coeffs), what)
+    except (TypeError, ValueError) as error:
+        raise ValueError(f"{what}: not a spherical-harmonic coefficient array ({error})") from None
+    return np.array(shape.coeffs), what
+
+
+def _check_parent_degree(degree, parent_degree, lowest, name):
+    if isinstance(degree, bool) or not isinstance(degree, numbers.Integral):
+        raise ValueError(f"degree must be an integer, got {degree!r}")
+    degree = int(degree)
+    if not lowest <= degree <= parent_degree:
+        raise ValueError(f"{name}: cannot truncate at degree {degree}: the parent has degrees 0 to "
+                         f"{parent_degree} and this needs {lowest} to {parent_degree}")
+    return degree
+
+
+def _check_diameter(diameter):
+    if isinstance(diameter, bool) or not isinstance(diameter, numbers.Real) or not math.isfinite(diameter) \
+            or diameter <= 0:
+        raise ValueError(f"diameter (volume-equivalent, m) must be a positive number, got {diameter!r}")
+    return float(diameter)
+
+
+def _at_diameter(shape, diameter):
+    """``shape`` (star-shaped, checked) scaled to the volume-equivalent ``diameter`` (m)."""
+    shape.check_star_shaped()
+    return scale_to_diameter(shape, diameter, quadrature_properties(shape).volume)
+
+
+def truncated(coeffs, degree, diameter=DEFAULT_DIAMETER):
+    """The parent expansion cut at degree N, rescaled to a volume-equivalent diameter (Fig. 5).
+
+    No refit: every kept coefficient is the parent's times one common factor
+    (diameter / equivalent diameter of the truncation).
+
+    Parameters
+    ----------
+    coeffs : SHShape, or (P+1, P+1) complex array of A_nm (m >= 0); any length unit.
+    degree : the paper's N, 0 <= N <= P.
+    diameter : volume-equivalent diameter of the result in metres (default 4 mm).
+
+    Returns (N+1, N+1) complex A_nm in metres. Raises ValueError (ShapeError)
+    for a bad degree or diameter, or if the truncation is not star-shaped.
+    """
+    parent, name = _parent_coefficients(coeffs)
+    degree = _check_parent_degree(degree, parent.shape[0] - 1, 0, name)
+    diameter = _check_diameter(diameter)
+    shape = SHShape(parent[: degree + 1, : degree + 1], name)
+    return np.array(_at_diameter(shape, diameter).coeffs)
+
+
+def scaled_to_sphericity(coeffs, target, degree=10, diameter=DEFAULT_DIAMETER, tolerance=DEFAULT_TOLERANCE,
+                         min_radius_fraction=DEFAULT_MIN_RADIUS_FRACTION):
+    """The parent cut at ``degree`` with its n >= 1 terms times one factor k, so that S_r = target (Fig. 4).
+
+    r_k = A_00 Y_0^0 + k sum_{1 <= n <= N} A_nm Y_n^m: k = 0 is the sphere, k = 1
+    the truncated particle as scanned, k > 1 an exaggerated one. The factor is
+    found by ``scipy.optimize.brentq`` on the measured sphericity S(k) (Eq. 12,
+    ``quadrature_properties`` at its default resolution, as ``shtools info``)
+    over 0 <= k <= k_max, where k_max is the factor at which the smallest radius
+    reaches ``min_radius_fraction`` of the mean radius (r is linear in k; the
+    minimum of the n >= 1 part is found as for the random families). brentq
+    stops at |dk| ~ 1e-11, so S meets the target to ~1e-10; ``tolerance``
+    (default 1e-4, absolute) is the check that must pass. The result is scaled
+    to the volume-equivalent ``diameter``.
+
+    Parameters
+    ----------
+    coeffs : SHShape, or (P+1, P+1) complex array of A_nm (m >= 0); any length unit.
+    target : Wadell sphericity, 0 < target <= 1; 1 gives the exact sphere
+        (degree 0, k = 0).
+    degree : N, 2 <= N <= P (default 10, the paper's Fig. 4).
+    diameter : volume-equivalent diameter of the result in metres (default 4 mm).
+    tolerance : allowed |S - target| (0 < tolerance <= 0.002).
+    min_radius_fraction : smallest radius allowed, as a fraction of the mean radius.
+
+    Returns (coefficients, k): (N+1, N+1) complex A_nm in metres ((1, 1) for
+    the sphere) and the factor k (float).
+
+    Raises ValueError if the target is outside (0, 1] or below the lowest
+    sphericity reachable at this degree, i.e. S(k_max) (ShapeError, a
+    ValueError, for a degenerate parent or a body that is not star-shaped).
+    """
+    parent, name = _parent_coefficients(coeffs)
+    target = _check_sphericity(target, "target sphericity")
+    degree = _check_parent_degree(degree, parent.shape[0] - 1, 0 if target == 1.0 else 2, name)
+    diameter, tolerance, _, min_radius_fraction, _ = _check_options(
+        diameter, tolerance, DEFAULT_SLOPE, min_radius_fraction, 1)
+    if target == 1.0:
+        return np.array(sphere(0.5 * diameter, name).coeffs), 0.0
+    # the n >= 1 part relative to A_00: _body(perturbation, k) is then the truncated parent
+    # scaled to mean radius 1 with its n >= 1 terms times k (k = 1: the parent itself)
+    perturbation = parent[: degree + 1, : degree + 1] / parent[0, 0].real
+    perturbation[0, 0] = 0.0
+    if not np.any(perturbation):
+        raise ValueError(f"{name}: the parent is a sphere up to degree {degree} (no n >= 1 terms): "
+                         f"no factor gives sphericity {target}")
+    k, k_max, s_max = _fit(perturbation, target, min_radius_fraction)
+    if k is None:
+        raise ValueError(
+            f"{name}: sphericity {target} is not reachable at degree {degree}: the lowest is "
+            f"{s_max:.4f}, at factor k = {k_max:.4g}, where the smallest radius reaches "
+            f"{min_radius_fraction:g} of the mean (give a higher target or degree, or lower min_radius_fraction)")
+    shape = _at_diameter(_body(perturbation, k, name), diameter)
+    achieved = quadrature_properties(shape).sphericity
+    if abs(achieved - target) > tolerance:
+        raise ShapeError(f"{name}: factor k = {k!r} at degree {degree} gives sphericity {achieved:.6f}, "
+                         f"not {target} within {tolerance}")
+    return np.array(shape.coeffs), float(k)
+
+
+def min_radius_ratio(coeffs):
+    """Smallest radius over the sphere / mean radius A_00 / sqrt(4 pi) of an expansion (1 for a sphere).
+
+    coeffs : SHShape or (N+1, N+1) complex A_nm array. The minimum is searched on
+    a product grid and refined by a local minimisation (as for the random
+    families' amplitude limit), so it is not a sampled overestimate.
+    """
+    parent, _ = _parent_coefficients(coeffs)
+    relative = parent / parent[0, 0].real
+    relative[0, 0] = 0.0
+    if not np.any(relative):
+        return 1.0
+    return 1.0 + _lowest_perturbation(relative)
+
+
+def convexity(coeffs, level=6):
+    """Volume of the body / volume of its convex hull (1 for a convex body), from its radial mesh.
+
+    coeffs : SHShape or (N+1, N+1) complex A_nm array (star-shaped).
+    level : icosphere subdivisions of the mesh (6: 40962 vertices; the ratio of
+    an N = 30 Ottawa-sand grain then agrees with level 5 to 1e-3).
+    """
+    from .mesh import radial_mesh
+
+    parent, name = _parent_coefficients(coeffs)
+    mesh = radial_mesh(SHShape(parent, name), level)
+    return float(mesh.volume / mesh.convex_hull.volume)
