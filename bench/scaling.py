@@ -2,11 +2,14 @@
 
 Usage: python bench/scaling.py [--counts 1000,3000,10000] [--nodes 1000] [--threads 1,2]
                                [--settle 0.1] [--steps 200] [--repeats 2] [--json bench/scaling.json]
-                               [--states DIR] [--settle-threads T] [--drop]
+                               [--states DIR] [--settle-threads T] [--drop] [--drum section|similar]
 
 For each N of --counts, bench/solver.py's ``bed`` builds a drum sized for a ~35 % fill with N
 S_r = 0.80, N = 10 SH bodies of --nodes nodes, on a lattice that hangs from the top of the
-drum (highest sites first). Released there, nothing touches for the first ~0.07 s (N = 1000)
+drum (highest sites first). With --drum section (the default) every N has the smallest N's
+cross-section and a length in proportion to N, so the beds have the same depth, fill and
+contacts per particle and differ only in N; --drum similar keeps bed()'s drum of 10 diameters'
+length, its radius growing with N (a deeper bed, which compacts for longer). Released there, nothing touches for the first ~0.07 s (N = 1000)
 to ~0.16 s (N = 10,000) and the top layer lands only after t_land = sqrt(2 h / g), h its
 height over the surface of a 35 % fill (0.12 s, 0.21 s): a 0.05 s settle would time a falling
 lattice with no contacts. So by default the lattice is mirrored (y -> -y: the same sites, inside
@@ -149,6 +152,10 @@ def main(argv=None):
     parser.add_argument("--settle-threads", type=int,
                         help="threads of the settle (default: the most of --threads; on a loaded machine one "
                              "thread can be the faster)")
+    parser.add_argument("--drum", choices=("section", "similar"), default="section",
+                        help="section (default): every N in a drum of the smallest N's cross-section, its length "
+                             "in proportion to N, so the bed has the same depth, fill and settling; similar: "
+                             "bench/solver.py's drum of 10 diameters' length, its radius growing with N")
     parser.add_argument("--drop", action="store_true",
                         help="release the lattice where bed() puts it, hanging from the top of the drum (as "
                              "bench/solver.py does), instead of mirrored onto the floor")
@@ -186,7 +193,7 @@ def main(argv=None):
     template = templates.build_template(shape, node_count=args.nodes)
     record = {"source": "bench/scaling.py", "date": time.strftime("%Y-%m-%d"), "machine": machine,
               "body": f"SH S0.80 N10, {len(template.nodes)} nodes", "threads": thread_counts,
-              "settle_s": args.settle, "start": "drop from the top" if args.drop else "lattice mirrored onto the floor", "settle_threads": most, "rpm": args.rpm, "turn_steps": args.turn,
+              "settle_s": args.settle, "drum": args.drum, "start": "drop from the top" if args.drop else "lattice mirrored onto the floor", "settle_threads": most, "rpm": args.rpm, "turn_steps": args.turn,
               "timed_steps": args.steps, "repeats": args.repeats, "sizes": []}
     rss_before = peak_rss_bytes()
     previous_peak, previous_n = None, None
@@ -194,16 +201,18 @@ def main(argv=None):
     for n in counts:
         t0 = time.perf_counter()
         numba.set_num_threads(min(most, numba.config.NUMBA_NUM_THREADS))
-        sim, radius = bed(template, n, np.random.default_rng(1))
+        length = None if args.drum == "similar" else 10 * template.equivalent_diameter * n / counts[0]
+        sim, radius = bed(template, n, np.random.default_rng(1), length=length)
+        drum_length = 10 * template.equivalent_diameter if length is None else length
         built = time.perf_counter() - t0
         if not args.drop:  # the hanging lattice mirrored to stand on the drum's floor (the same sites, y -> -y)
             sim.state.position[:, 1] *= -1.0
             sim._build_pairs()
             sim.evaluate_forces()
         t_land = landing_time(sim, radius) if args.drop else 0.0
-        print(f"N {n}: drum R {radius:.4f} m, dt {sim.dt:.3g} s, built in {built:.1f} s; top layer lands "
+        print(f"N {n}: drum R {radius:.4f} m, length {drum_length:.3f} m, dt {sim.dt:.3g} s, built in {built:.1f} s; top layer lands "
               f"after ~{t_land:.3f} s; settling {t_land + args.settle:.3f} s on {most} threads", flush=True)
-        saved = Path(args.states) / f"bed_{n}_nodes{args.nodes}_settle{args.settle:g}{'_drop' if args.drop else ''}_turn{args.turn}.npz" \
+        saved = Path(args.states) / f"bed_{n}_{args.drum}_nodes{args.nodes}_settle{args.settle:g}{'_drop' if args.drop else ''}_turn{args.turn}.npz" \
             if args.states else None
         sim.omega_drum = omega_from_rpm(args.rpm)
         if saved is not None and saved.exists():  # the settled, turning bed of an earlier run: time it again
@@ -231,7 +240,7 @@ def main(argv=None):
         start_state = {field: getattr(sim.state, field).copy() for field in STATE}
         start_contacts = {field: array.copy() for field, array in sim.contact_arrays().items()}
         start_angle = sim.drum_angle
-        entry = {"N": n, "drum_radius_m": radius, "dt_s": sim.dt, "landing_s": t_land, "settle_total_s": settle_steps * sim.dt, "settle_steps": settle_steps,
+        entry = {"N": n, "drum_radius_m": radius, "drum_length_m": drum_length, "dt_s": sim.dt, "landing_s": t_land, "settle_total_s": settle_steps * sim.dt, "settle_steps": settle_steps,
                  "settle_wall_s": settle_wall, "contacts_per_particle": cpp, "pair_contacts": pair_contacts,
                  "wall_contacts": wall_contacts, "pairs_in_list": int(len(sim.contact_store.pairs)),
                  "seconds_per_particle_step": {}, "rebuilds_per_step": {}, "repeat_seconds": {},

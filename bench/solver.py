@@ -39,13 +39,18 @@ sys.path.insert(1, str(ROOT / "bench"))
 STATE = ("position", "velocity", "quaternion", "angular_momentum", "force", "torque")
 
 
-def bed(template, count, rng, density=2500.0):
+def bed(template, count, rng, density=2500.0, length=None):
+    """A drum of ``count`` bodies on a lattice hanging from its top, sized for a ~35 % fill.
+
+    ``length`` (m) defaults to 10 equivalent diameters; the radius follows from the count and
+    the length, so a length in proportion to the count keeps the radius (and the bed's depth).
+    """
     from lsdem import drum, fill
     from lsdem.setup import body_moments
     from lsdem.simulation import MaterialLaw, Simulation, Walls
     from lsdem.state import Particles, State
 
-    length = 10 * template.equivalent_diameter
+    length = 10 * template.equivalent_diameter if length is None else float(length)
     # room for the lattice fill (one site per (2.1 bounding radii)^3), then some
     site = (2.1 * template.bounding_radius) ** 3
     radius = float(np.sqrt(1.6 * count * site / (np.pi * length))) + template.bounding_radius
