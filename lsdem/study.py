@@ -16,6 +16,26 @@ values is one case::
     plots = true
     fit_m0 = false                 # true: lsdem analyze --fit-m0 (Eq. 15 from the first frame's M0)
 
+A study of several series (the paper's sphericity series, its degree series,
+the twins of a chaotic run) gives each its own table; its cases are the union
+of the series' cases, a case that two series share is run once::
+
+    [[series]]
+    name = "sphericity"            # the series' name: results.csv's `series` column, figures/<name>/
+    [series.sweep]
+    "particles.0.shape" = ["sphere", "../shapes/sphericity/S0.80_N10.anm"]
+    "drum.rpm" = [20.0, 40.0]
+    [[series]]
+    name = "twin"
+    [series.set]                   # optional: overrides of this series only (after the study's [set])
+    "time.dt" = 1.7e-5
+    [series.sweep]
+    "particles.0.shape" = ["sphere"]
+
+A series' case id joins its own [set] values and its swept values; the
+top-level [sweep], if there is one, is a series of its own whose ids are the
+swept values alone.
+
 Keys are the ``--set`` paths of the case (``section.key``, array entries by
 index); relative shape paths in ``[set]`` and ``[sweep]`` are resolved against
 the base case's folder, as the case's own paths are. Every case is checked
@@ -27,8 +47,9 @@ The study folder::
     OUT/cases/<id>.toml      each expanded, resolved case
     OUT/runs/<id>/           each run folder (DESIGN.md §5), with analysis/
     OUT/logs/<id>.log        the run's and the analysis' output
-    OUT/results.csv          one row per case: swept values, shape descriptors, status, measures
-    OUT/figures/*.png        the paper-style figures (Figs. 11-14, 16, 17)
+    OUT/results.csv          one row per case: series, swept values, shape descriptors (sphericity,
+                             degree, rpm, Froude number), status, measures
+    OUT/figures/*.png        the paper-style figures (Figs. 11-14, 16, 17); figures/<series>/ per series
 
 Cases run as ``lsdem run`` / ``lsdem analyze`` subprocesses (a crash or a
 kill takes down one case, not the study; signals and threads behave as on
@@ -61,11 +82,12 @@ try:
 except ImportError:  # Python < 3.11
     import tomli as tomllib
 
-STUDY_KEYS = {"name", "case", "threads", "set", "sweep", "analysis"}
+STUDY_KEYS = {"name", "case", "threads", "set", "sweep", "series", "analysis"}
+SERIES_KEYS = {"name", "set", "sweep"}
 ANALYSIS_KEYS = {"window", "plots", "fit_m0"}
 MEASURES = ("mixing_rate", "mixing_rate_stderr", "mixing_rate_residual", "mixing_m0", "repose_angle_deg",
-            "mean_coordination_number", "mean_wall_coordination_number", "mean_translational_energy",
-            "mean_rotational_energy", "final_lacey")
+            "mean_coordination_number", "mean_wall_coordination_number", "start_coordination_number",
+            "end_coordination_number", "mean_translational_energy", "mean_rotational_energy", "final_lacey")
 
 
 class StudyError(ValueError):
@@ -90,16 +112,73 @@ class CaseSpec:
 
 
 @dataclass(frozen=True)
+class Series:
+    """One table of a study: its name ("" for the top-level [sweep]), its own overrides, its sweep."""
+
+    name: str
+    fixed: dict
+    sweep: dict
+
+
+@dataclass(frozen=True)
 class Study:
     name: str
     source: Path
     base_case: Path
     threads: int
     fixed: dict
-    sweep: dict
+    sweep: dict  # the top-level [sweep] ({} when the study has only [[series]])
     window: tuple | None
     plots: bool
     fit_m0: bool = False
+    series: tuple = ()  # Series, the top-level [sweep] first
+
+    @property
+    def swept_keys(self):
+        """Every swept or series-set key, in the order the file gives them."""
+        keys = {}
+        for series in self.series:
+            keys.update(dict.fromkeys(series.fixed))
+            keys.update(dict.fromkeys(series.sweep))
+        return list(keys)
+
+
+def _check_sweep(path, where, sweep):
+    if not isinstance(sweep, dict):
+        raise StudyError(f"{path}: {where} must be a table of case keys")
+    for key, values in sweep.items():
+        if not isinstance(values, list) or not values:
+            raise StudyError(f"{path}: {where} {key!r} must be a non-empty array of values")
+        if len({json.dumps(v, sort_keys=True) for v in values}) != len(values):
+            raise StudyError(f"{path}: {where} {key!r} repeats a value")
+
+
+def _load_series(path, entries):
+    """The [[series]] tables of a study file, checked."""
+    if not isinstance(entries, list) or not all(isinstance(e, dict) for e in entries):
+        raise StudyError(f"{path}: series must be an array of tables: [[series]] name = ..., [series.sweep]")
+    out, names = [], set()
+    for k, entry in enumerate(entries):
+        where = f"[[series]] #{k + 1}"
+        unknown = sorted(set(entry) - SERIES_KEYS)
+        if unknown:
+            raise StudyError(f"{path}: {where}: unknown key {unknown[0]!r} (expected name, set, sweep)")
+        name = entry.get("name")
+        if not isinstance(name, str) or not re.fullmatch(r"[A-Za-z0-9_.-]+", name):
+            raise StudyError(f"{path}: {where}: name = {name!r} must be a word of letters, digits, _ . -")
+        if name in names:
+            raise StudyError(f"{path}: {where}: a second series named {name!r}")
+        names.add(name)
+        where = f"[[series]] {name!r}"
+        fixed = entry.get("set", {})
+        if not isinstance(fixed, dict):
+            raise StudyError(f"{path}: {where}: [series.set] must be a table of case keys")
+        sweep = entry.get("sweep", {})
+        if not sweep:
+            raise StudyError(f"{path}: {where}: [series.sweep] is empty: give at least one case key and its values")
+        _check_sweep(path, f"{where} [series.sweep]", sweep)
+        out.append(Series(name, fixed, sweep))
+    return out
 
 
 def load_study(path):
@@ -129,13 +208,13 @@ def load_study(path):
     for key, table in (("set", fixed), ("sweep", sweep)):
         if not isinstance(table, dict):
             raise StudyError(f"{path}: [{key}] must be a table of case keys")
-    if not sweep:
-        raise StudyError(f"{path}: [sweep] is empty: give at least one case key and its values")
-    for key, values in sweep.items():
-        if not isinstance(values, list) or not values:
-            raise StudyError(f"{path}: [sweep] {key!r} must be a non-empty array of values")
-        if len({json.dumps(v, sort_keys=True) for v in values}) != len(values):
-            raise StudyError(f"{path}: [sweep] {key!r} repeats a value")
+    series = _load_series(path, data["series"]) if "series" in data else []
+    if not sweep and not series:
+        raise StudyError(f"{path}: [sweep] is empty: give at least one case key and its values "
+                         "(or [[series]] tables, each with its [series.sweep])")
+    if sweep:
+        _check_sweep(path, "[sweep]", sweep)
+        series.insert(0, Series("", {}, sweep))
     analysis = data.get("analysis", {})
     if not isinstance(analysis, dict) or set(analysis) - ANALYSIS_KEYS:
         bad = sorted(set(analysis) - ANALYSIS_KEYS) if isinstance(analysis, dict) else ["analysis"]
@@ -156,7 +235,7 @@ def load_study(path):
     name = data.get("name", path.stem)
     if not isinstance(name, str) or not name:
         raise StudyError(f"{path}: name must be a non-empty string")
-    return Study(name, path, base, threads, fixed, sweep, window, plots, fit_m0=fit_m0)
+    return Study(name, path, base, threads, fixed, sweep, window, plots, fit_m0=fit_m0, series=tuple(series))
 
 
 def _override_text(key, value):
@@ -197,30 +276,61 @@ def shape_descriptors(case):
             "degree": -1 if degree is None else int(degree)}
 
 
+def combinations(study):
+    """The study's distinct cases: a list of (case_id, values, overrides, series names).
+
+    values maps each of the case's swept and series-set keys to its value;
+    overrides are the --set texts (the study's [set], the series' [set], the
+    swept values). A case that two series give alike (the same keys and
+    values) is listed once, under its first id, with both series' names.
+    """
+    fixed = tuple(_override_text(k, v) for k, v in study.fixed.items())
+    cases, by_values, by_id = [], {}, {}
+    for series in study.series:
+        keys = list(series.sweep)
+        for combination in itertools.product(*(series.sweep[k] for k in keys)):
+            values = {**series.fixed, **dict(zip(keys, combination))}
+            shown = values if series.name else dict(zip(keys, combination))
+            case_id = "__".join(_short(k, v) for k, v in shown.items())
+            signature = json.dumps(values, sort_keys=True)
+            if signature in by_values:
+                names = by_values[signature][3]
+                if series.name not in names:
+                    names.append(series.name)
+                continue
+            if case_id in by_id:
+                raise StudyError(f"{study.source}: two cases would share the folder name {case_id!r}")
+            overrides = fixed + tuple(_override_text(k, v) for k, v in values.items())
+            entry = (case_id, values, overrides, [series.name])
+            by_values[signature] = by_id[case_id] = entry
+            cases.append(entry)
+    return cases
+
+
+def _series_text(names):
+    return "+".join(name or "sweep" for name in names)
+
+
 def expand(study, out):
     """The study's cases, each checked against the case contract and written to OUT/cases/."""
     from .case import CaseError, case_to_toml, load_case
 
     out = Path(out)
-    keys = list(study.sweep)
-    fixed = tuple(_override_text(k, v) for k, v in study.fixed.items())
-    specs, seen = [], set()
-    for combination in itertools.product(*(study.sweep[k] for k in keys)):
-        values = dict(zip(keys, combination))
-        case_id = "__".join(_short(k, v) for k, v in values.items())
-        if case_id in seen:
-            raise StudyError(f"{study.source}: two cases would share the folder name {case_id!r}")
-        seen.add(case_id)
-        overrides = fixed + tuple(_override_text(k, v) for k, v in values.items())
+    specs = []
+    for case_id, values, overrides, series in combinations(study):
         try:
             case = load_case(study.base_case, overrides=overrides)
         except CaseError as error:
             raise StudyError(f"{study.source}: case {case_id}: {error}") from None
         try:
             descriptors = shape_descriptors(case)
-            descriptors["rpm"] = case.drum.rpm if case.drum is not None else math.nan
         except ValueError as error:
             raise StudyError(f"{study.source}: case {case_id}: particles[0].shape: {error}") from None
+        descriptors["rpm"] = case.drum.rpm if case.drum is not None else math.nan
+        descriptors["froude"] = (case.drum.froude(case.time.gravity_magnitude)
+                                 if case.drum is not None and case.time.gravity_magnitude > 0 else math.nan)
+        if len(study.series) > 1 or study.series[0].name:
+            descriptors = {"series": _series_text(series), **descriptors}
         specs.append((CaseSpec(case_id, values, overrides, str(out / "cases" / f"{case_id}.toml"),
                                str(out / "runs" / case_id), str(out / "logs" / f"{case_id}.log"),
                                study.threads, study.window, study.plots, descriptors, fit_m0=study.fit_m0),
@@ -301,6 +411,14 @@ def _wait_for_folder(run_dir, handle):
     return ""
 
 
+def _first(values):
+    return values[0] if values else None
+
+
+def _last(values):
+    return values[-1] if values else None
+
+
 def run_case(spec: CaseSpec):
     """Run (or resume, or skip) one case and analyse it; returns its result row.
 
@@ -373,6 +491,8 @@ def run_case(spec: CaseSpec):
                mixing_rate_residual=metrics.get("mixing_rate_residual"), mixing_m0=metrics.get("mixing_m0"),
                repose_angle_deg=metrics.get("repose_angle_deg"),
                mean_coordination_number=metrics.get("mean_coordination_number"),
+               start_coordination_number=_first(metrics.get("coordination_number", {}).get("value")),
+               end_coordination_number=_last(metrics.get("coordination_number", {}).get("value")),
                mean_wall_coordination_number=metrics.get("mean_wall_coordination_number"),
                mean_translational_energy=metrics["mean_kinetic_energy"]["translational"],
                mean_rotational_energy=metrics["mean_kinetic_energy"]["rotational"],
@@ -637,17 +757,13 @@ def run_study(study_file, out=None, workers=None, scheduler=None, dry_run=False,
 
         rows, built = [], {}
         threads = study.threads or os.cpu_count() or 1
-        for key_values in itertools.product(*(study.sweep[k] for k in study.sweep)):
-            values = dict(zip(study.sweep, key_values))
-            overrides = tuple(_override_text(k, v) for k, v in study.fixed.items()) + tuple(
-                _override_text(k, v) for k, v in values.items())
+        for case_id, _, overrides, _ in combinations(study):
             case = load_case(study.base_case, overrides=overrides)
             shapes = (tuple((g.shape, g.equivalent_diameter) for g in case.particles),
                       case.levelset.nodes, case.levelset.cells_per_diameter)
             if shapes not in built:  # a template is built once per shape, not once per case
                 built[shapes] = build_templates(case)
-            rows.append({"case": "__".join(_short(k, v) for k, v in values.items()),
-                         **estimate_loaded_case(case, threads, templates=built[shapes])})
+            rows.append({"case": case_id, **estimate_loaded_case(case, threads, templates=built[shapes])})
         return rows, []
     specs = expand(study, out)
     for folder in ("cases", "runs", "logs", "figures"):
@@ -706,7 +822,13 @@ def run_study(study_file, out=None, workers=None, scheduler=None, dry_run=False,
     atomic.write_text(out / "results.csv", table.to_csv(index=False, float_format="%.6g"))
     from .study_figures import study_figures
 
-    written = study_figures(out, table, list(study.sweep))
+    written = []
+    for series in study.series:
+        if not series.name:
+            written += study_figures(out, table, list(series.sweep))
+        elif "series" in table:
+            member = table["series"].astype(str).str.split("+").apply(lambda names: series.name in names)
+            written += study_figures(out, table[member], list(series.sweep), subfolder=series.name)
     echo(f"study {study.name}: {len(rows) - len(failed)} of {len(rows)} cases done in {time.time() - began:.0f} s; "
          f"table {out / 'results.csv'}; {len(written)} figures in {out / 'figures'}")
     return rows, failed

@@ -19,6 +19,8 @@ MEASURE_LABELS = {
     "mixing_rate": ("mixing_rate", "mixing rate $M_r$ (1/s)"),
     "repose_angle_deg": ("repose_angle", "dynamic angle of repose (deg)"),
     "mean_coordination_number": ("coordination_number", "average coordination number"),
+    "start_coordination_number": ("coordination_number_start", "coordination number, start of rotation"),
+    "end_coordination_number": ("coordination_number_end", "coordination number, end of rotation"),
     "mean_translational_energy": ("translational_energy", "mean translational kinetic energy (J)"),
     "mean_rotational_energy": ("rotational_energy", "mean rotational kinetic energy (J)"),
 }
@@ -52,11 +54,11 @@ def _metrics(out, case_id):
         return None
 
 
-def study_figures(out, table, sweep_keys):
-    """Write OUT/figures/*.png; returns the paths written."""
+def study_figures(out, table, sweep_keys, subfolder=None):
+    """Write OUT/figures/*.png (OUT/figures/SUBFOLDER/*.png: one series of the study); returns the paths."""
     plt = _pyplot()
     out = Path(out)
-    figures = out / "figures"
+    figures = out / "figures" if subfolder is None else out / "figures" / subfolder
     figures.mkdir(parents=True, exist_ok=True)
     written = []
     if "status" not in table or table.empty:

@@ -50,6 +50,11 @@ def test_local_study_reports_a_failed_case_goes_on_and_reruns_skip_finished(tmp_
     assert 0.0 < good["final_lacey"] <= 1.2 and good["mean_coordination_number"] > 0
     metrics = json.loads((out / "runs" / good["case"] / "analysis" / "metrics.json").read_text())
     assert metrics["mixing_rate"] == pytest.approx(good["mixing_rate"], rel=1e-5)
+    coordination = metrics["coordination_number"]
+    assert coordination["time"][0] == pytest.approx(0.0, abs=0.021)  # the first frame of rotation
+    assert good["start_coordination_number"] == pytest.approx(coordination["value"][0], rel=1e-5)
+    assert good["end_coordination_number"] == pytest.approx(coordination["value"][-1], rel=1e-5)
+    assert good["froude"] == pytest.approx((60.0 * 2 * 3.141592653589793 / 60) ** 2 * 0.015 / 9.81, rel=1e-5)
     stamp = (out / "runs" / good["case"] / "trajectory.h5").stat().st_mtime_ns
     assert cli.main(["study", str(path), "--out", str(out), "--workers", "2"]) == 1
     table = pd.read_csv(out / "results.csv")
@@ -77,3 +82,34 @@ def test_dry_run_reports_steps_and_estimates_without_running(tmp_path, capsys):
     assert case["total_steps"] == case["settle_steps"] + case["rotation_steps"] == round(0.4 / 3e-5)
     assert case["estimated_seconds"] > 0
     assert not (tmp_path / "out").exists()
+
+
+def test_series_are_the_union_of_their_products_and_share_a_common_case(tmp_path):
+    text = ('name = "multi"\ncase = "base.toml"\n[set]\n"time.duration" = 0.2\n'
+            '[[series]]\nname = "speed"\n[series.sweep]\n"drum.rpm" = [30.0, 60.0]\n"particles.0.count" = [20, 30]\n'
+            '[[series]]\nname = "twin"\n[series.set]\n"time.dt" = 2.97e-5\n[series.sweep]\n"particles.0.count" = [20]\n'
+            '[[series]]\nname = "again"\n[series.set]\n"drum.rpm" = 30.0\n[series.sweep]\n"particles.0.count" = [30, 40]\n')
+    (tmp_path / "base.toml").write_text(BASE)
+    (tmp_path / "study.toml").write_text(text)
+    study = load_study(tmp_path / "study.toml")
+    assert [s.name for s in study.series] == ["speed", "twin", "again"]
+    specs = [spec for spec, _ in expand(study, tmp_path / "out")]
+    ids = [spec.case_id for spec in specs]
+    # 4 + 1 + 2 cases, of which "again"'s rpm 30, count 30 is "speed"'s case: run once, listed in both
+    assert ids == ["rpm=30__count=20", "rpm=30__count=30", "rpm=60__count=20", "rpm=60__count=30",
+                   "dt=2.97e-05__count=20", "rpm=30__count=40"]
+    series = {spec.case_id: spec.descriptors["series"] for spec in specs}
+    assert series["rpm=30__count=30"] == "speed+again" and series["dt=2.97e-05__count=20"] == "twin"
+    twin = next(spec for spec in specs if spec.case_id.startswith("dt="))
+    assert "time.dt=2.97e-05" in twin.overrides and "time.duration=0.2" in twin.overrides
+    froude = {spec.case_id: spec.descriptors["froude"] for spec in specs}
+    assert froude["rpm=60__count=20"] == pytest.approx(4 * froude["rpm=30__count=20"], rel=1e-12)
+    assert froude["dt=2.97e-05__count=20"] == pytest.approx(froude["rpm=60__count=20"], rel=1e-12)
+    for bad, message in (('[[series]]\nname = "a"\n[series.sweep]\n"drum.rpm" = [1.0]\n'
+                          '[[series]]\nname = "a"\n[series.sweep]\n"drum.rpm" = [2.0]\n', "second series named 'a'"),
+                         ('[[series]]\nname = "a b"\n[series.sweep]\n"drum.rpm" = [1.0]\n', "name = 'a b'"),
+                         ('[[series]]\nname = "a"\n', r"\[series.sweep\] is empty"),
+                         ('[[series]]\nname = "a"\nsweeps = 1\n', "unknown key 'sweeps'")):
+        (tmp_path / "bad.toml").write_text('case = "base.toml"\n' + bad)
+        with pytest.raises(StudyError, match=message):
+            load_study(tmp_path / "bad.toml")
