@@ -282,11 +282,11 @@ def _generate_from(args):
     from .massprops import quadrature_properties
     from .shape import SHShape
 
-    if (args.sphericity is None) == (args.truncate is None):
-        raise UsageError("--from FILE takes exactly one of --sphericity S or --truncate N")
     for given, option in ((args.ellipsoid, "--ellipsoid"), (args.seed, "--seed")):
         if given is not None:
             raise UsageError(f"{option} does not apply to --from FILE")
+    if (args.sphericity is None) == (args.truncate is None):
+        raise UsageError("--from FILE takes exactly one of --sphericity S or --truncate N")
     if args.truncate is not None and args.degree is not None:
         raise UsageError("--degree applies to --sphericity; --truncate N sets the degree itself")
     _check_output_file(args.out)
