@@ -64,6 +64,13 @@ Design
 Sphericity 1.0 gives the exact sphere (:func:`shtools.shape.sphere`, degree 0)
 whatever the degree. Same arguments give bit-identical coefficients.
 
+The same two families from a *real* particle's A_nm (no random draw), as the
+paper makes them: :func:`scaled_to_sphericity` (one factor on the n >= 1
+terms of the truncation at N, fitted to a sphericity) and :func:`truncated`
+(the first N degrees as scanned); :func:`min_radius_ratio` and
+:func:`convexity` measure the members. ``cases/shapes/make_real_families.py``
+writes them for an Ottawa-sand grain.
+
 Feasibility: the lowest sphericity a draw can reach (at alpha_max, smallest
 radius 10 % of the mean, default slope) over the first draws of seeds 0-19:
 
