@@ -216,7 +216,9 @@ def test_shipped_table_lists_every_file():
     assert list(rows[0]) == ["file", "family", "degree", "target_sphericity", "sphericity", "volume_m3",
                              "equivalent_diameter_m", "surface_area_m2", "seed"]
     listed = {row["file"] for row in rows}
-    on_disk = {str(path.relative_to(SHAPES)) for path in SHAPES.rglob("*.anm")}
+    # the synthetic families' folders (the real particle's series in their own folders have their own table)
+    on_disk = {str(path.relative_to(SHAPES)) for folder in ("sphericity", "degree")
+               for path in (SHAPES / folder).rglob("*.anm")}
     assert listed == on_disk
     sphericity = sorted(float(r["target_sphericity"]) for r in rows if r["family"] == "sphericity")
     assert sphericity == [0.77, 0.8, 0.85, 0.9, 0.95, 1.0]
