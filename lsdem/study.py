@@ -48,7 +48,8 @@ The study folder::
     OUT/runs/<id>/           each run folder (DESIGN.md §5), with analysis/
     OUT/logs/<id>.log        the run's and the analysis' output
     OUT/results.csv          one row per case: series, swept values, shape descriptors (sphericity,
-                             degree, rpm, Froude number), status, measures
+                             degree, rpm, Froude number), status, measures; rewritten as each
+                             case ends, so a study stopped part-way keeps its finished rows
     OUT/figures/*.png        the paper-style figures (Figs. 11-14, 16, 17); figures/<series>/ per series
 
 Cases run as ``lsdem run`` / ``lsdem analyze`` subprocesses (a crash or a
@@ -792,6 +793,14 @@ def run_study(study_file, out=None, workers=None, scheduler=None, dry_run=False,
         announce_starts()
         live.update(progress.line())
 
+    order = {spec.case_id: k for k, spec in enumerate(specs)}
+
+    def write_table():
+        """OUT/results.csv of the rows so far, in the study's order; returns the table."""
+        table = pd.DataFrame(sorted(rows, key=lambda r: order[r["case"]]))
+        atomic.write_text(out / "results.csv", table.to_csv(index=False, float_format="%.6g"))
+        return table
+
     def report(spec, future):
         try:
             row = future.result()
@@ -808,6 +817,7 @@ def run_study(study_file, out=None, workers=None, scheduler=None, dry_run=False,
             f"repose = {row.get('repose_angle_deg') or float('nan'):.1f} deg, "
             f"CN = {row.get('mean_coordination_number') or float('nan'):.2f}")
         live.print(f"{stamp()} {spec.case_id}: {row['status']}: {extra}")
+        write_table()  # the table so far: a study stopped part-way still leaves its finished rows
 
     try:
         if scheduler:
@@ -816,10 +826,8 @@ def run_study(study_file, out=None, workers=None, scheduler=None, dry_run=False,
             _submit_local(specs, slots, report, tick)
     finally:
         live.close()
-    order = {spec.case_id: k for k, spec in enumerate(specs)}
     rows.sort(key=lambda r: order[r["case"]])
-    table = pd.DataFrame(rows)
-    atomic.write_text(out / "results.csv", table.to_csv(index=False, float_format="%.6g"))
+    table = write_table()
     from .study_figures import study_figures
 
     written = []

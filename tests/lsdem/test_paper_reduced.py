@@ -1,9 +1,11 @@
 """cases/paper_reduced: the reduced paper study loads, every case passes the case contract and
 dry-runs, and its drum keeps the paper's fill, Froude numbers and twin time step."""
 
+import importlib.util
 import math
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from lsdem.physics import froude_number
@@ -43,3 +45,24 @@ def test_reduced_study_dry_runs_with_the_papers_fill_speeds_and_twins():
         original = twin.replace("rpm=50.71__dt=1.71349e-05__", "") + "__rpm=50.71"
         assert by_case[twin]["dt"] == pytest.approx(0.99 * by_case[original]["dt"], rel=1e-4)
     assert all(row["estimated_seconds"] > 0 for row in rows)
+
+
+def _report():
+    spec = importlib.util.spec_from_file_location("paper_reduced_report", ROOT / "cases" / "paper_reduced" / "report.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_report_reads_a_pdf_tail_and_judges_against_the_twin_scatter():
+    report = _report()
+    # an exponential PDF of F/<F> on log bins, as lsdem analyze bins it: P(x > 3) = e^-3 up to the bin edges
+    centres = np.geomspace(1e-3, 30.0, 400)
+    tail = report.tail_probability({"bin_centres": centres.tolist(), "density": np.exp(-centres).tolist()})
+    edge = centres[centres > 3.0][0] / math.sqrt(centres[1] / centres[0])  # the first tail bin's lower edge
+    assert tail == pytest.approx(math.exp(-edge), rel=0.01)
+    assert math.isnan(report.tail_probability({}))
+    assert report.verdict(0.3, 0.1) == "agrees" and report.verdict(0.05, 0.1) == "agrees within scatter"
+    assert report.verdict(-0.3, 0.1) == "disagrees" and report.verdict(-0.05, 0.1) == "disagrees within scatter"
+    assert report.verdict(0.15, 0.1, flat=True) == "agrees" and report.verdict(0.25, 0.1, flat=True) == "disagrees"
+    assert report.verdict(math.nan, 0.1) == "pending" and report.verdict(0.1, math.nan, flat=True) == "pending"
