@@ -31,7 +31,7 @@ def test_reduced_study_dry_runs_with_the_papers_fill_speeds_and_twins():
     paper = PAPER_COUNT * body / (math.pi * PAPER_RADIUS ** 2 * PAPER_LENGTH)
     reduced = base.particles[0].count * body / base.drum.volume
     assert reduced == pytest.approx(paper, rel=0.01)
-    assert base.drum.length / base.drum.radius == pytest.approx(PAPER_LENGTH / PAPER_RADIUS)
+    assert base.drum.radius / PAPER_RADIUS == pytest.approx(0.35)
     speeds = sorted(set(study.series[0].sweep["drum.rpm"]) | {study.series[1].fixed["drum.rpm"]})
     assert [_froude(r, base.drum.radius) for r in speeds] == pytest.approx(
         [_froude(r, PAPER_RADIUS) for r in PAPER_RPM], rel=2e-3)
