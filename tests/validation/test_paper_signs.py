@@ -3,9 +3,11 @@
 A sphere and the real particle's S_r = 0.77 member (cases/shapes/ottawa-20002) in the
 reduced study's drum (cases/paper_reduced/drum.toml) scaled down to R = 25 mm, L = 16 mm,
 the paper's fill (167 bodies) and the Froude number of its 30 rpm (60 rpm here), 3 s of
-rotation. The reduced study finds spheres mixing faster, with a lower repose angle and a
-lower coordination number than S_r 0.77 bodies, each by more than its twin scatter
-(docs/reproduction/README.md); this test checks those three signs. ~10 min on 2 cores.
+rotation. The demo study (160 bodies, S_r 0.80) found spheres mixing faster, with a lower
+repose angle and a lower coordination number than concave bodies, each by far more than
+its twin scatter; this test checks those three signs. The reduced study's twins
+(docs/reproduction/README.md) say which signs are robust at the paper's fill: keep only
+those here. ~10 min on 2 cores.
 
 Run with ``python -m pytest -m slow tests/validation/test_paper_signs.py``.
 """
