@@ -24,7 +24,8 @@ def test_reduced_study_dry_runs_with_the_papers_fill_speeds_and_twins():
     from lsdem.case import load_case
 
     study = load_study(STUDY)
-    assert [s.name for s in study.series] == ["sphericity", "degree", "twin"]
+    series = {s.name: s for s in study.series}
+    assert sorted(series) == ["degree", "sphericity", "twin"]
     base = load_case(study.base_case)
     # the paper's solid fraction: 10,000 bodies of 4 mm in pi (0.1 m)^2 (0.05 m)
     body = math.pi / 6.0 * base.particles[0].equivalent_diameter ** 3
@@ -32,7 +33,8 @@ def test_reduced_study_dry_runs_with_the_papers_fill_speeds_and_twins():
     reduced = base.particles[0].count * body / base.drum.volume
     assert reduced == pytest.approx(paper, rel=0.01)
     assert base.drum.radius / PAPER_RADIUS == pytest.approx(0.35)
-    speeds = sorted(set(study.series[0].sweep["drum.rpm"]) | {study.series[1].fixed["drum.rpm"]})
+    speeds = sorted(set(series["sphericity"].sweep["drum.rpm"]) | {series["degree"].fixed["drum.rpm"]}
+                    | {series["twin"].fixed["drum.rpm"]})
     assert [_froude(r, base.drum.radius) for r in speeds] == pytest.approx(
         [_froude(r, PAPER_RADIUS) for r in PAPER_RPM], rel=2e-3)
 
