@@ -33,6 +33,10 @@ def _drum_sites(inner, half, pitch):
     return sites[np.hypot(sites[:, 0], sites[:, 1]) <= inner]
 
 
+RETRY_TRIES = 30
+"""Orientations tried at a site in the shape fill's second pass, as a multiple of ``tries``."""
+
+
 def _ordered_sites(templates, template_of, drum_radius, drum_length, gap, rng):
     """The shape fill's lattice: (largest equivalent radius r_eq m, pitch m, clearance margin m, sites
     (S, 3) m highest first, ties in a random order drawn from ``rng``)."""
@@ -111,7 +115,7 @@ def _shape_fill_numpy(templates, template_of, drum_radius, drum_length, rng, gap
     orientations = np.zeros((count, 4))
     world_nodes = [None] * count
     bound = np.array([templates[t].bounding_radius for t in template_of])
-    site = 0
+    site, passes, first_sites = 0, 1, sites
     began = time.perf_counter()
     for k in range(count):
         if progress is not None and progress.due():
@@ -122,6 +126,8 @@ def _shape_fill_numpy(templates, template_of, drum_radius, drum_length, rng, gap
         template = templates[template_of[k]]
         placed = False
         while not placed:
+            if site >= len(sites) and passes == 1:  # the second pass: the same sites, more orientations
+                sites, passes, tries = np.concatenate([sites, first_sites]), 2, RETRY_TRIES * tries
             if site >= len(sites):
                 raise FillError(f"only {k} of {count} particles fit in the drum (R = {drum_radius} m, "
                                 f"L = {drum_length} m) without touching; use a larger drum or fewer particles")
@@ -239,7 +245,11 @@ def shape_fill(templates, template_of, drum_radius, drum_length, rng, gap=0.05, 
     (up to `tries`) until its surface nodes are clear of every neighbour's
     level set and every neighbour's nodes clear of its own (by gap times the
     equivalent radius), and all its nodes are inside the drum. A site no
-    orientation fits is skipped.
+    orientation fits is skipped. When the lattice is used up, a second pass
+    tries its sites again in the same order with RETRY_TRIES times as many
+    orientations: elongated bodies at a dense fill leave sites that 30 random
+    orientations miss and a few hundred find. A fill that the first pass
+    completes is the same with or without the second.
 
     The per-body work is the numba kernel ``lsdem.kernels.fill.place`` (a cell grid of the
     placed bodies finds the neighbours), called for up to FILL_CHUNK bodies at a time; the random
@@ -270,7 +280,7 @@ def shape_fill(templates, template_of, drum_radius, drum_length, rng, gap=0.05, 
     near = np.zeros(max(count, 1), dtype=np.int64)  # the kernel's list of a site's near bodies
     chunk = max(1, min(FILL_CHUNK, count // FILL_UPDATES))
     step = pitch - 2.0 * r_eq
-    site = 0
+    site, passes, first_sites = 0, 1, sites
     k = 0
     began = time.perf_counter()
     while k < count:
@@ -284,6 +294,9 @@ def shape_fill(templates, template_of, drum_radius, drum_length, rng, gap=0.05, 
             # each body takes at least one site: drawing one site per body left never draws a
             # site the reference would not visit, so rng ends where the reference leaves it
             want = min(last - k, len(sites) - site)
+            if want <= 0 and passes == 1:  # the second pass: the same sites, more orientations
+                sites, passes, tries = np.concatenate([sites, first_sites]), 2, RETRY_TRIES * tries
+                continue
             if want <= 0:
                 raise FillError(f"only {k} of {count} particles fit in the drum (R = {drum_radius} m, "
                                 f"L = {drum_length} m) without touching; use a larger drum or fewer particles")

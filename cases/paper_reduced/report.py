@@ -28,11 +28,11 @@ import pandas as pd
 
 ROOT = Path(__file__).resolve().parents[2]
 BEGIN, END = "<!-- trends:begin (cases/paper_reduced/report.py) -->", "<!-- trends:end -->"
-SLOW, MID, FAST = 16.90, 50.71, 101.42
+SLOW, MID, FAST = 20.0, 60.0, 120.0
 PAPER_RPM = {SLOW: 10, MID: 30, FAST: 60}
 SPHERICITY = ["S0.95_N10", "S0.90_N10", "S0.85_N10", "S0.80_N10", "S0.77_N10"]  # S_r falling
 DEGREE = ["N02", "N03", "N05", "N10", "N20", "N30"]
-WINDOW_START = 1.8  # s of rotation: the study's window start (start-up transient before it)
+WINDOW_START = 1.5  # s of rotation: the study's window start (start-up transient before it)
 TAIL = 3.0  # F_n / <F_n> beyond which the PDF's tail is integrated
 
 
@@ -176,16 +176,16 @@ def trends(c):
     degree_text = lambda m, d=3: series_text(m, DEGREE, MID, "degree", d)  # noqa: E731
 
     add("12", "M_r rises with rpm (every shape)", "mixing_rate", per_shape_rise("mixing_rate"),
-        "M_r (1/s) at 16.9/50.7/101.4 rpm: " + speed_text("mixing_rate", shapes))
+        "M_r (1/s) at 20/60/120 rpm: " + speed_text("mixing_rate", shapes))
     add("12", "M_r: spheres > SH", "mixing_rate", sphere_gap("mixing_rate", -1.0),
         "smallest sphere - SH gap over members and speeds")
     add("12", "M_r falls as S_r falls", "mixing_rate", sphericity_trend("mixing_rate", -1.0),
-        "M_r(S_r 0.95) - M_r(0.77), smallest over speeds; at 50.7 rpm: " + series_text("mixing_rate", SPHERICITY))
+        "M_r(S_r 0.95) - M_r(0.77), smallest over speeds; at 60 rpm: " + series_text("mixing_rate", SPHERICITY))
     add("12", "M_r: N has little effect (range over N)", "mixing_rate",
         _range([c.value("mixing_rate", s, MID, "degree") for s in DEGREE]), degree_text("mixing_rate"), flat=True)
 
     add("13", "repose rises with rpm", "repose", per_shape_rise("repose"),
-        "repose (deg) at 16.9/50.7/101.4 rpm: " + speed_text("repose", shapes, 3))
+        "repose (deg) at 20/60/120 rpm: " + speed_text("repose", shapes, 3))
     add("13", "repose: spheres < SH", "repose", sphere_gap("repose"), "smallest SH - sphere gap")
     sh_range = [_range([c.value("repose", s, r) for s in SPHERICITY]) for r in rpms]
     gap = [np.mean([c.value("repose", s, r) for s in SPHERICITY]) - c.value("repose", "sphere", r) for r in rpms]
@@ -199,10 +199,10 @@ def trends(c):
     starts = [c.value("coordination_start", s, r) - c.value("coordination_end", s, r) for s in shapes for r in rpms]
     add("14", "coordination higher at the start than at the end", "coordination_end",
         min(starts) if np.isfinite(starts).all() else math.nan,
-        "start/end at 50.7 rpm: " + "; ".join(
+        "start/end at 60 rpm: " + "; ".join(
             f"{s} {_fmt(c.value('coordination_start', s))}/{_fmt(c.value('coordination_end', s))}" for s in shapes))
     add("14", "coordination falls with rpm", "coordination", per_shape_rise("coordination", -1.0),
-        "window mean at 16.9/50.7/101.4 rpm: " + speed_text("coordination", shapes))
+        "window mean at 20/60/120 rpm: " + speed_text("coordination", shapes))
     add("14", "coordination: spheres < SH", "coordination", sphere_gap("coordination"), "smallest SH - sphere gap")
     add("14", "coordination rises as S_r falls", "coordination", sphericity_trend("coordination"),
         series_text("coordination", SPHERICITY))
@@ -211,13 +211,13 @@ def trends(c):
     add("14", "coordination flat in N above 5", "coordination", degree_flat("coordination"), "", flat=True)
 
     add("15", "SH need more energy to start moving (start-up peak / window mean above the sphere's)",
-        "startup_peak", sphere_gap("startup_peak"), "peak/mean at 50.7 rpm: " + series_text("startup_peak", shapes))
+        "startup_peak", sphere_gap("startup_peak"), "peak/mean at 60 rpm: " + series_text("startup_peak", shapes))
     cv = [c.value("kinetic_cv", s, r) for s in shapes for r in rpms]
     add("15", "kinetic energy steady after the start-up (CV in the window < 0.2)", "kinetic_cv",
         0.2 - max(cv) if np.isfinite(cv).all() else math.nan,
         f"largest CV {_fmt(max(cv) if np.isfinite(cv).all() else math.nan)}")
     add("15", "kinetic energy rises with rpm", "kinetic", per_shape_rise("kinetic"),
-        "window mean (J) at 16.9/50.7/101.4 rpm: " + speed_text("kinetic", shapes))
+        "window mean (J) at 20/60/120 rpm: " + speed_text("kinetic", shapes))
 
     add("16", "higher S_r: lower translational energy (SH)", "translational",
         sphericity_trend("translational"), series_text("translational", SPHERICITY))
@@ -225,7 +225,7 @@ def trends(c):
         sphericity_trend("rotational", -1.0), series_text("rotational", SPHERICITY))
     grow = [c.value("rotational", SPHERICITY[0], r) - c.value("rotational", SPHERICITY[-1], r) for r in rpms]
     add("16", "the S_r effect on rotational energy grows with rpm", "rotational", _min_step(grow),
-        "E_r(0.95) - E_r(0.77) at 16.9/50.7/101.4 rpm: " + "/".join(_fmt(g) for g in grow))
+        "E_r(0.95) - E_r(0.77) at 20/60/120 rpm: " + "/".join(_fmt(g) for g in grow))
     add("16", "N < 5: higher N, higher translational energy", "translational", degree_low("translational"),
         degree_text("translational"))
     add("16", "N < 5: higher N, lower rotational energy", "rotational", degree_low("rotational", -1.0),
@@ -234,7 +234,7 @@ def trends(c):
         flat=True)
 
     add("17", f"force-PDF tail (P(F/<F> > {TAIL:g})) grows with rpm", "force_tail", per_shape_rise("force_tail"),
-        "at 16.9/50.7/101.4 rpm: " + speed_text("force_tail", shapes))
+        "at 20/60/120 rpm: " + speed_text("force_tail", shapes))
     add("17", "force-PDF tail grows as S_r falls", "force_tail", sphericity_trend("force_tail"),
         series_text("force_tail", SPHERICITY))
     add("17", "force-PDF tail grows with N", "force_tail",

@@ -145,3 +145,43 @@ def test_the_kernel_fill_matches_the_reference_with_two_templates_and_when_full(
         else:
             assert np.array_equal(got[0], want[0]) and np.array_equal(got[1], want[1])
         assert got_state == want_state
+
+
+def test_a_second_pass_with_more_orientations_completes_a_dense_fill(small_s080, monkeypatch):
+    """92 S0.80 bodies in a 20 x 12 mm drum use up the lattice with 30 orientations a site; the
+    second pass (the same sites, RETRY_TRIES x 30 orientations) places the rest, the kernel as the
+    numpy reference does, and a fill the first pass completes never reaches it."""
+    tries_seen = []
+    candidates = fill._candidates
+
+    def recording(rng, sites, first, count, step, tries):
+        tries_seen.append(tries)
+        return candidates(rng, sites, first, count, step, tries)
+
+    monkeypatch.setattr(fill, "_candidates", recording)
+    radius, length = 0.02, 0.012
+    results = []
+    for count in (92, 80):
+        tries_seen.clear()
+        kernel_rng, numpy_rng = np.random.default_rng(4), np.random.default_rng(4)
+        x, q = fill.shape_fill([small_s080], np.zeros(count, np.int64), radius, length, kernel_rng)
+        x_ref, q_ref = fill._shape_fill_numpy([small_s080], np.zeros(count, np.int64), radius, length, numpy_rng)
+        assert np.array_equal(x, x_ref) and np.array_equal(q, q_ref)
+        assert kernel_rng.bit_generator.state == numpy_rng.bit_generator.state
+        results.append((x, q, max(tries_seen)))
+    (x, q, most), (_, _, most_at_80) = results
+    assert most == fill.RETRY_TRIES * 30 and most_at_80 == 30
+    assert len(x) == 92 and np.all(np.hypot(x[:, 0], x[:, 1]) < radius)
+    # the bodies the second pass placed are as clear of their neighbours as the first pass's
+    template, clearance = small_s080, 0.05 * small_s080.equivalent_radius
+    worst = np.inf
+    for i in range(len(x)):
+        world = rotate(np.tile(q[i], (len(template.nodes), 1)), template.nodes) + x[i]
+        for j in range(len(x)):
+            if i == j or np.linalg.norm(x[i] - x[j]) > 2 * template.bounding_radius + clearance:
+                continue
+            conj = np.tile(q[j] * [1, -1, -1, -1], (len(world), 1))
+            phi, _ = template.grid.interpolate(rotate(conj, world - x[j]))
+            if np.isfinite(phi).any():
+                worst = min(worst, np.nanmin(phi))
+    assert worst >= clearance * (1 - 1e-9)

@@ -32,7 +32,7 @@ def test_reduced_study_dry_runs_with_the_papers_fill_speeds_and_twins():
     paper = PAPER_COUNT * body / (math.pi * PAPER_RADIUS ** 2 * PAPER_LENGTH)
     reduced = base.particles[0].count * body / base.drum.volume
     assert reduced == pytest.approx(paper, rel=0.01)
-    assert base.drum.radius / PAPER_RADIUS == pytest.approx(0.35)
+    assert base.drum.radius / PAPER_RADIUS == pytest.approx(0.25)
     speeds = sorted(set(series["sphericity"].sweep["drum.rpm"]) | {series["degree"].fixed["drum.rpm"]}
                     | {series["twin"].fixed["drum.rpm"]})
     assert [_froude(r, base.drum.radius) for r in speeds] == pytest.approx(
@@ -44,7 +44,7 @@ def test_reduced_study_dry_runs_with_the_papers_fill_speeds_and_twins():
     twins = [case_id for case_id, _, _, series in combinations(study) if series == ["twin"]]
     assert len(twins) == 2
     for twin in twins:
-        original = twin.replace("rpm=50.71__dt=1.71349e-05__", "") + "__rpm=50.71"
+        original = twin.replace("rpm=60__dt=1.71349e-05__", "") + "__rpm=60"
         assert by_case[twin]["dt"] == pytest.approx(0.99 * by_case[original]["dt"], rel=1e-4)
     assert all(row["estimated_seconds"] > 0 for row in rows)
 
