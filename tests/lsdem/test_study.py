@@ -113,3 +113,27 @@ def test_series_are_the_union_of_their_products_and_share_a_common_case(tmp_path
         (tmp_path / "bad.toml").write_text('case = "base.toml"\n' + bad)
         with pytest.raises(StudyError, match=message):
             load_study(tmp_path / "bad.toml")
+
+
+def test_a_study_of_series_runs_each_case_once_and_draws_each_series(tmp_path):
+    (tmp_path / "base.toml").write_text(BASE)
+    (tmp_path / "study.toml").write_text(
+        'name = "series"\ncase = "base.toml"\nthreads = 1\n'
+        '[[series]]\nname = "speed"\n[series.sweep]\n"drum.rpm" = [30.0, 60.0]\n'
+        '[[series]]\nname = "twin"\n[series.set]\n"time.dt" = 2.97e-5\n[series.sweep]\n"drum.rpm" = [60.0]\n'
+        '[[series]]\nname = "again"\n[series.sweep]\n"drum.rpm" = [30.0]\n'
+        '[analysis]\nplots = false\n')
+    out = tmp_path / "out"
+    assert cli.main(["study", str(tmp_path / "study.toml"), "--out", str(out), "--workers", "2"]) == 0
+    table = pd.read_csv(out / "results.csv")
+    assert list(table["case"]) == ["rpm=30", "rpm=60", "dt=2.97e-05__rpm=60"]
+    assert list(table["series"]) == ["speed+again", "speed", "twin"]
+    assert list(table["status"]) == ["completed"] * 3
+    assert len(list((out / "runs").iterdir())) == 3  # "again"'s one case is "speed"'s, run once
+    # the twin differs from its original only in dt: the same bed, a different (chaotic) history
+    twin, original = table.iloc[2], table.iloc[1]
+    assert twin["froude"] == original["froude"]
+    assert twin["mean_translational_energy"] != original["mean_translational_energy"]
+    for series in ("speed", "twin", "again"):
+        assert (out / "figures" / series / "lacey_curves.png").stat().st_size > 0
+    assert (out / "figures" / "speed" / "mixing_rate_vs_rpm.png").exists()
