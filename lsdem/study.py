@@ -291,8 +291,7 @@ def combinations(study):
         keys = list(series.sweep)
         for combination in itertools.product(*(series.sweep[k] for k in keys)):
             values = {**series.fixed, **dict(zip(keys, combination))}
-            shown = values if series.name else dict(zip(keys, combination))
-            case_id = "__".join(_short(k, v) for k, v in shown.items())
+            case_id = "__".join(_short(k, v) for k, v in values.items())
             signature = json.dumps(values, sort_keys=True)
             if signature in by_values:
                 names = by_values[signature][3]
