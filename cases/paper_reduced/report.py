@@ -251,7 +251,10 @@ def write_report(out):
     from shtools import atomic
 
     atomic.write_text(out / "trends.csv", frame.to_csv(index=False, float_format="%.6g"))
-    lines = [BEGIN, "", f"{len(cases.frame)} of {len(table)} cases finished.", "",
+    from lsdem.study import combinations, load_study
+
+    total = len(combinations(load_study(ROOT / "cases" / "paper_reduced" / "study.toml")))
+    lines = [BEGIN, "", f"{len(cases.frame)} of the study's {total} cases finished.", "",
              "| Fig. | trend (the paper's) | verdict | effect | twin scatter | measured |", "|---|---|---|---|---|---|"]
     for r in rows:
         lines.append(f"| {r['figure']} | {r['trend']} | {r['verdict']} | {_fmt(r['effect'])} | "
