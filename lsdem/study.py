@@ -134,15 +134,6 @@ class Study:
     fit_m0: bool = False
     series: tuple = ()  # Series, the top-level [sweep] first
 
-    @property
-    def swept_keys(self):
-        """Every swept or series-set key, in the order the file gives them."""
-        keys = {}
-        for series in self.series:
-            keys.update(dict.fromkeys(series.fixed))
-            keys.update(dict.fromkeys(series.sweep))
-        return list(keys)
-
 
 def _check_sweep(path, where, sweep):
     if not isinstance(sweep, dict):
